@@ -1,0 +1,270 @@
+//! Episode sets.
+//!
+//! An **episode** fixes a scene, a target node, the sound the target emits
+//! and a start pose per agent. Sets are deterministic per (scene set, split,
+//! sound split, seed, agents): episode `i` is drawn from its own seed, so the
+//! first `k` episodes of a longer set are the `k` episodes of a shorter one.
+//! Scenes of the split are used in turn (episode `i` in scene `i mod n`).
+//!
+//! Start rules (SPEC §2): every start is at geodesic distance ≥ 4 grid steps
+//! from the target, starts are distinct nodes, and for at least one agent the
+//! geodesic/euclidean ratio is ≥ 1.1, so no episode is a straight walk.
+
+use std::path::Path;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::SimError;
+use crate::nav::{GoalField, Heading, Pose};
+use crate::rng::{seed_from, Rng};
+use crate::set::{SceneSet, SceneStore, Split};
+
+/// Number of sounds in the library.
+pub const NUM_SOUNDS: u32 = 102;
+/// Sound ids of each split: 73 train, 11 val, 18 test.
+pub const SOUND_SPLITS: [(Split, std::ops::Range<u32>); 3] = [
+    (Split::Train, 0..73),
+    (Split::Val, 73..84),
+    (Split::Test, 84..102),
+];
+
+/// Minimum start distance to the target in grid steps.
+pub const MIN_START_DISTANCE: u16 = 4;
+/// Minimum geodesic/euclidean ratio, for at least one agent.
+pub const MIN_DISTANCE_RATIO: f32 = 1.1;
+/// Most agents a team may have.
+pub const MAX_AGENTS: usize = 8;
+
+/// Which sounds an episode set uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Sounds {
+    /// The training sounds (in unseen scenes for val/test).
+    Heard,
+    /// Sounds held out from training: the val sounds on `val`, the test
+    /// sounds on `test`.
+    Unheard,
+}
+
+impl Sounds {
+    /// The lowercase name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Sounds::Heard => "heard",
+            Sounds::Unheard => "unheard",
+        }
+    }
+
+    /// The sound ids this choice draws from on `split`.
+    pub fn pool(self, split: Split) -> Result<std::ops::Range<u32>, SimError> {
+        let of = |s: Split| {
+            SOUND_SPLITS
+                .iter()
+                .find(|(t, _)| *t == s)
+                .expect("all splits")
+                .1
+                .clone()
+        };
+        match (self, split) {
+            (Sounds::Heard, _) => Ok(of(Split::Train)),
+            (Sounds::Unheard, Split::Train) => Err(SimError::UnheardOnTrain),
+            (Sounds::Unheard, s) => Ok(of(s)),
+        }
+    }
+}
+
+impl FromStr for Sounds {
+    type Err = SimError;
+    fn from_str(s: &str) -> Result<Self, SimError> {
+        match s {
+            "heard" => Ok(Sounds::Heard),
+            "unheard" => Ok(Sounds::Unheard),
+            _ => Err(SimError::UnknownSounds(s.to_string())),
+        }
+    }
+}
+
+/// One episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Episode {
+    /// Index within its set.
+    pub id: u32,
+    /// Scene name.
+    pub scene: String,
+    /// Scene index within the set.
+    pub scene_index: usize,
+    /// Target grid node (where the sound is).
+    pub target: u32,
+    /// Sound id.
+    pub sound: u32,
+    /// Start pose of each agent.
+    pub starts: Vec<Pose>,
+    /// Geodesic start distance of each agent in grid steps.
+    pub start_distances: Vec<u16>,
+}
+
+/// What identifies an episode set.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EpisodeSpec {
+    /// Scene set.
+    pub set: SceneSet,
+    /// Split of the scenes.
+    pub split: Split,
+    /// Sounds used.
+    pub sounds: Sounds,
+    /// Seed.
+    pub seed: u64,
+    /// Agents per episode.
+    pub agents: usize,
+}
+
+/// A set of episodes with the spec that made it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EpisodeSet {
+    /// How the episodes were drawn.
+    pub spec: EpisodeSpec,
+    /// The episodes.
+    pub episodes: Vec<Episode>,
+}
+
+/// Checks a team size.
+pub fn check_agents(agents: usize) -> Result<(), SimError> {
+    if agents == 0 || agents > MAX_AGENTS {
+        return Err(SimError::AgentCount(agents));
+    }
+    Ok(())
+}
+
+impl EpisodeSet {
+    /// Draws `count` episodes.
+    pub fn generate(store: &SceneStore, spec: EpisodeSpec, count: usize) -> Result<Self, SimError> {
+        check_agents(spec.agents)?;
+        assert_eq!(store.set(), spec.set, "scene store of another set");
+        let pool = spec.sounds.pool(spec.split)?;
+        let scenes = spec.set.scenes_in(spec.split);
+        let mut field = GoalField::default();
+        let episodes = (0..count)
+            .map(|i| draw_episode(store, &spec, &scenes, pool.clone(), i as u32, &mut field))
+            .collect::<Result<_, _>>()?;
+        Ok(EpisodeSet { spec, episodes })
+    }
+
+    /// Writes the set as pretty JSON.
+    pub fn save(&self, path: &Path) -> Result<(), SimError> {
+        let json = serde_json::to_string_pretty(self).expect("episodes serialise");
+        std::fs::write(path, json).map_err(|source| SimError::Write {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+
+    /// Reads a set written by [`EpisodeSet::save`], checking every episode
+    /// against its scenes.
+    pub fn load(path: &Path, store_for: impl Fn(SceneSet) -> SceneStore) -> Result<Self, SimError> {
+        let bad = |reason: String| SimError::BadEpisodes {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let set: EpisodeSet = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        let store = store_for(set.spec.set);
+        for ep in &set.episodes {
+            if ep.scene_index >= set.spec.set.len()
+                || set.spec.set.scene_name(ep.scene_index) != ep.scene
+            {
+                return Err(bad(format!(
+                    "episode {}: scene `{}` is not scene {} of {}",
+                    ep.id, ep.scene, ep.scene_index, set.spec.set
+                )));
+            }
+            let n = store.get(ep.scene_index).num_nodes() as u32;
+            if ep.target >= n || ep.starts.iter().any(|p| p.node >= n) {
+                return Err(bad(format!(
+                    "episode {}: node out of range (scene has {n} nodes)",
+                    ep.id
+                )));
+            }
+            if ep.starts.len() != set.spec.agents || ep.start_distances.len() != set.spec.agents {
+                return Err(bad(format!(
+                    "episode {}: {} starts for {} agents",
+                    ep.id,
+                    ep.starts.len(),
+                    set.spec.agents
+                )));
+            }
+        }
+        Ok(set)
+    }
+}
+
+fn draw_episode(
+    store: &SceneStore,
+    spec: &EpisodeSpec,
+    scenes: &[usize],
+    pool: std::ops::Range<u32>,
+    id: u32,
+    field: &mut GoalField,
+) -> Result<Episode, SimError> {
+    const TRIES: usize = 200;
+    let scene_index = scenes[id as usize % scenes.len()];
+    let scene = store.get(scene_index);
+    let mut rng = Rng::new(seed_from(&[
+        &"episode",
+        &spec.set.name(),
+        &spec.split.name(),
+        &spec.sounds.name(),
+        &spec.seed,
+        &(spec.agents as u64),
+        &u64::from(id),
+    ]));
+    let sound = pool.start + rng.below((pool.end - pool.start) as usize) as u32;
+    let n = scene.num_nodes();
+    for _ in 0..TRIES {
+        let target = rng.below(n) as u32;
+        field.compute(scene, target);
+        let far: Vec<u32> = (0..n as u32)
+            .filter(|&v| field.distance(v) >= MIN_START_DISTANCE)
+            .collect();
+        if far.len() < spec.agents {
+            continue;
+        }
+        let mut starts: Vec<Pose> = Vec::with_capacity(spec.agents);
+        while starts.len() < spec.agents {
+            let node = *rng.pick(&far);
+            if starts.iter().all(|p| p.node != node) {
+                starts.push(Pose {
+                    node,
+                    heading: Heading::from_index(rng.below(4)),
+                });
+            }
+        }
+        let winding = starts.iter().any(|p| {
+            field.distance(p.node) as f32
+                >= MIN_DISTANCE_RATIO * scene.euclidean_steps(p.node, target)
+        });
+        if !winding {
+            continue;
+        }
+        let start_distances = starts.iter().map(|p| field.distance(p.node)).collect();
+        return Ok(Episode {
+            id,
+            scene: scene.name.clone(),
+            scene_index,
+            target,
+            sound,
+            starts,
+            start_distances,
+        });
+    }
+    Err(SimError::EpisodeGeneration {
+        scene: scene.name.clone(),
+        tries: TRIES,
+        agents: spec.agents,
+    })
+}

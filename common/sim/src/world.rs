@@ -1,0 +1,53 @@
+//! A [`World`]: one scene set with its rendered-view caches, shared by every
+//! environment of a process behind an `Arc`.
+
+use std::sync::{Arc, OnceLock};
+
+use crate::error::SimError;
+use crate::scene::Scene;
+use crate::set::{SceneSet, SceneStore};
+use crate::vision::{Camera, ViewCache};
+
+/// Scenes of one set plus their view caches.
+pub struct World {
+    store: SceneStore,
+    camera: Camera,
+    views: Vec<OnceLock<ViewCache>>,
+}
+
+impl World {
+    /// A world over `set` seen through `camera`.
+    pub fn new(set: SceneSet, camera: Camera) -> Result<Arc<World>, SimError> {
+        camera.validate()?;
+        Ok(Arc::new(World {
+            store: SceneStore::new(set),
+            camera,
+            views: (0..set.len()).map(|_| OnceLock::new()).collect(),
+        }))
+    }
+
+    /// The scene set.
+    pub fn set(&self) -> SceneSet {
+        self.store.set()
+    }
+
+    /// The scene store.
+    pub fn store(&self) -> &SceneStore {
+        &self.store
+    }
+
+    /// The camera every view uses.
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// Scene `index` (generated on first use).
+    pub fn scene(&self, index: usize) -> &Arc<Scene> {
+        self.store.get(index)
+    }
+
+    /// The view cache of scene `index`.
+    pub fn views(&self, index: usize) -> &ViewCache {
+        self.views[index].get_or_init(|| ViewCache::new(self.scene(index), self.camera))
+    }
+}

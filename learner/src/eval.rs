@@ -1,0 +1,124 @@
+//! Evaluation: run a policy over every episode of a set and summarise the
+//! metrics of the first agent to finish (SPEC §3). Deterministic for a given
+//! policy, episode set and seed.
+
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+
+use mastavn_sim::baseline::Policy;
+use mastavn_sim::metrics::{EpisodeMetrics, Summary};
+use mastavn_sim::{Action, Env, EnvConfig, EpisodeSet, Observations, SimError, World};
+
+/// Per-episode metrics and their summary.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// Metrics of each episode, in set order.
+    pub episodes: Vec<EpisodeMetrics>,
+    /// Means with 95% intervals.
+    pub summary: Summary,
+}
+
+/// Runs `policy` on every episode of `set` in `world`.
+pub fn evaluate(
+    world: &Arc<World>,
+    set: &EpisodeSet,
+    policy: &mut dyn Policy,
+    cfg: EnvConfig,
+) -> Result<EvalReport, SimError> {
+    let cfg = EnvConfig {
+        agents: set.spec.agents,
+        ..cfg
+    };
+    let mut env = Env::new(world.clone(), cfg)?;
+    let mut obs = if policy.needs_observations() {
+        Observations::new(world, cfg.agents, false)
+    } else {
+        Observations::none()
+    };
+    let mut actions = vec![Action::Stop; cfg.agents];
+    let mut rewards = vec![0.0; cfg.agents];
+    let mut episodes = Vec::with_capacity(set.episodes.len());
+    for ep in &set.episodes {
+        env.reset(ep, &mut obs);
+        policy.begin_episode(&env);
+        while !env.outcome().done() {
+            policy.act(&env, &obs, &mut actions);
+            env.step(&actions, &mut obs, &mut rewards);
+        }
+        episodes.push(EpisodeMetrics::of(&env));
+    }
+    let summary = Summary::of(&episodes);
+    Ok(EvalReport { episodes, summary })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mastavn_sim::baseline::{OraclePolicy, RandomPolicy};
+    use mastavn_sim::{Camera, EpisodeSpec, SceneSet, Sounds, Split};
+
+    /// The oracle is the upper bound: 100% on every set and split, for one
+    /// and for two agents.
+    #[test]
+    fn oracle_scores_one_hundred_everywhere() {
+        for set in SceneSet::ALL {
+            let world = World::new(set, Camera::default()).unwrap();
+            for split in Split::ALL {
+                for agents in [1, 2] {
+                    let spec = EpisodeSpec {
+                        set,
+                        split,
+                        sounds: Sounds::Heard,
+                        seed: 3,
+                        agents,
+                    };
+                    let eps = EpisodeSet::generate(world.store(), spec, 60).unwrap();
+                    let r =
+                        evaluate(&world, &eps, &mut OraclePolicy, EnvConfig::default()).unwrap();
+                    let s = &r.summary;
+                    assert_eq!(
+                        (s.sr.mean, s.spl.mean, s.sna.mean),
+                        (100.0, 100.0, 100.0),
+                        "{set} {split} {agents}"
+                    );
+                    assert!(r.episodes.iter().all(|m| m.distance_to_goal == 0.0));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn random_is_far_below_and_deterministic() {
+        let world = World::new(SceneSet::ReplicaLike, Camera::default()).unwrap();
+        let spec = EpisodeSpec {
+            set: SceneSet::ReplicaLike,
+            split: Split::Test,
+            sounds: Sounds::Heard,
+            seed: 0,
+            agents: 2,
+        };
+        let eps = EpisodeSet::generate(world.store(), spec, 100).unwrap();
+        let a = evaluate(
+            &world,
+            &eps,
+            &mut RandomPolicy::new(1),
+            EnvConfig::default(),
+        )
+        .unwrap();
+        let b = evaluate(
+            &world,
+            &eps,
+            &mut RandomPolicy::new(1),
+            EnvConfig::default(),
+        )
+        .unwrap();
+        assert_eq!(a.episodes, b.episodes);
+        assert!(a.summary.sr.mean < 20.0, "random SR {}", a.summary.sr.mean);
+        assert!(
+            a.summary.spl.mean < 10.0,
+            "random SPL {}",
+            a.summary.spl.mean
+        );
+    }
+}
