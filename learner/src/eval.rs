@@ -26,10 +26,7 @@ pub fn evaluate(
     policy: &mut dyn Policy,
     cfg: EnvConfig,
 ) -> Result<EvalReport, SimError> {
-    let cfg = EnvConfig {
-        agents: set.spec.agents,
-        ..cfg
-    };
+    let cfg = EnvConfig { agents: set.spec.agents, ..cfg };
     let mut env = Env::new(world.clone(), cfg)?;
     let mut obs = if policy.needs_observations() {
         Observations::new(world, cfg.agents, false)
@@ -66,16 +63,9 @@ mod tests {
             let world = World::new(set, Camera::default()).unwrap();
             for split in Split::ALL {
                 for agents in [1, 2] {
-                    let spec = EpisodeSpec {
-                        set,
-                        split,
-                        sounds: Sounds::Heard,
-                        seed: 3,
-                        agents,
-                    };
+                    let spec = EpisodeSpec { set, split, sounds: Sounds::Heard, seed: 3, agents };
                     let eps = EpisodeSet::generate(world.store(), spec, 60).unwrap();
-                    let r =
-                        evaluate(&world, &eps, &mut OraclePolicy, EnvConfig::default()).unwrap();
+                    let r = evaluate(&world, &eps, &mut OraclePolicy, EnvConfig::default()).unwrap();
                     let s = &r.summary;
                     assert_eq!(
                         (s.sr.mean, s.spl.mean, s.sna.mean),
@@ -99,26 +89,10 @@ mod tests {
             agents: 2,
         };
         let eps = EpisodeSet::generate(world.store(), spec, 100).unwrap();
-        let a = evaluate(
-            &world,
-            &eps,
-            &mut RandomPolicy::new(1),
-            EnvConfig::default(),
-        )
-        .unwrap();
-        let b = evaluate(
-            &world,
-            &eps,
-            &mut RandomPolicy::new(1),
-            EnvConfig::default(),
-        )
-        .unwrap();
+        let a = evaluate(&world, &eps, &mut RandomPolicy::new(1), EnvConfig::default()).unwrap();
+        let b = evaluate(&world, &eps, &mut RandomPolicy::new(1), EnvConfig::default()).unwrap();
         assert_eq!(a.episodes, b.episodes);
         assert!(a.summary.sr.mean < 20.0, "random SR {}", a.summary.sr.mean);
-        assert!(
-            a.summary.spl.mean < 10.0,
-            "random SPL {}",
-            a.summary.spl.mean
-        );
+        assert!(a.summary.spl.mean < 10.0, "random SPL {}", a.summary.spl.mean);
     }
 }

@@ -2,7 +2,11 @@
 //!
 //! - **random**: each agent picks one of the four actions uniformly, from a
 //!   stream seeded by (seed, episode id), so results do not depend on the
-//!   order episodes are run in.
+//!   order episodes are run in. It calls STOP a quarter of the time, so it
+//!   almost never succeeds.
+//! - **random walk**: the random baseline of the published tables: moves
+//!   uniformly among MOVE_FORWARD / TURN_LEFT / TURN_RIGHT and calls STOP
+//!   only when standing on the target (a privileged stop).
 //! - **oracle**: each agent follows a shortest path with the fewest turns
 //!   among shortest paths and calls STOP on the target; with the metrics of
 //!   [`crate::metrics`] it scores SR = SPL = SNA = 100%.
@@ -25,15 +29,18 @@ pub trait Policy {
 pub struct RandomPolicy {
     seed: u64,
     rng: Rng,
+    stop_at_goal: bool,
 }
 
 impl RandomPolicy {
-    /// A random policy with its own seed.
+    /// Uniform over all four actions.
     pub fn new(seed: u64) -> Self {
-        RandomPolicy {
-            seed,
-            rng: Rng::new(seed),
-        }
+        RandomPolicy { seed, rng: Rng::new(seed), stop_at_goal: false }
+    }
+
+    /// Uniform over the three movement actions, STOP exactly on the target.
+    pub fn walk(seed: u64) -> Self {
+        RandomPolicy { stop_at_goal: true, ..RandomPolicy::new(seed) }
     }
 }
 
@@ -43,16 +50,18 @@ impl Policy for RandomPolicy {
     }
 
     fn begin_episode(&mut self, env: &Env) {
-        self.rng = Rng::new(seed_from(&[
-            &"random-policy",
-            &self.seed,
-            &u64::from(env.episode_id()),
-        ]));
+        self.rng = Rng::new(seed_from(&[&"random-policy", &self.seed, &u64::from(env.episode_id())]));
     }
 
-    fn act(&mut self, _env: &Env, _obs: &Observations, actions: &mut [Action]) {
-        for a in actions {
-            *a = Action::from_index(self.rng.below(4));
+    fn act(&mut self, env: &Env, _obs: &Observations, actions: &mut [Action]) {
+        for (a, agent) in actions.iter_mut().zip(env.agents()) {
+            *a = if !self.stop_at_goal {
+                Action::from_index(self.rng.below(4))
+            } else if agent.pose.node == env.goal().target() {
+                Action::Stop
+            } else {
+                Action::from_index(1 + self.rng.below(3))
+            };
         }
     }
 }

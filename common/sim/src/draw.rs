@@ -46,11 +46,7 @@ impl Canvas {
         for _ in 0..width * height {
             pixels.extend_from_slice(&fill);
         }
-        Canvas {
-            width,
-            height,
-            pixels,
-        }
+        Canvas { width, height, pixels }
     }
 
     fn put(&mut self, x: i64, y: i64, c: [u8; 3]) {
@@ -97,28 +93,22 @@ impl Canvas {
 
     /// Writes the canvas as an 8-bit RGB PNG.
     pub fn save(&self, path: &Path) -> Result<(), SimError> {
-        write_png(
-            path,
-            self.width,
-            self.height,
-            png::ColorType::Rgb,
-            &self.pixels,
-        )
+        write_png(path, self.width, self.height, png::ColorType::Rgb, &self.pixels)
     }
 }
+
+/// Pixel layout of a PNG.
+pub use png::ColorType as PngColour;
 
 /// Writes 8-bit pixels as a PNG.
 pub fn write_png(
     path: &Path,
     width: u32,
     height: u32,
-    colour: png::ColorType,
+    colour: PngColour,
     data: &[u8],
 ) -> Result<(), SimError> {
-    let io = |source| SimError::Write {
-        path: path.to_path_buf(),
-        source,
-    };
+    let io = |cause| SimError::Write { path: path.to_path_buf(), cause };
     let file = std::fs::File::create(path).map_err(io)?;
     let mut enc = png::Encoder::new(BufWriter::new(file), width, height);
     enc.set_color(colour);
@@ -133,16 +123,8 @@ pub fn write_png(
 }
 
 /// Writes a normalised depth image (near black, far white) as grayscale PNG.
-pub fn write_depth_png(
-    path: &Path,
-    width: u32,
-    height: u32,
-    depth: &[f32],
-) -> Result<(), SimError> {
-    let bytes: Vec<u8> = depth
-        .iter()
-        .map(|&d| (d.clamp(0.0, 1.0) * 255.0).round() as u8)
-        .collect();
+pub fn write_depth_png(path: &Path, width: u32, height: u32, depth: &[f32]) -> Result<(), SimError> {
+    let bytes: Vec<u8> = depth.iter().map(|&d| (d.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
     write_png(path, width, height, png::ColorType::Grayscale, &bytes)
 }
 
@@ -165,34 +147,19 @@ pub fn draw_map(scene: &Scene, overlay: &Overlay, px_per_cell: u32) -> Canvas {
         for x in 0..scene.width {
             let (px, py) = at(x, y);
             if let Some(r) = scene.room_at(x, y) {
-                c.rect(
-                    px,
-                    py,
-                    px + s,
-                    py + s,
-                    lighten(scene.rooms[r as usize].floor.colour(), 0.6),
-                );
+                c.rect(px, py, px + s, py + s, lighten(scene.rooms[r as usize].floor.colour(), 0.6));
             } else {
                 c.rect(px, py, px + s, py + s, [215, 215, 215]);
             }
             if let Some(f) = scene.furniture_index(x, y) {
                 let col = scene.furniture[f as usize].colour;
-                c.rect(
-                    px + 1,
-                    py + 1,
-                    px + s - 1,
-                    py + s - 1,
-                    col.map(|v| (v as f32 * 0.8) as u8),
-                );
+                c.rect(px + 1, py + 1, px + s - 1, py + s - 1, col.map(|v| (v as f32 * 0.8) as u8));
             }
         }
     }
     let centre = |node: u32| {
         let (x, y) = scene.node_cell(node);
-        [
-            (margin + x as i64 * s) as f32 + s as f32 / 2.0,
-            (margin + y as i64 * s) as f32 + s as f32 / 2.0,
-        ]
+        [(margin + x as i64 * s) as f32 + s as f32 / 2.0, (margin + y as i64 * s) as f32 + s as f32 / 2.0]
     };
     // Navigation graph.
     for v in 0..scene.num_nodes() as u32 {
@@ -241,10 +208,7 @@ pub fn draw_map(scene: &Scene, overlay: &Overlay, px_per_cell: u32) -> Canvas {
         let p = centre(pose.node);
         c.disc(p[0], p[1], s as f32 * 0.33, col);
         let (dx, dy) = pose.heading.step();
-        let tip = [
-            p[0] + dx as f32 * s as f32 * 0.5,
-            p[1] + dy as f32 * s as f32 * 0.5,
-        ];
+        let tip = [p[0] + dx as f32 * s as f32 * 0.5, p[1] + dy as f32 * s as f32 * 0.5];
         c.line(p, tip, (s as f32 / 10.0).max(1.0), col);
     }
     c

@@ -5,10 +5,10 @@
 //! for the rest of the episode. The episode ends when an agent calls STOP on
 //! the target (success), when every agent is frozen, or at the step limit.
 //!
-//! Reward per agent and step: −`time_penalty` per action taken,
-//! + `distance_scale` × (decrease of its geodesic distance in grid steps),
-//! + `success` when the episode succeeds (to every agent by default, or only
-//! to those that stopped on the target).
+//! Reward per agent and step: minus `time_penalty` per action taken, plus
+//! `distance_scale` × (decrease of its geodesic distance in grid steps), plus
+//! `success` when the episode succeeds (to every agent by default, or only to
+//! those that stopped on the target).
 //!
 //! `reset` and `step` write observations into caller-owned [`Observations`]
 //! and rewards into a caller-owned slice; after the first reset in a scene
@@ -41,12 +41,7 @@ pub struct RewardConfig {
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        RewardConfig {
-            time_penalty: 0.01,
-            distance_scale: 0.25,
-            success: 10.0,
-            team_success: true,
-        }
+        RewardConfig { time_penalty: 0.01, distance_scale: 0.25, success: 10.0, team_success: true }
     }
 }
 
@@ -64,11 +59,7 @@ pub struct EnvConfig {
 
 impl Default for EnvConfig {
     fn default() -> Self {
-        EnvConfig {
-            agents: 2,
-            max_steps: 500,
-            reward: RewardConfig::default(),
-        }
+        EnvConfig { agents: 2, max_steps: 500, reward: RewardConfig::default() }
     }
 }
 
@@ -88,11 +79,7 @@ impl Observations {
         let px = world.camera().pixels();
         Observations {
             depth: vec![0.0; agents * px],
-            rgb: if rgb {
-                vec![0; agents * px * 3]
-            } else {
-                Vec::new()
-            },
+            rgb: if rgb { vec![0; agents * px * 3] } else { Vec::new() },
         }
     }
 
@@ -229,16 +216,8 @@ impl Env {
     ///
     /// # Panics
     /// If the episode is over, or the slices do not have one entry per agent.
-    pub fn step(
-        &mut self,
-        actions: &[Action],
-        obs: &mut Observations,
-        rewards: &mut [f32],
-    ) -> Outcome {
-        assert!(
-            !self.outcome.done(),
-            "step after the episode ended; call reset"
-        );
+    pub fn step(&mut self, actions: &[Action], obs: &mut Observations, rewards: &mut [f32]) -> Outcome {
+        assert!(!self.outcome.done(), "step after the episode ended; call reset");
         assert_eq!(actions.len(), self.agents.len(), "one action per agent");
         assert_eq!(rewards.len(), self.agents.len(), "one reward per agent");
         self.steps += 1;
@@ -358,5 +337,167 @@ impl Env {
     /// The shared world.
     pub fn world(&self) -> &Arc<World> {
         &self.world
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fixtures::box_room;
+    use crate::metrics::EpisodeMetrics;
+    use crate::nav::Heading;
+    use crate::set::{SceneSet, SceneStore};
+    use crate::vision::Camera;
+    use Action::*;
+
+    const EAST: usize = 3;
+    const WEST: usize = 1;
+
+    fn world() -> Arc<World> {
+        let store = SceneStore::with_scenes(SceneSet::ReplicaLike, vec![box_room()]);
+        World::from_store(store, Camera::default()).unwrap()
+    }
+
+    fn episode(world: &World, target: (u32, u32), starts: &[((u32, u32), usize)]) -> Episode {
+        let s = world.scene(0);
+        let node = |(x, y)| s.cell_node(x, y).unwrap();
+        Episode {
+            id: 0,
+            scene: s.name.clone(),
+            scene_index: 0,
+            target: node(target),
+            sound: 0,
+            starts: starts
+                .iter()
+                .map(|&(c, h)| Pose { node: node(c), heading: Heading::from_index(h) })
+                .collect(),
+            start_distances: vec![0; starts.len()],
+        }
+    }
+
+    fn run(env: &mut Env, obs: &mut Observations, actions: &[&[Action]]) -> Vec<Vec<f32>> {
+        let mut out = Vec::new();
+        for a in actions {
+            let mut r = vec![0.0; a.len()];
+            env.step(a, obs, &mut r);
+            out.push(r);
+        }
+        out
+    }
+
+    fn close(a: &[Vec<f32>], b: &[&[f32]]) {
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(b) {
+            for (p, q) in x.iter().zip(y.iter()) {
+                assert!((p - q).abs() < 1e-6, "{a:?} vs {b:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn reward_on_a_straight_walk_to_the_target() {
+        let w = world();
+        let mut env = Env::new(w.clone(), EnvConfig { agents: 1, ..EnvConfig::default() }).unwrap();
+        let mut obs = Observations::new(&w, 1, false);
+        // Start (1,1) facing east; target (5,1): 4 steps away.
+        env.reset(&episode(&w, (5, 1), &[((1, 1), EAST)]), &mut obs);
+        let r = run(
+            &mut env,
+            &mut obs,
+            &[&[TurnLeft], &[TurnRight], &[MoveForward], &[MoveForward], &[MoveForward], &[MoveForward]],
+        );
+        // Turns cost the time penalty; each step closer earns 0.25.
+        close(&r, &[&[-0.01], &[-0.01], &[0.24], &[0.24], &[0.24], &[0.24]]);
+        let mut last = [0.0];
+        assert_eq!(env.step(&[Stop], &mut obs, &mut last), Outcome::Success { agent: 0 });
+        assert!((last[0] - 9.99).abs() < 1e-6);
+        let m = EpisodeMetrics::of(&env);
+        assert!(m.success);
+        assert_eq!(m.spl, 1.0);
+        // n* = 4 moves + 0 turns + STOP = 5; 7 actions were taken.
+        assert!((m.sna - 5.0 / 7.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn moving_away_costs_the_same_and_collisions_stay() {
+        let w = world();
+        let mut env = Env::new(w.clone(), EnvConfig { agents: 1, ..EnvConfig::default() }).unwrap();
+        let mut obs = Observations::none();
+        env.reset(&episode(&w, (5, 1), &[((1, 1), WEST)]), &mut obs);
+        let r = run(&mut env, &mut obs, &[&[MoveForward], &[MoveForward]]);
+        // Away from the target: −0.01 − 0.25; then the west wall: a collision.
+        close(&r, &[&[-0.26], &[-0.01]]);
+        let a = env.agents()[0];
+        assert_eq!((a.moves, a.collisions, a.actions), (1, 1, 2));
+        assert_eq!(env.scene().node_cell(a.pose.node), (0, 1));
+    }
+
+    #[test]
+    fn wrong_stop_freezes_and_team_shares_success() {
+        let w = world();
+        for team in [true, false] {
+            let cfg = EnvConfig {
+                agents: 2,
+                reward: RewardConfig { team_success: team, ..RewardConfig::default() },
+                ..EnvConfig::default()
+            };
+            let mut env = Env::new(w.clone(), cfg).unwrap();
+            let mut obs = Observations::new(&w, 2, true);
+            env.reset(&episode(&w, (3, 1), &[((0, 3), EAST), ((2, 1), EAST)]), &mut obs);
+            // Agent 0 stops in the wrong place and is frozen; its later
+            // actions are ignored and earn nothing.
+            let mut r = [0.0; 2];
+            assert_eq!(env.step(&[Stop, TurnLeft], &mut obs, &mut r), Outcome::Running);
+            close(&[r.to_vec()], &[&[-0.01, -0.01]]);
+            assert!(env.agents()[0].frozen);
+            assert_eq!(env.step(&[MoveForward, TurnRight], &mut obs, &mut r), Outcome::Running);
+            close(&[r.to_vec()], &[&[0.0, -0.01]]);
+            assert_eq!(env.agents()[0].actions, 1);
+            assert_eq!(env.step(&[MoveForward, MoveForward], &mut obs, &mut r), Outcome::Running);
+            close(&[r.to_vec()], &[&[0.0, 0.24]]);
+            let out = env.step(&[MoveForward, Stop], &mut obs, &mut r);
+            assert_eq!(out, Outcome::Success { agent: 1 });
+            let expect0 = if team { 10.0 } else { 0.0 };
+            close(&[r.to_vec()], &[&[expect0, 9.99]]);
+            let m = EpisodeMetrics::of(&env);
+            assert_eq!((m.agent, m.success), (1, true));
+        }
+    }
+
+    #[test]
+    fn all_frozen_and_step_limit_end_the_episode() {
+        let w = world();
+        let mut env = Env::new(w.clone(), EnvConfig { agents: 2, ..EnvConfig::default() }).unwrap();
+        let mut obs = Observations::none();
+        let ep = episode(&w, (5, 3), &[((0, 0), EAST), ((1, 0), EAST)]);
+        env.reset(&ep, &mut obs);
+        let mut r = [0.0; 2];
+        assert_eq!(env.step(&[Stop, Stop], &mut obs, &mut r), Outcome::AllStopped);
+        let m = EpisodeMetrics::of(&env);
+        assert!(!m.success && m.spl == 0.0 && m.sna == 0.0);
+        // Agent 1 ended closer: (1,0) is 4 + 3 = 7 steps from (5,3), i.e. 3.5 m.
+        assert_eq!((m.agent, m.distance_to_goal), (1, 3.5));
+
+        let mut env =
+            Env::new(w.clone(), EnvConfig { agents: 2, max_steps: 3, ..EnvConfig::default() }).unwrap();
+        env.reset(&ep, &mut obs);
+        let turn = [TurnLeft, TurnLeft];
+        assert_eq!(env.step(&turn, &mut obs, &mut r), Outcome::Running);
+        assert_eq!(env.step(&turn, &mut obs, &mut r), Outcome::Running);
+        assert_eq!(env.step(&turn, &mut obs, &mut r), Outcome::StepLimit);
+    }
+
+    #[test]
+    fn observations_follow_the_agents() {
+        let w = world();
+        let mut env = Env::new(w.clone(), EnvConfig { agents: 2, ..EnvConfig::default() }).unwrap();
+        let mut obs = Observations::new(&w, 2, true);
+        env.reset(&episode(&w, (5, 3), &[((1, 1), EAST), ((1, 1), WEST)]), &mut obs);
+        let px = w.camera().pixels();
+        // Facing east there is 2.25 m of room ahead; facing west, 0.75 m.
+        let centre = (w.camera().height as usize / 2) * w.camera().width as usize + 32;
+        assert!((obs.depth[centre] - 0.225).abs() < 1e-4, "{}", obs.depth[centre]);
+        assert!((obs.depth[px + centre] - 0.075).abs() < 1e-4, "{}", obs.depth[px + centre]);
+        assert_eq!(obs.rgb.len(), 2 * px * 3);
     }
 }

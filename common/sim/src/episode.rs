@@ -23,11 +23,8 @@ use crate::set::{SceneSet, SceneStore, Split};
 /// Number of sounds in the library.
 pub const NUM_SOUNDS: u32 = 102;
 /// Sound ids of each split: 73 train, 11 val, 18 test.
-pub const SOUND_SPLITS: [(Split, std::ops::Range<u32>); 3] = [
-    (Split::Train, 0..73),
-    (Split::Val, 73..84),
-    (Split::Test, 84..102),
-];
+pub const SOUND_SPLITS: [(Split, std::ops::Range<u32>); 3] =
+    [(Split::Train, 0..73), (Split::Val, 73..84), (Split::Test, 84..102)];
 
 /// Minimum start distance to the target in grid steps.
 pub const MIN_START_DISTANCE: u16 = 4;
@@ -58,14 +55,7 @@ impl Sounds {
 
     /// The sound ids this choice draws from on `split`.
     pub fn pool(self, split: Split) -> Result<std::ops::Range<u32>, SimError> {
-        let of = |s: Split| {
-            SOUND_SPLITS
-                .iter()
-                .find(|(t, _)| *t == s)
-                .expect("all splits")
-                .1
-                .clone()
-        };
+        let of = |s: Split| SOUND_SPLITS.iter().find(|(t, _)| *t == s).expect("all splits").1.clone();
         match (self, split) {
             (Sounds::Heard, _) => Ok(of(Split::Train)),
             (Sounds::Unheard, Split::Train) => Err(SimError::UnheardOnTrain),
@@ -155,29 +145,19 @@ impl EpisodeSet {
     /// Writes the set as pretty JSON.
     pub fn save(&self, path: &Path) -> Result<(), SimError> {
         let json = serde_json::to_string_pretty(self).expect("episodes serialise");
-        std::fs::write(path, json).map_err(|source| SimError::Write {
-            path: path.to_path_buf(),
-            source,
-        })
+        std::fs::write(path, json).map_err(|cause| SimError::Write { path: path.to_path_buf(), cause })
     }
 
     /// Reads a set written by [`EpisodeSet::save`], checking every episode
     /// against its scenes.
     pub fn load(path: &Path, store_for: impl Fn(SceneSet) -> SceneStore) -> Result<Self, SimError> {
-        let bad = |reason: String| SimError::BadEpisodes {
-            path: path.to_path_buf(),
-            reason,
-        };
-        let text = std::fs::read_to_string(path).map_err(|source| SimError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let bad = |reason: String| SimError::BadEpisodes { path: path.to_path_buf(), reason };
+        let text = std::fs::read_to_string(path)
+            .map_err(|cause| SimError::Read { path: path.to_path_buf(), cause })?;
         let set: EpisodeSet = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
         let store = store_for(set.spec.set);
         for ep in &set.episodes {
-            if ep.scene_index >= set.spec.set.len()
-                || set.spec.set.scene_name(ep.scene_index) != ep.scene
-            {
+            if ep.scene_index >= set.spec.set.len() || set.spec.set.scene_name(ep.scene_index) != ep.scene {
                 return Err(bad(format!(
                     "episode {}: scene `{}` is not scene {} of {}",
                     ep.id, ep.scene, ep.scene_index, set.spec.set
@@ -185,10 +165,7 @@ impl EpisodeSet {
             }
             let n = store.get(ep.scene_index).num_nodes() as u32;
             if ep.target >= n || ep.starts.iter().any(|p| p.node >= n) {
-                return Err(bad(format!(
-                    "episode {}: node out of range (scene has {n} nodes)",
-                    ep.id
-                )));
+                return Err(bad(format!("episode {}: node out of range (scene has {n} nodes)", ep.id)));
             }
             if ep.starts.len() != set.spec.agents || ep.start_distances.len() != set.spec.agents {
                 return Err(bad(format!(
@@ -228,9 +205,7 @@ fn draw_episode(
     for _ in 0..TRIES {
         let target = rng.below(n) as u32;
         field.compute(scene, target);
-        let far: Vec<u32> = (0..n as u32)
-            .filter(|&v| field.distance(v) >= MIN_START_DISTANCE)
-            .collect();
+        let far: Vec<u32> = (0..n as u32).filter(|&v| field.distance(v) >= MIN_START_DISTANCE).collect();
         if far.len() < spec.agents {
             continue;
         }
@@ -238,15 +213,11 @@ fn draw_episode(
         while starts.len() < spec.agents {
             let node = *rng.pick(&far);
             if starts.iter().all(|p| p.node != node) {
-                starts.push(Pose {
-                    node,
-                    heading: Heading::from_index(rng.below(4)),
-                });
+                starts.push(Pose { node, heading: Heading::from_index(rng.below(4)) });
             }
         }
         let winding = starts.iter().any(|p| {
-            field.distance(p.node) as f32
-                >= MIN_DISTANCE_RATIO * scene.euclidean_steps(p.node, target)
+            field.distance(p.node) as f32 >= MIN_DISTANCE_RATIO * scene.euclidean_steps(p.node, target)
         });
         if !winding {
             continue;
@@ -262,9 +233,105 @@ fn draw_episode(
             start_distances,
         });
     }
-    Err(SimError::EpisodeGeneration {
-        scene: scene.name.clone(),
-        tries: TRIES,
-        agents: spec.agents,
-    })
+    Err(SimError::EpisodeGeneration { scene: scene.name.clone(), tries: TRIES, agents: spec.agents })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::set::SceneStore;
+
+    #[test]
+    fn episodes_follow_the_start_rules() {
+        for set in SceneSet::ALL {
+            let store = SceneStore::new(set);
+            for split in Split::ALL {
+                for agents in [1, 2, 4, 8] {
+                    let spec = EpisodeSpec { set, split, sounds: Sounds::Heard, seed: 11, agents };
+                    let eps = EpisodeSet::generate(&store, spec, 30).unwrap();
+                    for ep in &eps.episodes {
+                        let scene = store.get(ep.scene_index);
+                        assert_eq!(set.split_of(ep.scene_index), split);
+                        let mut f = GoalField::default();
+                        f.compute(scene, ep.target);
+                        let mut nodes: Vec<u32> = ep.starts.iter().map(|p| p.node).collect();
+                        nodes.sort();
+                        nodes.dedup();
+                        assert_eq!(nodes.len(), agents, "distinct starts");
+                        for (p, &d) in ep.starts.iter().zip(&ep.start_distances) {
+                            assert_eq!(f.distance(p.node), d);
+                            assert!(d >= MIN_START_DISTANCE);
+                        }
+                        assert!(ep.starts.iter().any(|p| f.distance(p.node) as f32
+                            >= MIN_DISTANCE_RATIO * scene.euclidean_steps(p.node, ep.target)));
+                        assert!(Sounds::Heard.pool(split).unwrap().contains(&ep.sound));
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn sets_are_deterministic_and_prefix_stable() {
+        let store = SceneStore::new(SceneSet::ReplicaLike);
+        let spec = EpisodeSpec {
+            set: SceneSet::ReplicaLike,
+            split: Split::Test,
+            sounds: Sounds::Unheard,
+            seed: 5,
+            agents: 2,
+        };
+        let a = EpisodeSet::generate(&store, spec, 40).unwrap();
+        let b = EpisodeSet::generate(&SceneStore::new(SceneSet::ReplicaLike), spec, 40).unwrap();
+        assert_eq!(serde_json::to_string(&a).unwrap(), serde_json::to_string(&b).unwrap());
+        let short = EpisodeSet::generate(&store, spec, 10).unwrap();
+        assert_eq!(&a.episodes[..10], &short.episodes[..]);
+        let other = EpisodeSet::generate(&store, EpisodeSpec { seed: 6, ..spec }, 40).unwrap();
+        assert_ne!(a.episodes, other.episodes);
+        // Unheard test episodes use only the 18 test sounds.
+        assert!(a.episodes.iter().all(|e| (84..102).contains(&e.sound)));
+    }
+
+    #[test]
+    fn bad_specs_are_rejected() {
+        let store = SceneStore::new(SceneSet::ReplicaLike);
+        let spec = EpisodeSpec {
+            set: SceneSet::ReplicaLike,
+            split: Split::Train,
+            sounds: Sounds::Unheard,
+            seed: 0,
+            agents: 2,
+        };
+        assert!(matches!(EpisodeSet::generate(&store, spec, 1), Err(SimError::UnheardOnTrain)));
+        let spec = EpisodeSpec { sounds: Sounds::Heard, agents: 0, ..spec };
+        assert!(matches!(EpisodeSet::generate(&store, spec, 1), Err(SimError::AgentCount(0))));
+        let spec = EpisodeSpec { agents: 9, ..spec };
+        assert!(matches!(EpisodeSet::generate(&store, spec, 1), Err(SimError::AgentCount(9))));
+    }
+
+    #[test]
+    fn save_load_round_trip_and_validation() {
+        let dir = std::env::temp_dir().join(format!("mastavn-episodes-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let store = SceneStore::new(SceneSet::Mp3dLike);
+        let spec = EpisodeSpec {
+            set: SceneSet::Mp3dLike,
+            split: Split::Val,
+            sounds: Sounds::Heard,
+            seed: 2,
+            agents: 3,
+        };
+        let eps = EpisodeSet::generate(&store, spec, 5).unwrap();
+        let path = dir.join("eps.json");
+        eps.save(&path).unwrap();
+        assert_eq!(EpisodeSet::load(&path, SceneStore::new).unwrap(), eps);
+        let mut broken = eps.clone();
+        broken.episodes[2].target = 100_000;
+        broken.save(&path).unwrap();
+        let err = EpisodeSet::load(&path, SceneStore::new).unwrap_err().to_string();
+        assert!(err.contains("episode 2") && err.contains("out of range"), "{err}");
+        std::fs::write(&path, "{not json").unwrap();
+        assert!(matches!(EpisodeSet::load(&path, SceneStore::new), Err(SimError::BadEpisodes { .. })));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -129,35 +129,15 @@ pub fn generate(name: &str, style: Style, grid: f32, seed: u64) -> Scene {
     let target_rooms = rng.range(p.rooms.0, p.rooms.1);
 
     // Footprint: one rectangle, or a main block plus a narrower wing.
-    let mut blocks = vec![Rect {
-        x0: 0,
-        y0: 0,
-        x1: w,
-        y1: h,
-    }];
+    let mut blocks = vec![Rect { x0: 0, y0: 0, x1: w, y1: h }];
     if rng.chance(p.l_shape) && h >= 3 * min_room && w >= 3 * min_room {
         let wing_h = rng.range_u32(min_room, h - 2 * min_room);
         let wing_w = rng.range_u32(min_room.max(w / 3), w - min_room);
-        let main = Rect {
-            x0: 0,
-            y0: 0,
-            x1: w,
-            y1: h - wing_h,
-        };
+        let main = Rect { x0: 0, y0: 0, x1: w, y1: h - wing_h };
         let wing = if rng.chance(0.5) {
-            Rect {
-                x0: 0,
-                y0: h - wing_h,
-                x1: wing_w,
-                y1: h,
-            }
+            Rect { x0: 0, y0: h - wing_h, x1: wing_w, y1: h }
         } else {
-            Rect {
-                x0: w - wing_w,
-                y0: h - wing_h,
-                x1: w,
-                y1: h,
-            }
+            Rect { x0: w - wing_w, y0: h - wing_h, x1: w, y1: h }
         };
         blocks = vec![main, wing];
     }
@@ -169,22 +149,12 @@ pub fn generate(name: &str, style: Style, grid: f32, seed: u64) -> Scene {
         let cw = cells(rng.uniform(1.0, 2.0));
         if main.w() >= main.h() && main.h() >= 2 * min_room + cw {
             let y = rng.range_u32(min_room, main.h() - min_room - cw) + main.y0;
-            corridor = Some(Rect {
-                x0: main.x0,
-                y0: y,
-                x1: main.x1,
-                y1: y + cw,
-            });
+            corridor = Some(Rect { x0: main.x0, y0: y, x1: main.x1, y1: y + cw });
             blocks[0] = Rect { y1: y, ..main };
             blocks.insert(1, Rect { y0: y + cw, ..main });
         } else if main.w() >= 2 * min_room + cw {
             let x = rng.range_u32(min_room, main.w() - min_room - cw) + main.x0;
-            corridor = Some(Rect {
-                x0: x,
-                y0: main.y0,
-                x1: x + cw,
-                y1: main.y1,
-            });
+            corridor = Some(Rect { x0: x, y0: main.y0, x1: x + cw, y1: main.y1 });
             blocks[0] = Rect { x1: x, ..main };
             blocks.insert(1, Rect { x0: x + cw, ..main });
         }
@@ -194,8 +164,7 @@ pub fn generate(name: &str, style: Style, grid: f32, seed: u64) -> Scene {
     let total: u32 = blocks.iter().map(Rect::area).sum();
     let mut rects = Vec::new();
     for b in &blocks {
-        let share =
-            ((target_rooms as f64 * b.area() as f64 / total as f64).round() as usize).max(1);
+        let share = ((target_rooms as f64 * b.area() as f64 / total as f64).round() as usize).max(1);
         rects.extend(partition(&mut rng, *b, min_room, share));
     }
 
@@ -214,15 +183,7 @@ pub fn generate(name: &str, style: Style, grid: f32, seed: u64) -> Scene {
 
     let door = cells(p.door_m);
     let openings = place_doors(&mut rng, &rooms, door, style);
-    let bare = Scene::build(
-        name.to_string(),
-        grid,
-        w,
-        h,
-        rooms.clone(),
-        Vec::new(),
-        openings.clone(),
-    );
+    let bare = Scene::build(name.to_string(), grid, w, h, rooms.clone(), Vec::new(), openings.clone());
     let furniture = place_furniture(&mut rng, &bare, grid);
     Scene::build(name.to_string(), grid, w, h, rooms, furniture, openings)
 }
@@ -289,11 +250,7 @@ fn assign_kinds(rng: &mut Rng, style: Style, rects: &[Rect]) -> Vec<RoomKind> {
         kinds[i] = list[rank % list.len()];
     }
     // The smallest room of a home is its bathroom.
-    if matches!(
-        style,
-        Style::Apartment | Style::SmallApartment | Style::Home
-    ) && rects.len() >= 3
-    {
+    if matches!(style, Style::Apartment | Style::SmallApartment | Style::Home) && rects.len() >= 3 {
         kinds[*order.last().expect("non-empty")] = RoomKind::Bathroom;
         if rects.len() >= 8 && rng.chance(0.7) {
             kinds[order[order.len() - 2]] = RoomKind::Bathroom;
@@ -312,12 +269,7 @@ fn make_room(rng: &mut Rng, kind: RoomKind, rect: Rect, base: f64, range: (f64, 
             Material::Plaster,
         ),
         RoomKind::Office | RoomKind::Meeting => (
-            *rng.pick(&[
-                Material::Drywall,
-                Material::Glass,
-                Material::AcousticPanel,
-                Material::Concrete,
-            ]),
+            *rng.pick(&[Material::Drywall, Material::Glass, Material::AcousticPanel, Material::Concrete]),
             Material::Carpet,
             Material::CeilingTile,
         ),
@@ -332,14 +284,7 @@ fn make_room(rng: &mut Rng, kind: RoomKind, rect: Rect, base: f64, range: (f64, 
             *rng.pick(&[Material::Plaster, Material::Drywall]),
         ),
     };
-    Room {
-        kind,
-        rect,
-        height,
-        wall,
-        floor,
-        ceiling,
-    }
+    Room { kind, rect, height, wall, floor, ceiling }
 }
 
 /// A boundary segment two rooms share: the line and the cells along it.
@@ -374,17 +319,8 @@ fn place_doors(rng: &mut Rng, rooms: &[Room], door: u32, style: Style) -> Vec<Op
         for b in a + 1..rooms.len() {
             if let Some((axis, pos, lo, hi)) = shared_boundary(&rooms[a].rect, &rooms[b].rect) {
                 if hi - lo >= door {
-                    let corridor =
-                        rooms[a].kind == RoomKind::Corridor || rooms[b].kind == RoomKind::Corridor;
-                    cands.push(Candidate {
-                        a,
-                        b,
-                        axis,
-                        pos,
-                        lo,
-                        hi,
-                        corridor,
-                    });
+                    let corridor = rooms[a].kind == RoomKind::Corridor || rooms[b].kind == RoomKind::Corridor;
+                    cands.push(Candidate { a, b, axis, pos, lo, hi, corridor });
                 }
             }
         }
@@ -414,18 +350,9 @@ fn place_doors(rng: &mut Rng, rooms: &[Room], door: u32, style: Style) -> Vec<Op
             && matches!(rooms[c.a].kind, RoomKind::Living | RoomKind::Kitchen)
             && matches!(rooms[c.b].kind, RoomKind::Living | RoomKind::Kitchen)
             && rng.chance(0.5);
-        let width = if open_plan {
-            (c.hi - c.lo).saturating_sub(2).max(door)
-        } else {
-            door
-        };
+        let width = if open_plan { (c.hi - c.lo).saturating_sub(2).max(door) } else { door };
         let from = c.lo + rng.range_u32(0, c.hi - c.lo - width);
-        openings.push(Opening {
-            axis: c.axis,
-            pos: c.pos,
-            from,
-            to: from + width,
-        });
+        openings.push(Opening { axis: c.axis, pos: c.pos, from, to: from + width });
     }
     openings
 }
@@ -505,15 +432,9 @@ fn place_furniture(rng: &mut Rng, bare: &Scene, grid: f32) -> Vec<Furniture> {
                 3 => (x0, r.y1 - fh),
                 _ => (x0, y0),
             };
-            let rect = Rect {
-                x0,
-                y0,
-                x1: x0 + fw,
-                y1: y0 + fh,
-            };
+            let rect = Rect { x0, y0, x1: x0 + fw, y1: y0 + fh };
             let cells_of = || {
-                (rect.y0..rect.y1)
-                    .flat_map(move |y| (rect.x0..rect.x1).map(move |x| (y * w + x) as usize))
+                (rect.y0..rect.y1).flat_map(move |y| (rect.x0..rect.x1).map(move |x| (y * w + x) as usize))
             };
             if cells_of().any(|c| blocked[c] || keep_clear[c]) {
                 continue;
@@ -521,9 +442,7 @@ fn place_furniture(rng: &mut Rng, bare: &Scene, grid: f32) -> Vec<Furniture> {
             for c in cells_of() {
                 blocked[c] = true;
             }
-            if connected_count(bare, &blocked) + blocked_total + (fw * fh) as usize
-                != walkable_total
-            {
+            if connected_count(bare, &blocked) + blocked_total + (fw * fh) as usize != walkable_total {
                 for c in cells_of() {
                     blocked[c] = false;
                 }
@@ -533,11 +452,7 @@ fn place_furniture(rng: &mut Rng, bare: &Scene, grid: f32) -> Vec<Furniture> {
             blocked_total += (fw * fh) as usize;
             placed += 1;
             let jitter = rng.uniform(-0.05, 0.05) as f32;
-            furniture.push(Furniture {
-                rect,
-                height: height + jitter,
-                colour,
-            });
+            furniture.push(Furniture { rect, height: height + jitter, colour });
         }
     }
     furniture

@@ -30,3 +30,6 @@ pub use scene::Scene;
 pub use set::{SceneSet, Split};
 pub use vision::Camera;
 pub use world::World;
+
+#[cfg(test)]
+pub(crate) mod fixtures;

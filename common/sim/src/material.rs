@@ -50,15 +50,10 @@ impl Material {
         Material::Curtain,
     ];
     /// Materials floors are drawn from.
-    pub const FLOORS: [Material; 4] = [
-        Material::Carpet,
-        Material::WoodFloor,
-        Material::Tile,
-        Material::Concrete,
-    ];
+    pub const FLOORS: [Material; 4] =
+        [Material::Carpet, Material::WoodFloor, Material::Tile, Material::Concrete];
     /// Materials ceilings are drawn from.
-    pub const CEILINGS: [Material; 3] =
-        [Material::Plaster, Material::CeilingTile, Material::Drywall];
+    pub const CEILINGS: [Material; 3] = [Material::Plaster, Material::CeilingTile, Material::Drywall];
 
     /// Absorption coefficient α per octave band ([`OCTAVE_BANDS_HZ`]).
     pub fn absorption(self) -> [f32; 6] {
@@ -107,10 +102,7 @@ mod tests {
 
     #[test]
     fn absorption_is_a_fraction() {
-        let all = Material::WALLS
-            .iter()
-            .chain(Material::FLOORS.iter())
-            .chain(Material::CEILINGS.iter());
+        let all = Material::WALLS.iter().chain(Material::FLOORS.iter()).chain(Material::CEILINGS.iter());
         for m in all {
             for a in m.absorption() {
                 assert!(a > 0.0 && a < 1.0, "{m:?}: {a}");

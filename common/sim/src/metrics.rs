@@ -103,27 +103,18 @@ impl Estimate {
     pub fn of(values: impl Iterator<Item = f64> + Clone) -> Estimate {
         let n = values.clone().count();
         if n == 0 {
-            return Estimate {
-                mean: 0.0,
-                ci95: 0.0,
-            };
+            return Estimate { mean: 0.0, ci95: 0.0 };
         }
         let mean = values.clone().sum::<f64>() / n as f64;
         if n == 1 {
             return Estimate { mean, ci95: 0.0 };
         }
         let var = values.map(|v| (v - mean) * (v - mean)).sum::<f64>() / (n - 1) as f64;
-        Estimate {
-            mean,
-            ci95: 1.96 * (var / n as f64).sqrt(),
-        }
+        Estimate { mean, ci95: 1.96 * (var / n as f64).sqrt() }
     }
 
     fn scaled(self, k: f64) -> Estimate {
-        Estimate {
-            mean: self.mean * k,
-            ci95: self.ci95 * k,
-        }
+        Estimate { mean: self.mean * k, ci95: self.ci95 * k }
     }
 }
 

@@ -109,12 +109,7 @@ pub enum Action {
 
 impl Action {
     /// All actions in index order (the policy's logit order).
-    pub const ALL: [Action; 4] = [
-        Action::Stop,
-        Action::MoveForward,
-        Action::TurnLeft,
-        Action::TurnRight,
-    ];
+    pub const ALL: [Action; 4] = [Action::Stop, Action::MoveForward, Action::TurnLeft, Action::TurnRight];
 
     /// The action with this logit index (mod 4).
     pub fn from_index(i: usize) -> Action {
@@ -149,10 +144,7 @@ impl GoalField {
     /// Recomputes the field for `target`, reusing the buffers.
     pub fn compute(&mut self, scene: &Scene, target: u32) {
         let n = scene.num_nodes();
-        assert!(
-            (target as usize) < n,
-            "target {target} out of range ({n} nodes)"
-        );
+        assert!((target as usize) < n, "target {target} out of range ({n} nodes)");
         self.target = target;
         self.dist.clear();
         self.dist.resize(n, UNREACHABLE);
@@ -235,19 +227,13 @@ impl GoalField {
         let ahead = scene.neighbour(pose.node, pose.heading);
         if ahead != NO_NODE
             && self.distance(ahead) + 1 == self.distance(pose.node)
-            && self.turns(Pose {
-                node: ahead,
-                heading: pose.heading,
-            }) == here
+            && self.turns(Pose { node: ahead, heading: pose.heading }) == here
         {
             return Action::MoveForward;
         }
         // Turning left or right leaves one turn fewer on one of the sides
         // (when the way out is behind, on both).
-        let left = self.turns(Pose {
-            node: pose.node,
-            heading: pose.heading.left(),
-        });
+        let left = self.turns(Pose { node: pose.node, heading: pose.heading.left() });
         if left + 1 == here {
             Action::TurnLeft
         } else {
@@ -277,5 +263,136 @@ mod tests {
         assert_eq!(Heading::from_degrees(-90), Some(Heading::from_index(3)));
         assert_eq!(Heading::from_degrees(45), None);
         assert_eq!(Heading::from_index(1).step(), (-1, 0));
+    }
+}
+
+#[cfg(test)]
+mod graph_tests {
+    use std::cmp::Reverse;
+    use std::collections::{BinaryHeap, VecDeque};
+
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::fixtures::two_rooms;
+    use crate::set::SceneSet;
+
+    /// Reference BFS over cells using only `walkable` and `wall_between`.
+    fn bfs_cells(scene: &Scene, target: u32) -> Vec<u16> {
+        let (w, h) = (scene.width, scene.height);
+        let mut dist = vec![UNREACHABLE; (w * h) as usize];
+        let (tx, ty) = scene.node_cell(target);
+        dist[(ty * w + tx) as usize] = 0;
+        let mut q = VecDeque::from([(tx, ty)]);
+        while let Some((x, y)) = q.pop_front() {
+            let d = dist[(y * w + x) as usize];
+            let cand = [(x.wrapping_sub(1), y), (x + 1, y), (x, y.wrapping_sub(1)), (x, y + 1)];
+            for (nx, ny) in cand {
+                if nx < w && ny < h && scene.walkable(nx, ny) && !scene.wall_between(x, y, nx, ny) {
+                    let i = (ny * w + nx) as usize;
+                    if dist[i] == UNREACHABLE {
+                        dist[i] = d + 1;
+                        q.push_back((nx, ny));
+                    }
+                }
+            }
+        }
+        (0..scene.num_nodes() as u32)
+            .map(|v| {
+                let (x, y) = scene.node_cell(v);
+                dist[(y * w + x) as usize]
+            })
+            .collect()
+    }
+
+    /// Reference: Dijkstra over poses with lexicographic cost (moves, turns)
+    /// to reach the target in any heading.
+    fn brute_force_actions(scene: &Scene, target: u32, start: Pose) -> u32 {
+        let key = |p: Pose| p.node as usize * 4 + p.heading.index();
+        let mut best = vec![(u32::MAX, u32::MAX); scene.num_nodes() * 4];
+        let mut heap = BinaryHeap::new();
+        best[key(start)] = (0, 0);
+        heap.push(Reverse(((0u32, 0u32), start.node, start.heading.index())));
+        while let Some(Reverse(((m, t), node, h))) = heap.pop() {
+            let pose = Pose { node, heading: Heading::from_index(h) };
+            if (m, t) > best[key(pose)] {
+                continue;
+            }
+            if node == target {
+                return m + t + 1;
+            }
+            let mut relax = |p: Pose, c: (u32, u32)| {
+                if c < best[key(p)] {
+                    best[key(p)] = c;
+                    heap.push(Reverse((c, p.node, p.heading.index())));
+                }
+            };
+            relax(Pose { node, heading: pose.heading.left() }, (m, t + 1));
+            relax(Pose { node, heading: pose.heading.right() }, (m, t + 1));
+            let ahead = scene.neighbour(node, pose.heading);
+            if ahead != NO_NODE {
+                relax(Pose { node: ahead, heading: pose.heading }, (m + 1, t));
+            }
+        }
+        unreachable!("connected scene")
+    }
+
+    #[test]
+    fn geodesic_goes_through_the_door() {
+        let s = two_rooms();
+        let a = s.cell_node(0, 0).unwrap();
+        let b = s.cell_node(7, 0).unwrap();
+        let mut f = GoalField::default();
+        f.compute(&s, b);
+        // (0,0) → (3,2) is 3 + 2 = 5 steps, through the door to (4,2) is 1,
+        // then (4,2) → (7,0) is 3 + 2 = 5: 11 in all, against a Manhattan
+        // distance of 7 if the wall were not there.
+        assert_eq!(f.distance(a), 11);
+        // Facing north at (0,0): turn right to face east... the fewest
+        // actions: 11 moves, the turns of a best path, and STOP.
+        let p = Pose { node: a, heading: Heading::from_index(0) };
+        assert_eq!(f.optimal_actions(p), brute_force_actions(&s, b, p));
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+
+        #[test]
+        fn goal_field_matches_reference_searches(
+            mp3d in any::<bool>(),
+            scene_pick in 0usize..1000,
+            target_pick in 0usize..10_000,
+            start_pick in 0usize..10_000,
+            heading in 0usize..4,
+        ) {
+            let set = if mp3d { SceneSet::Mp3dLike } else { SceneSet::ReplicaLike };
+            let scene = set.generate(scene_pick % set.len());
+            let n = scene.num_nodes();
+            let target = (target_pick % n) as u32;
+            let mut f = GoalField::default();
+            f.compute(&scene, target);
+            prop_assert_eq!(f.distances(), &bfs_cells(&scene, target)[..]);
+            let start = Pose { node: (start_pick % n) as u32, heading: Heading::from_index(heading) };
+            prop_assert_eq!(f.optimal_actions(start), brute_force_actions(&scene, target, start));
+            // Following best_action realises exactly n* actions.
+            let mut pose = start;
+            let mut taken = 0;
+            loop {
+                taken += 1;
+                match f.best_action(&scene, pose) {
+                    Action::Stop => break,
+                    Action::MoveForward => {
+                        let next = scene.neighbour(pose.node, pose.heading);
+                        prop_assert!(next != NO_NODE);
+                        pose.node = next;
+                    }
+                    Action::TurnLeft => pose.heading = pose.heading.left(),
+                    Action::TurnRight => pose.heading = pose.heading.right(),
+                }
+                prop_assert!(taken <= f.optimal_actions(start));
+            }
+            prop_assert_eq!(pose.node, target);
+            prop_assert_eq!(taken, f.optimal_actions(start));
+        }
     }
 }

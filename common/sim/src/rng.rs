@@ -64,12 +64,7 @@ impl Rng {
     /// A generator whose whole stream is fixed by `seed`.
     pub fn new(seed: u64) -> Self {
         let mut sm = seed;
-        let s = [
-            splitmix(&mut sm),
-            splitmix(&mut sm),
-            splitmix(&mut sm),
-            splitmix(&mut sm),
-        ];
+        let s = [splitmix(&mut sm), splitmix(&mut sm), splitmix(&mut sm), splitmix(&mut sm)];
         Self { s }
     }
 

@@ -324,9 +324,7 @@ impl Scene {
             sizes.push(size);
         }
         // Largest component; ties go to the first found, so this is deterministic.
-        let keep = (0..sizes.len())
-            .max_by_key(|&i| (sizes[i], std::cmp::Reverse(i)))
-            .map(|i| i as u32);
+        let keep = (0..sizes.len()).max_by_key(|&i| (sizes[i], std::cmp::Reverse(i))).map(|i| i as u32);
         self.node_of_cell = vec![NO_NODE; n_cells];
         self.cell_of_node.clear();
         for (c, &k) in comp.iter().enumerate() {
@@ -343,8 +341,7 @@ impl Scene {
                 Heading::ALL.map(|hd| {
                     if self.passable(x, y, hd) {
                         let (dx, dy) = hd.step();
-                        self.node_of_cell
-                            [self.cell_index((x as i32 + dx) as u32, (y as i32 + dy) as u32)]
+                        self.node_of_cell[self.cell_index((x as i32 + dx) as u32, (y as i32 + dy) as u32)]
                     } else {
                         NO_NODE
                     }
@@ -403,19 +400,12 @@ impl Scene {
 
     /// Number of undirected navigation edges.
     pub fn num_edges(&self) -> usize {
-        self.neighbours
-            .iter()
-            .map(|n| n.iter().filter(|&&m| m != NO_NODE).count())
-            .sum::<usize>()
-            / 2
+        self.neighbours.iter().map(|n| n.iter().filter(|&&m| m != NO_NODE).count()).sum::<usize>() / 2
     }
 
     /// Scene extent in metres `(east, south)`.
     pub fn extent_m(&self) -> [f32; 2] {
-        [
-            self.width as f32 * self.grid,
-            self.height as f32 * self.grid,
-        ]
+        [self.width as f32 * self.grid, self.height as f32 * self.grid]
     }
 
     /// Euclidean distance between two nodes in grid steps.
@@ -442,11 +432,7 @@ impl Scene {
         eat(&self.height.to_le_bytes());
         for r in &self.rooms {
             eat(&r.height.to_le_bytes());
-            eat(format!(
-                "{:?}{:?}{:?}{:?}{:?}",
-                r.kind, r.rect, r.wall, r.floor, r.ceiling
-            )
-            .as_bytes());
+            eat(format!("{:?}{:?}{:?}{:?}{:?}", r.kind, r.rect, r.wall, r.floor, r.ceiling).as_bytes());
         }
         for f in &self.furniture {
             eat(&f.height.to_le_bytes());

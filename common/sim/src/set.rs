@@ -156,25 +156,19 @@ impl SceneSet {
 
     /// Indices of the scenes in `split`, ascending.
     pub fn scenes_in(self, split: Split) -> Vec<usize> {
-        (0..self.len())
-            .filter(|&i| self.split_of(i) == split)
-            .collect()
+        (0..self.len()).filter(|&i| self.split_of(i) == split).collect()
     }
 
     /// Index of the scene called `name`.
     pub fn scene_index(self, name: &str) -> Result<usize, SimError> {
-        (0..self.len())
-            .find(|&i| self.scene_name(i) == name)
-            .ok_or_else(|| SimError::UnknownScene {
-                set: self.name(),
-                name: name.to_string(),
-                hint: match self {
-                    SceneSet::ReplicaLike => {
-                        REPLICA.iter().map(|r| r.0).collect::<Vec<_>>().join(", ")
-                    }
-                    SceneSet::Mp3dLike => "house_00 … house_84".to_string(),
-                },
-            })
+        (0..self.len()).find(|&i| self.scene_name(i) == name).ok_or_else(|| SimError::UnknownScene {
+            set: self.name(),
+            name: name.to_string(),
+            hint: match self {
+                SceneSet::ReplicaLike => REPLICA.iter().map(|r| r.0).collect::<Vec<_>>().join(", "),
+                SceneSet::Mp3dLike => "house_00 … house_84".to_string(),
+            },
+        })
     }
 
     fn style(self, index: usize) -> Style {
@@ -200,12 +194,7 @@ impl SceneSet {
     /// Generates scene `index` (deterministic; prefer [`SceneStore`] to reuse it).
     pub fn generate(self, index: usize) -> Scene {
         let seed = seed_from(&[&"scene", &self.name(), &(index as u64)]);
-        generate(
-            &self.scene_name(index),
-            self.style(index),
-            self.grid(),
-            seed,
-        )
+        generate(&self.scene_name(index), self.style(index), self.grid(), seed)
     }
 }
 
@@ -236,10 +225,24 @@ pub struct SceneStore {
 impl SceneStore {
     /// An empty store for `set`.
     pub fn new(set: SceneSet) -> Self {
-        Self {
-            set,
-            scenes: (0..set.len()).map(|_| OnceLock::new()).collect(),
-        }
+        Self { set, scenes: (0..set.len()).map(|_| OnceLock::new()).collect() }
+    }
+
+    /// A store holding exactly `scenes` (hand-made layouts for tests and
+    /// experiments), labelled as `set`.
+    pub fn with_scenes(set: SceneSet, scenes: Vec<Scene>) -> Self {
+        let scenes = scenes.into_iter().map(|s| OnceLock::from(Arc::new(s))).collect();
+        Self { set, scenes }
+    }
+
+    /// Number of scenes held.
+    pub fn len(&self) -> usize {
+        self.scenes.len()
+    }
+
+    /// Never empty for a real set; true only for an empty hand-made store.
+    pub fn is_empty(&self) -> bool {
+        self.scenes.is_empty()
     }
 
     /// The set.
@@ -261,15 +264,9 @@ mod tests {
     fn split_sizes_match_the_spec() {
         let count = |set: SceneSet, s: Split| set.scenes_in(s).len();
         assert_eq!(SceneSet::ReplicaLike.len(), 18);
-        assert_eq!(
-            Split::ALL.map(|s| count(SceneSet::ReplicaLike, s)),
-            [9, 4, 5]
-        );
+        assert_eq!(Split::ALL.map(|s| count(SceneSet::ReplicaLike, s)), [9, 4, 5]);
         assert_eq!(SceneSet::Mp3dLike.len(), 85);
-        assert_eq!(
-            Split::ALL.map(|s| count(SceneSet::Mp3dLike, s)),
-            [59, 11, 15]
-        );
+        assert_eq!(Split::ALL.map(|s| count(SceneSet::Mp3dLike, s)), [59, 11, 15]);
         assert_eq!(SceneSet::ReplicaLike.scene_index("hotel_0").unwrap(), 9);
         assert!(SceneSet::Mp3dLike.scene_index("house_85").is_err());
     }
@@ -286,12 +283,7 @@ mod tests {
                     .filter(|&(x, y)| s.walkable(x, y))
                     .count();
                 assert_eq!(s.num_nodes(), walkable, "{}: islands", s.name);
-                assert!(
-                    s.num_nodes() >= 40,
-                    "{}: only {} nodes",
-                    s.name,
-                    s.num_nodes()
-                );
+                assert!(s.num_nodes() >= 40, "{}: only {} nodes", s.name, s.num_nodes());
                 for (r, room) in s.rooms.iter().enumerate() {
                     let reachable = (room.rect.y0..room.rect.y1)
                         .flat_map(|y| (room.rect.x0..room.rect.x1).map(move |x| (x, y)))
@@ -323,9 +315,6 @@ mod tests {
                 assert_eq!(set.generate(i).digest(), set.generate(i).digest());
             }
         }
-        assert_ne!(
-            SceneSet::Mp3dLike.generate(0).digest(),
-            SceneSet::Mp3dLike.generate(1).digest()
-        );
+        assert_ne!(SceneSet::Mp3dLike.generate(0).digest(), SceneSet::Mp3dLike.generate(1).digest());
     }
 }

@@ -40,13 +40,7 @@ pub struct Camera {
 
 impl Default for Camera {
     fn default() -> Self {
-        Camera {
-            width: 64,
-            height: 64,
-            hfov_deg: 90.0,
-            eye_height: 1.25,
-            max_depth: 10.0,
-        }
+        Camera { width: 64, height: 64, hfov_deg: 90.0, eye_height: 1.25, max_depth: 10.0 }
     }
 }
 
@@ -54,10 +48,7 @@ impl Camera {
     /// Checks the image size.
     pub fn validate(&self) -> Result<(), SimError> {
         if self.width == 0 || self.height == 0 || self.width > 1024 || self.height > 1024 {
-            return Err(SimError::ImageSize {
-                width: self.width,
-                height: self.height,
-            });
+            return Err(SimError::ImageSize { width: self.width, height: self.height });
         }
         Ok(())
     }
@@ -99,10 +90,7 @@ struct Segment {
 fn traverse(scene: &Scene, origin: [f32; 2], dir: [f32; 2], u_max: f32, out: &mut Vec<Segment>) {
     out.clear();
     let g = scene.grid;
-    let (mut cx, mut cy) = (
-        (origin[0] / g).floor() as i64,
-        (origin[1] / g).floor() as i64,
-    );
+    let (mut cx, mut cy) = ((origin[0] / g).floor() as i64, (origin[1] / g).floor() as i64);
     let step_x: i64 = if dir[0] > 0.0 { 1 } else { -1 };
     let step_y: i64 = if dir[1] > 0.0 { 1 } else { -1 };
     let next_boundary = |c: i64, s: i64| {
@@ -112,26 +100,12 @@ fn traverse(scene: &Scene, origin: [f32; 2], dir: [f32; 2], u_max: f32, out: &mu
             c as f32 * g
         }
     };
-    let mut t_max_x = if dir[0] != 0.0 {
-        (next_boundary(cx, step_x) - origin[0]) / dir[0]
-    } else {
-        f32::INFINITY
-    };
-    let mut t_max_y = if dir[1] != 0.0 {
-        (next_boundary(cy, step_y) - origin[1]) / dir[1]
-    } else {
-        f32::INFINITY
-    };
-    let dt_x = if dir[0] != 0.0 {
-        g / dir[0].abs()
-    } else {
-        f32::INFINITY
-    };
-    let dt_y = if dir[1] != 0.0 {
-        g / dir[1].abs()
-    } else {
-        f32::INFINITY
-    };
+    let mut t_max_x =
+        if dir[0] != 0.0 { (next_boundary(cx, step_x) - origin[0]) / dir[0] } else { f32::INFINITY };
+    let mut t_max_y =
+        if dir[1] != 0.0 { (next_boundary(cy, step_y) - origin[1]) / dir[1] } else { f32::INFINITY };
+    let dt_x = if dir[0] != 0.0 { g / dir[0].abs() } else { f32::INFINITY };
+    let dt_y = if dir[1] != 0.0 { g / dir[1].abs() } else { f32::INFINITY };
     let mut u = 0.0f32;
     loop {
         let cross_x = t_max_x <= t_max_y;
@@ -145,13 +119,7 @@ fn traverse(scene: &Scene, origin: [f32; 2], dir: [f32; 2], u_max: f32, out: &mu
             let line = if step_y > 0 { cy + 1 } else { cy };
             scene.hwall(x, line as u32)
         };
-        out.push(Segment {
-            x,
-            y,
-            u0: u,
-            u1: u_next,
-            wall: wall.then_some(cross_x),
-        });
+        out.push(Segment { x, y, u0: u, u1: u_next, wall: wall.then_some(cross_x) });
         if wall || u_next > u_max {
             return;
         }
@@ -210,9 +178,7 @@ fn colour(scene: &Scene, surface: Surface) -> [u8; 3] {
     match surface {
         Surface::Floor(r) => room(r).floor.colour(),
         Surface::Ceiling(r) => scale(room(r).ceiling.colour(), 0.95),
-        Surface::Wall { room: r, x_facing } => {
-            scale(room(r).wall.colour(), if x_facing { 0.8 } else { 1.0 })
-        }
+        Surface::Wall { room: r, x_facing } => scale(room(r).wall.colour(), if x_facing { 0.8 } else { 1.0 }),
         Surface::FurnitureSide(i) => scale(scene.furniture[i as usize].colour, 0.75),
         Surface::FurnitureTop(i) => scene.furniture[i as usize].colour,
         Surface::Far => [0, 0, 0],
@@ -221,13 +187,7 @@ fn colour(scene: &Scene, surface: Surface) -> [u8; 3] {
 
 /// Renders the view from `pose`: normalised depth (row-major, row 0 at the
 /// top) into `depth`, and RGB into `rgb` when given.
-pub fn render(
-    scene: &Scene,
-    camera: &Camera,
-    pose: Pose,
-    depth: &mut [f32],
-    mut rgb: Option<&mut [u8]>,
-) {
+pub fn render(scene: &Scene, camera: &Camera, pose: Pose, depth: &mut [f32], mut rgb: Option<&mut [u8]>) {
     let (w, h) = (camera.width as usize, camera.height as usize);
     assert_eq!(depth.len(), w * h, "depth buffer size");
     let origin = scene.node_position(pose.node);
@@ -309,15 +269,84 @@ impl ViewCache {
 /// Validates a (node, heading in degrees) pair against a scene.
 pub fn pose_from_user(scene: &Scene, node: i64, heading_deg: i64) -> Result<Pose, SimError> {
     if node < 0 || node as usize >= scene.num_nodes() {
-        return Err(SimError::NodeOutOfRange {
-            scene: scene.name.clone(),
-            node,
-            count: scene.num_nodes(),
-        });
+        return Err(SimError::NodeOutOfRange { scene: scene.name.clone(), node, count: scene.num_nodes() });
     }
     let heading = Heading::from_degrees(heading_deg).ok_or(SimError::BadHeading(heading_deg))?;
-    Ok(Pose {
-        node: node as u32,
-        heading,
-    })
+    Ok(Pose { node: node as u32, heading })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fixtures::box_room;
+    use crate::set::SceneSet;
+
+    fn view(scene: &Scene, cell: (u32, u32), heading: usize, camera: &Camera) -> Vec<f32> {
+        let pose =
+            Pose { node: scene.cell_node(cell.0, cell.1).unwrap(), heading: Heading::from_index(heading) };
+        let mut d = vec![0.0; camera.pixels()];
+        render(scene, camera, pose, &mut d, None);
+        d
+    }
+
+    #[test]
+    fn ray_hits_the_facing_wall_at_its_distance() {
+        let s = box_room();
+        let cam = Camera::default();
+        // Cell (2,2) faces north: the wall line y = 0 is 2.5 cells = 1.25 m
+        // away. Planar depth on a wall facing the camera is the same at every
+        // pixel, and with HFOV 90° every row of the central columns reaches
+        // the wall before floor or ceiling (|y| < 1 and the room is 2.5 m).
+        let d = view(&s, (2, 2), 0, &cam);
+        for r in 0..64 {
+            for c in 16..48 {
+                assert!((d[r * 64 + c] - 0.125).abs() < 1e-6, "row {r} col {c}: {}", d[r * 64 + c]);
+            }
+        }
+    }
+
+    #[test]
+    fn floor_and_ceiling_at_their_distances() {
+        let s = box_room();
+        let cam = Camera { width: 64, height: 64, ..Camera::default() };
+        // Facing east from (0,2): the east wall is 2.75 m away. The bottom
+        // row looks down with slope y = -(1 - 1/64)·tan 45°, so it meets the
+        // floor at u = 1.25 / |y|; the top row meets the 2.5 m ceiling at
+        // u = (2.5 - 1.25) / y, the same distance.
+        let d = view(&s, (0, 2), 3, &cam);
+        let y = 1.0f32 - 1.0 / 64.0;
+        let expect = 1.25 / y / 10.0;
+        assert!((d[63 * 64 + 32] - expect).abs() < 1e-5, "{} vs {expect}", d[63 * 64 + 32]);
+        assert!((d[32] - expect).abs() < 1e-5, "{} vs {expect}", d[32]);
+        // The horizon row sees the wall.
+        assert!((d[32 * 64 + 32] - 0.275).abs() < 1e-5);
+    }
+
+    #[test]
+    fn depth_is_deterministic_and_cached_views_agree() {
+        let set = SceneSet::Mp3dLike;
+        let (a, b) = (set.generate(7), set.generate(7));
+        let cam = Camera::default();
+        let cache = ViewCache::new(&a, cam);
+        let mut cached = vec![0.0; cam.pixels()];
+        for node in (0..a.num_nodes() as u32).step_by(17) {
+            for h in 0..4 {
+                let va = view(&a, a.node_cell(node), h, &cam);
+                let vb = view(&b, b.node_cell(node), h, &cam);
+                assert!(va.iter().zip(&vb).all(|(x, y)| x.to_bits() == y.to_bits()));
+                assert!(va.iter().all(|v| (0.0..=1.0).contains(v)));
+                cache.depth_into(&a, Pose { node, heading: Heading::from_index(h) }, &mut cached);
+                assert!(va.iter().zip(&cached).all(|(x, y)| (x - y).abs() <= 1.0 / 65535.0));
+            }
+        }
+    }
+
+    #[test]
+    fn bad_poses_are_named() {
+        let s = box_room();
+        assert!(matches!(pose_from_user(&s, 24, 0), Err(SimError::NodeOutOfRange { count: 24, .. })));
+        assert!(matches!(pose_from_user(&s, -1, 0), Err(SimError::NodeOutOfRange { .. })));
+        assert!(matches!(pose_from_user(&s, 0, 45), Err(SimError::BadHeading(45))));
+        assert_eq!(pose_from_user(&s, 3, 270).unwrap().heading, Heading::from_index(3));
+    }
 }

@@ -18,12 +18,14 @@ pub struct World {
 impl World {
     /// A world over `set` seen through `camera`.
     pub fn new(set: SceneSet, camera: Camera) -> Result<Arc<World>, SimError> {
+        World::from_store(SceneStore::new(set), camera)
+    }
+
+    /// A world over a store (e.g. [`SceneStore::with_scenes`]).
+    pub fn from_store(store: SceneStore, camera: Camera) -> Result<Arc<World>, SimError> {
         camera.validate()?;
-        Ok(Arc::new(World {
-            store: SceneStore::new(set),
-            camera,
-            views: (0..set.len()).map(|_| OnceLock::new()).collect(),
-        }))
+        let views = (0..store.len()).map(|_| OnceLock::new()).collect();
+        Ok(Arc::new(World { store, camera, views }))
     }
 
     /// The scene set.

@@ -1,0 +1,22 @@
+//! One module per subcommand; each turns flags into library calls and
+//! prints the result.
+
+use anyhow::Result;
+
+use crate::cli::{Cli, Command, ScenesCommand};
+
+mod episodes;
+mod eval;
+mod render;
+mod scenes;
+
+/// Runs the parsed command line.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Scenes(ScenesCommand::List(a)) => scenes::list(a),
+        Command::Scenes(ScenesCommand::Draw(a)) => scenes::draw(a),
+        Command::Render(a) => render::run(a),
+        Command::Episodes(a) => episodes::run(a),
+        Command::Eval(a) => eval::run(a),
+    }
+}

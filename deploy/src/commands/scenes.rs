@@ -1,0 +1,108 @@
+//! `mastavn scenes list|draw`.
+
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+
+use mastavn_sim::draw::{draw_map, Overlay};
+use mastavn_sim::set::SceneStore;
+use mastavn_sim::{EpisodeSet, SceneSet, Split};
+
+use crate::cli::{DrawArgs, ListArgs};
+
+#[derive(Serialize)]
+struct SceneRow {
+    name: String,
+    split: Split,
+    grid_m: f32,
+    width_m: f32,
+    depth_m: f32,
+    rooms: usize,
+    doors: usize,
+    furniture: usize,
+    nodes: usize,
+    edges: usize,
+}
+
+pub fn list(a: ListArgs) -> Result<()> {
+    let set: SceneSet = a.set.into();
+    let split: Option<Split> = a.split.map(Into::into);
+    let store = SceneStore::new(set);
+    let rows: Vec<SceneRow> = (0..set.len())
+        .filter(|&i| split.is_none_or(|s| set.split_of(i) == s))
+        .map(|i| {
+            let s = store.get(i);
+            let [width_m, depth_m] = s.extent_m();
+            SceneRow {
+                name: s.name.clone(),
+                split: set.split_of(i),
+                grid_m: s.grid,
+                width_m,
+                depth_m,
+                rooms: s.rooms.len(),
+                doors: s.openings.len(),
+                furniture: s.furniture.len(),
+                nodes: s.num_nodes(),
+                edges: s.num_edges(),
+            }
+        })
+        .collect();
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+        return Ok(());
+    }
+    println!(
+        "{:<16} {:<5} {:>5} {:>11} {:>5} {:>5} {:>9} {:>5} {:>5}",
+        "scene", "split", "grid", "size (m)", "rooms", "doors", "furniture", "nodes", "edges"
+    );
+    for r in &rows {
+        println!(
+            "{:<16} {:<5} {:>5.1} {:>5.1}x{:<5.1} {:>5} {:>5} {:>9} {:>5} {:>5}",
+            r.name,
+            r.split.name(),
+            r.grid_m,
+            r.width_m,
+            r.depth_m,
+            r.rooms,
+            r.doors,
+            r.furniture,
+            r.nodes,
+            r.edges
+        );
+    }
+    println!("{} scenes", rows.len());
+    Ok(())
+}
+
+pub fn draw(a: DrawArgs) -> Result<()> {
+    let set: SceneSet = a.set.into();
+    let index = set.scene_index(&a.scene)?;
+    let store = SceneStore::new(set);
+    let scene = store.get(index);
+    let mut overlay = Overlay::default();
+    if let Some(path) = &a.episodes {
+        let eps = EpisodeSet::load(path, SceneStore::new)?;
+        if eps.spec.set != set {
+            bail!("{} holds {} episodes, not {set}", path.display(), eps.spec.set);
+        }
+        let ep = match a.episode {
+            Some(id) => eps
+                .episodes
+                .iter()
+                .find(|e| e.id == id)
+                .with_context(|| format!("no episode with id {id} in {}", path.display()))?,
+            None => eps
+                .episodes
+                .iter()
+                .find(|e| e.scene == scene.name)
+                .with_context(|| format!("no episode in scene {} in {}", scene.name, path.display()))?,
+        };
+        if ep.scene != scene.name {
+            bail!("episode {} is in scene {}, not {}", ep.id, ep.scene, scene.name);
+        }
+        overlay.target = Some(ep.target);
+        overlay.starts = ep.starts.clone();
+    }
+    draw_map(scene, &overlay, a.px_per_cell).save(&a.out)?;
+    println!("wrote {}", a.out.display());
+    Ok(())
+}
