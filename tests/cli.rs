@@ -1,1 +1,150 @@
+//! End-to-end tests of the `mastavn` command line, run as a user would run
+//! it: the real binary, real files, exit codes and messages.
 
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn mastavn(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mastavn")).args(args).output().expect("mastavn runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = mastavn(args);
+    assert!(out.status.success(), "mastavn {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Runs a command that must fail and returns its stderr.
+fn fails(args: &[&str]) -> String {
+    let out = mastavn(args);
+    assert!(!out.status.success(), "mastavn {args:?} should fail");
+    String::from_utf8(out.stderr).unwrap()
+}
+
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new(tag: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("mastavn-cli-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&p).unwrap();
+        TempDir(p)
+    }
+    fn file(&self, name: &str) -> String {
+        self.0.join(name).to_string_lossy().into_owned()
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn is_png(path: &str) -> bool {
+    std::fs::read(Path::new(path)).map(|b| b.starts_with(b"\x89PNG\r\n\x1a\n")).unwrap_or(false)
+}
+
+#[test]
+fn oracle_eval_is_perfect_on_every_set_and_split() {
+    for set in ["replica-like", "mp3d-like"] {
+        for split in ["train", "val", "test"] {
+            for agents in ["1", "2"] {
+                let out = ok(&[
+                    "eval", "--policy", "oracle", "--set", set, "--split", split, "--sounds", "heard", "--agents",
+                    agents, "--episodes", "30", "--seed", "0", "--json",
+                ]);
+                let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+                for key in ["sr", "spl", "sna"] {
+                    assert_eq!(v[key].as_f64(), Some(100.0), "{set} {split} {agents}: {out}");
+                }
+                assert_eq!(v["episodes"].as_u64(), Some(30));
+            }
+        }
+    }
+}
+
+#[test]
+fn random_eval_scores_far_below_and_prints_a_table() {
+    let out = ok(&["eval", "--policy", "random-walk", "--set", "replica-like", "--episodes", "50", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert!(v["spl"].as_f64().unwrap() < 30.0, "{out}");
+    let table = ok(&["eval", "--policy", "random", "--episodes", "20"]);
+    assert!(table.contains("SR (%)") && table.contains("SPL (%)") && table.contains("SNA (%)"), "{table}");
+}
+
+#[test]
+fn episodes_are_byte_identical_for_a_seed() {
+    let dir = TempDir::new("episodes");
+    let (a, b, c) = (dir.file("a.json"), dir.file("b.json"), dir.file("c.json"));
+    let args = |out: &str, seed: &str| {
+        ok(&[
+            "episodes", "--set", "mp3d-like", "--split", "test", "--sounds", "unheard", "--count", "20", "--seed",
+            seed, "--out", out,
+        ])
+    };
+    args(&a, "4");
+    args(&b, "4");
+    args(&c, "5");
+    let (ja, jb, jc) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), std::fs::read(&c).unwrap());
+    assert_eq!(ja, jb);
+    assert_ne!(ja, jc);
+    let v: serde_json::Value = serde_json::from_slice(&ja).unwrap();
+    assert_eq!(v["episodes"].as_array().unwrap().len(), 20);
+    // The file can be evaluated and drawn.
+    let eval = ok(&["eval", "--policy", "oracle", "--episode-file", &a, "--json"]);
+    assert!(eval.contains("\"sr\":100.0"), "{eval}");
+    let scene = v["episodes"][0]["scene"].as_str().unwrap().to_string();
+    let map = dir.file("map.png");
+    ok(&["scenes", "draw", "--set", "mp3d-like", "--scene", &scene, "--out", &map, "--episodes", &a, "--episode", "0"]);
+    assert!(is_png(&map));
+}
+
+#[test]
+fn scenes_list_and_draw() {
+    let out = ok(&["scenes", "list", "--set", "replica-like", "--split", "val", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v.as_array().unwrap().len(), 4);
+    let table = ok(&["scenes", "list", "--set", "mp3d-like"]);
+    assert!(table.contains("house_84") && table.contains("85 scenes"));
+    let dir = TempDir::new("draw");
+    let map = dir.file("map.png");
+    ok(&["scenes", "draw", "--set", "replica-like", "--scene", "apartment_0", "--out", &map]);
+    assert!(is_png(&map));
+}
+
+#[test]
+fn render_writes_depth_and_rgb_deterministically() {
+    let dir = TempDir::new("render");
+    let (d1, d2, rgb) = (dir.file("d1.png"), dir.file("d2.png"), dir.file("rgb.png"));
+    let base = ["render", "--set", "replica-like", "--scene", "office_0", "--node", "10", "--heading", "90"];
+    ok(&[&base[..], &["--out", &d1, "--rgb", &rgb]].concat());
+    ok(&[&base[..], &["--out", &d2]].concat());
+    assert!(is_png(&d1) && is_png(&rgb));
+    assert_eq!(std::fs::read(&d1).unwrap(), std::fs::read(&d2).unwrap());
+}
+
+#[test]
+fn bad_input_is_named_and_exits_non_zero() {
+    let dir = TempDir::new("bad");
+    let out = dir.file("x.png");
+    let render = |scene: &str, node: &str, heading: &str, out: &str| {
+        fails(&["render", "--set", "replica-like", "--scene", scene, "--node", node, "--heading", heading, "--out", out])
+    };
+    assert!(render("kitchen_9", "0", "0", &out).contains("no scene `kitchen_9`"));
+    assert!(render("room_0", "100000", "0", &out).contains("node 100000 is out of range"));
+    assert!(render("room_0", "-3", "0", &out).contains("node -3 is out of range"));
+    assert!(render("room_0", "0", "45", &out).contains("heading 45° is not a multiple of 90"));
+    let unwritable = "/proc/mastavn-cannot-write-here/x.png";
+    assert!(render("room_0", "0", "0", unwritable).contains("cannot write /proc/mastavn-cannot-write-here/x.png"));
+    for n in ["0", "9"] {
+        let err = fails(&["eval", "--policy", "oracle", "--agents", n]);
+        assert!(err.contains(&format!("number of agents {n} is outside 1..=8")), "{err}");
+    }
+    let err = fails(&["episodes", "--set", "replica-like", "--split", "train", "--sounds", "unheard", "--count", "3", "--out", &dir.file("e.json")]);
+    assert!(err.contains("`unheard` sounds are held out"), "{err}");
+    let err = fails(&["episodes", "--set", "replica-like", "--split", "test", "--count", "3", "--out", "/proc/nope/e.json"]);
+    assert!(err.contains("cannot write /proc/nope/e.json"), "{err}");
+    let err = fails(&["scenes", "list", "--set", "replica"]);
+    assert!(err.contains("invalid value 'replica'"), "{err}");
+    assert!(!Path::new(&out).exists(), "nothing written on failure");
+}
