@@ -37,11 +37,11 @@ pub fn evaluate(
     let mut rewards = vec![0.0; cfg.agents];
     let mut episodes = Vec::with_capacity(set.episodes.len());
     for ep in &set.episodes {
-        env.reset(ep, &mut obs);
+        env.reset(ep, obs.view_mut());
         policy.begin_episode(&env);
         while !env.outcome().done() {
             policy.act(&env, &obs, &mut actions);
-            env.step(&actions, &mut obs, &mut rewards);
+            env.step(&actions, obs.view_mut(), &mut rewards);
         }
         episodes.push(EpisodeMetrics::of(&env));
     }

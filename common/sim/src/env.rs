@@ -87,6 +87,20 @@ impl Observations {
     pub fn none() -> Self {
         Observations::default()
     }
+
+    /// The buffers as the environment writes them.
+    pub fn view_mut(&mut self) -> ObsMut<'_> {
+        ObsMut { depth: &mut self.depth, rgb: &mut self.rgb }
+    }
+}
+
+/// Where an environment writes one step's observations: per-agent buffers,
+/// agent-major, possibly slices of a larger batch. Empty slices are skipped.
+pub struct ObsMut<'a> {
+    /// Normalised depth, `agents × rows × cols`, or empty.
+    pub depth: &'a mut [f32],
+    /// RGB, `agents × rows × cols × 3`, or empty.
+    pub rgb: &'a mut [u8],
 }
 
 /// State of one agent in the current episode.
@@ -174,7 +188,7 @@ impl Env {
     /// # Panics
     /// If the episode has a different number of agents than the config
     /// (episode sets are validated when loaded).
-    pub fn reset(&mut self, episode: &Episode, obs: &mut Observations) {
+    pub fn reset(&mut self, episode: &Episode, obs: ObsMut<'_>) {
         assert_eq!(
             episode.starts.len(),
             self.cfg.agents,
@@ -216,7 +230,7 @@ impl Env {
     ///
     /// # Panics
     /// If the episode is over, or the slices do not have one entry per agent.
-    pub fn step(&mut self, actions: &[Action], obs: &mut Observations, rewards: &mut [f32]) -> Outcome {
+    pub fn step(&mut self, actions: &[Action], obs: ObsMut<'_>, rewards: &mut [f32]) -> Outcome {
         assert!(!self.outcome.done(), "step after the episode ended; call reset");
         assert_eq!(actions.len(), self.agents.len(), "one action per agent");
         assert_eq!(rewards.len(), self.agents.len(), "one reward per agent");
@@ -274,7 +288,7 @@ impl Env {
         self.outcome
     }
 
-    fn observe(&self, obs: &mut Observations) {
+    fn observe(&self, obs: ObsMut<'_>) {
         let views = self.world.views(self.scene_index);
         let px = self.world.camera().pixels();
         if !obs.depth.is_empty() {
@@ -379,7 +393,7 @@ mod tests {
         let mut out = Vec::new();
         for a in actions {
             let mut r = vec![0.0; a.len()];
-            env.step(a, obs, &mut r);
+            env.step(a, obs.view_mut(), &mut r);
             out.push(r);
         }
         out
@@ -400,7 +414,7 @@ mod tests {
         let mut env = Env::new(w.clone(), EnvConfig { agents: 1, ..EnvConfig::default() }).unwrap();
         let mut obs = Observations::new(&w, 1, false);
         // Start (1,1) facing east; target (5,1): 4 steps away.
-        env.reset(&episode(&w, (5, 1), &[((1, 1), EAST)]), &mut obs);
+        env.reset(&episode(&w, (5, 1), &[((1, 1), EAST)]), obs.view_mut());
         let r = run(
             &mut env,
             &mut obs,
@@ -409,7 +423,7 @@ mod tests {
         // Turns cost the time penalty; each step closer earns 0.25.
         close(&r, &[&[-0.01], &[-0.01], &[0.24], &[0.24], &[0.24], &[0.24]]);
         let mut last = [0.0];
-        assert_eq!(env.step(&[Stop], &mut obs, &mut last), Outcome::Success { agent: 0 });
+        assert_eq!(env.step(&[Stop], obs.view_mut(), &mut last), Outcome::Success { agent: 0 });
         assert!((last[0] - 9.99).abs() < 1e-6);
         let m = EpisodeMetrics::of(&env);
         assert!(m.success);
@@ -423,7 +437,7 @@ mod tests {
         let w = world();
         let mut env = Env::new(w.clone(), EnvConfig { agents: 1, ..EnvConfig::default() }).unwrap();
         let mut obs = Observations::none();
-        env.reset(&episode(&w, (5, 1), &[((1, 1), WEST)]), &mut obs);
+        env.reset(&episode(&w, (5, 1), &[((1, 1), WEST)]), obs.view_mut());
         let r = run(&mut env, &mut obs, &[&[MoveForward], &[MoveForward]]);
         // Away from the target: −0.01 − 0.25; then the west wall: a collision.
         close(&r, &[&[-0.26], &[-0.01]]);
@@ -443,19 +457,19 @@ mod tests {
             };
             let mut env = Env::new(w.clone(), cfg).unwrap();
             let mut obs = Observations::new(&w, 2, true);
-            env.reset(&episode(&w, (3, 1), &[((0, 3), EAST), ((2, 1), EAST)]), &mut obs);
+            env.reset(&episode(&w, (3, 1), &[((0, 3), EAST), ((2, 1), EAST)]), obs.view_mut());
             // Agent 0 stops in the wrong place and is frozen; its later
             // actions are ignored and earn nothing.
             let mut r = [0.0; 2];
-            assert_eq!(env.step(&[Stop, TurnLeft], &mut obs, &mut r), Outcome::Running);
+            assert_eq!(env.step(&[Stop, TurnLeft], obs.view_mut(), &mut r), Outcome::Running);
             close(&[r.to_vec()], &[&[-0.01, -0.01]]);
             assert!(env.agents()[0].frozen);
-            assert_eq!(env.step(&[MoveForward, TurnRight], &mut obs, &mut r), Outcome::Running);
+            assert_eq!(env.step(&[MoveForward, TurnRight], obs.view_mut(), &mut r), Outcome::Running);
             close(&[r.to_vec()], &[&[0.0, -0.01]]);
             assert_eq!(env.agents()[0].actions, 1);
-            assert_eq!(env.step(&[MoveForward, MoveForward], &mut obs, &mut r), Outcome::Running);
+            assert_eq!(env.step(&[MoveForward, MoveForward], obs.view_mut(), &mut r), Outcome::Running);
             close(&[r.to_vec()], &[&[0.0, 0.24]]);
-            let out = env.step(&[MoveForward, Stop], &mut obs, &mut r);
+            let out = env.step(&[MoveForward, Stop], obs.view_mut(), &mut r);
             assert_eq!(out, Outcome::Success { agent: 1 });
             let expect0 = if team { 10.0 } else { 0.0 };
             close(&[r.to_vec()], &[&[expect0, 9.99]]);
@@ -470,9 +484,9 @@ mod tests {
         let mut env = Env::new(w.clone(), EnvConfig { agents: 2, ..EnvConfig::default() }).unwrap();
         let mut obs = Observations::none();
         let ep = episode(&w, (5, 3), &[((0, 0), EAST), ((1, 0), EAST)]);
-        env.reset(&ep, &mut obs);
+        env.reset(&ep, obs.view_mut());
         let mut r = [0.0; 2];
-        assert_eq!(env.step(&[Stop, Stop], &mut obs, &mut r), Outcome::AllStopped);
+        assert_eq!(env.step(&[Stop, Stop], obs.view_mut(), &mut r), Outcome::AllStopped);
         let m = EpisodeMetrics::of(&env);
         assert!(!m.success && m.spl == 0.0 && m.sna == 0.0);
         // Agent 1 ended closer: (1,0) is 4 + 3 = 7 steps from (5,3), i.e. 3.5 m.
@@ -480,11 +494,11 @@ mod tests {
 
         let mut env =
             Env::new(w.clone(), EnvConfig { agents: 2, max_steps: 3, ..EnvConfig::default() }).unwrap();
-        env.reset(&ep, &mut obs);
+        env.reset(&ep, obs.view_mut());
         let turn = [TurnLeft, TurnLeft];
-        assert_eq!(env.step(&turn, &mut obs, &mut r), Outcome::Running);
-        assert_eq!(env.step(&turn, &mut obs, &mut r), Outcome::Running);
-        assert_eq!(env.step(&turn, &mut obs, &mut r), Outcome::StepLimit);
+        assert_eq!(env.step(&turn, obs.view_mut(), &mut r), Outcome::Running);
+        assert_eq!(env.step(&turn, obs.view_mut(), &mut r), Outcome::Running);
+        assert_eq!(env.step(&turn, obs.view_mut(), &mut r), Outcome::StepLimit);
     }
 
     #[test]
@@ -492,7 +506,7 @@ mod tests {
         let w = world();
         let mut env = Env::new(w.clone(), EnvConfig { agents: 2, ..EnvConfig::default() }).unwrap();
         let mut obs = Observations::new(&w, 2, true);
-        env.reset(&episode(&w, (5, 3), &[((1, 1), EAST), ((1, 1), WEST)]), &mut obs);
+        env.reset(&episode(&w, (5, 3), &[((1, 1), EAST), ((1, 1), WEST)]), obs.view_mut());
         let px = w.camera().pixels();
         // Facing east there is 2.25 m of room ahead; facing west, 0.75 m.
         let centre = (w.camera().height as usize / 2) * w.camera().width as usize + 32;

@@ -22,7 +22,7 @@ pub mod set;
 pub mod vision;
 pub mod world;
 
-pub use env::{Env, EnvConfig, Observations, Outcome, RewardConfig};
+pub use env::{Env, EnvConfig, ObsMut, Observations, Outcome, RewardConfig};
 pub use episode::{Episode, EpisodeSet, EpisodeSpec, Sounds};
 pub use error::SimError;
 pub use nav::{Action, Heading, Pose};
