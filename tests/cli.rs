@@ -50,8 +50,22 @@ fn oracle_eval_is_perfect_on_every_set_and_split() {
         for split in ["train", "val", "test"] {
             for agents in ["1", "2"] {
                 let out = ok(&[
-                    "eval", "--policy", "oracle", "--set", set, "--split", split, "--sounds", "heard", "--agents",
-                    agents, "--episodes", "30", "--seed", "0", "--json",
+                    "eval",
+                    "--policy",
+                    "oracle",
+                    "--set",
+                    set,
+                    "--split",
+                    split,
+                    "--sounds",
+                    "heard",
+                    "--agents",
+                    agents,
+                    "--episodes",
+                    "30",
+                    "--seed",
+                    "0",
+                    "--json",
                 ]);
                 let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
                 for key in ["sr", "spl", "sna"] {
@@ -78,8 +92,19 @@ fn episodes_are_byte_identical_for_a_seed() {
     let (a, b, c) = (dir.file("a.json"), dir.file("b.json"), dir.file("c.json"));
     let args = |out: &str, seed: &str| {
         ok(&[
-            "episodes", "--set", "mp3d-like", "--split", "test", "--sounds", "unheard", "--count", "20", "--seed",
-            seed, "--out", out,
+            "episodes",
+            "--set",
+            "mp3d-like",
+            "--split",
+            "test",
+            "--sounds",
+            "unheard",
+            "--count",
+            "20",
+            "--seed",
+            seed,
+            "--out",
+            out,
         ])
     };
     args(&a, "4");
@@ -95,7 +120,20 @@ fn episodes_are_byte_identical_for_a_seed() {
     assert!(eval.contains("\"sr\":100.0"), "{eval}");
     let scene = v["episodes"][0]["scene"].as_str().unwrap().to_string();
     let map = dir.file("map.png");
-    ok(&["scenes", "draw", "--set", "mp3d-like", "--scene", &scene, "--out", &map, "--episodes", &a, "--episode", "0"]);
+    ok(&[
+        "scenes",
+        "draw",
+        "--set",
+        "mp3d-like",
+        "--scene",
+        &scene,
+        "--out",
+        &map,
+        "--episodes",
+        &a,
+        "--episode",
+        "0",
+    ]);
     assert!(is_png(&map));
 }
 
@@ -128,21 +166,57 @@ fn bad_input_is_named_and_exits_non_zero() {
     let dir = TempDir::new("bad");
     let out = dir.file("x.png");
     let render = |scene: &str, node: &str, heading: &str, out: &str| {
-        fails(&["render", "--set", "replica-like", "--scene", scene, "--node", node, "--heading", heading, "--out", out])
+        fails(&[
+            "render",
+            "--set",
+            "replica-like",
+            "--scene",
+            scene,
+            "--node",
+            node,
+            "--heading",
+            heading,
+            "--out",
+            out,
+        ])
     };
     assert!(render("kitchen_9", "0", "0", &out).contains("no scene `kitchen_9`"));
     assert!(render("room_0", "100000", "0", &out).contains("node 100000 is out of range"));
     assert!(render("room_0", "-3", "0", &out).contains("node -3 is out of range"));
     assert!(render("room_0", "0", "45", &out).contains("heading 45° is not a multiple of 90"));
     let unwritable = "/proc/mastavn-cannot-write-here/x.png";
-    assert!(render("room_0", "0", "0", unwritable).contains("cannot write /proc/mastavn-cannot-write-here/x.png"));
+    assert!(
+        render("room_0", "0", "0", unwritable).contains("cannot write /proc/mastavn-cannot-write-here/x.png")
+    );
     for n in ["0", "9"] {
         let err = fails(&["eval", "--policy", "oracle", "--agents", n]);
         assert!(err.contains(&format!("number of agents {n} is outside 1..=8")), "{err}");
     }
-    let err = fails(&["episodes", "--set", "replica-like", "--split", "train", "--sounds", "unheard", "--count", "3", "--out", &dir.file("e.json")]);
+    let err = fails(&[
+        "episodes",
+        "--set",
+        "replica-like",
+        "--split",
+        "train",
+        "--sounds",
+        "unheard",
+        "--count",
+        "3",
+        "--out",
+        &dir.file("e.json"),
+    ]);
     assert!(err.contains("`unheard` sounds are held out"), "{err}");
-    let err = fails(&["episodes", "--set", "replica-like", "--split", "test", "--count", "3", "--out", "/proc/nope/e.json"]);
+    let err = fails(&[
+        "episodes",
+        "--set",
+        "replica-like",
+        "--split",
+        "test",
+        "--count",
+        "3",
+        "--out",
+        "/proc/nope/e.json",
+    ]);
     assert!(err.contains("cannot write /proc/nope/e.json"), "{err}");
     let err = fails(&["scenes", "list", "--set", "replica"]);
     assert!(err.contains("invalid value 'replica'"), "{err}");

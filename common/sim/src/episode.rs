@@ -131,14 +131,8 @@ pub fn check_agents(agents: usize) -> Result<(), SimError> {
 impl EpisodeSet {
     /// Draws `count` episodes.
     pub fn generate(store: &SceneStore, spec: EpisodeSpec, count: usize) -> Result<Self, SimError> {
-        check_agents(spec.agents)?;
-        assert_eq!(store.set(), spec.set, "scene store of another set");
-        let pool = spec.sounds.pool(spec.split)?;
-        let scenes = spec.set.scenes_in(spec.split);
-        let mut field = GoalField::default();
-        let episodes = (0..count)
-            .map(|i| draw_episode(store, &spec, &scenes, pool.clone(), i as u32, &mut field))
-            .collect::<Result<_, _>>()?;
+        let mut stream = EpisodeStream::new(spec)?;
+        let episodes = (0..count as u32).map(|id| stream.episode(store, id)).collect::<Result<_, _>>()?;
         Ok(EpisodeSet { spec, episodes })
     }
 
@@ -177,6 +171,36 @@ impl EpisodeSet {
             }
         }
         Ok(set)
+    }
+}
+
+/// Episodes of one spec drawn on demand by id: the same episodes as
+/// [`EpisodeSet::generate`], without bound (training draws from it).
+pub struct EpisodeStream {
+    spec: EpisodeSpec,
+    scenes: Vec<usize>,
+    pool: std::ops::Range<u32>,
+    field: GoalField,
+}
+
+impl EpisodeStream {
+    /// Checks the spec and prepares the draw.
+    pub fn new(spec: EpisodeSpec) -> Result<Self, SimError> {
+        check_agents(spec.agents)?;
+        let pool = spec.sounds.pool(spec.split)?;
+        let scenes = spec.set.scenes_in(spec.split);
+        Ok(EpisodeStream { spec, scenes, pool, field: GoalField::default() })
+    }
+
+    /// The spec.
+    pub fn spec(&self) -> &EpisodeSpec {
+        &self.spec
+    }
+
+    /// Episode `id`.
+    pub fn episode(&mut self, store: &SceneStore, id: u32) -> Result<Episode, SimError> {
+        assert_eq!(store.set(), self.spec.set, "scene store of another set");
+        draw_episode(store, &self.spec, &self.scenes, self.pool.clone(), id, &mut self.field)
     }
 }
 

@@ -1,0 +1,236 @@
+//! Environment shards: E environments of N agents each, stepped in
+//! lock-step, writing into flat batch buffers laid out env-major then agent
+//! (`[env][agent][...]`), the layout rollouts are stored in.
+//!
+//! A finished environment is reset at once to its next episode, so after a
+//! step the observation of a finished environment is the first observation
+//! of its new episode and `dones[e]` says that the boundary was crossed (the
+//! usual vectorised-environment convention). Environment `g` of `total`
+//! (global index across actors) plays episode ids `g, g + total, g + 2·total,
+//! …` of the episode stream, so a run is the same however it is sharded.
+
+use std::sync::Arc;
+
+use mastavn_sim::episode::EpisodeStream;
+use mastavn_sim::metrics::EpisodeMetrics;
+use mastavn_sim::{Action, Env, EnvConfig, EpisodeSpec, ObsMut, SimError, World};
+
+/// How the shards are set up.
+#[derive(Clone, Copy, Debug)]
+pub struct ShardConfig {
+    /// Environments in this batch.
+    pub envs: usize,
+    /// Global index of the first environment of this batch.
+    pub first_env: usize,
+    /// Environments across all batches (for episode assignment).
+    pub total_envs: usize,
+    /// Environment settings (agents per env, step limit, reward).
+    pub env: EnvConfig,
+    /// Where episodes come from.
+    pub episodes: EpisodeSpec,
+    /// Render RGB as well as depth.
+    pub rgb: bool,
+}
+
+/// Flat per-step outputs of the batch.
+#[derive(Clone, Debug, Default)]
+pub struct Batch {
+    /// Depth, `envs × agents × pixels`.
+    pub depth: Vec<f32>,
+    /// RGB, `envs × agents × pixels × 3` (empty unless asked for).
+    pub rgb: Vec<u8>,
+    /// Reward of the last step, `envs × agents`.
+    pub rewards: Vec<f32>,
+    /// 1 where the agent acted in the last step (it was not frozen), else 0;
+    /// frozen agents' steps are masked out of the loss.
+    pub active: Vec<u8>,
+    /// 1 where the environment's episode ended in the last step.
+    pub dones: Vec<u8>,
+    /// Metrics of the episodes that ended in the last step.
+    pub finished: Vec<EpisodeMetrics>,
+}
+
+/// A batch of environments.
+pub struct Shards {
+    cfg: ShardConfig,
+    world: Arc<World>,
+    stream: EpisodeStream,
+    envs: Vec<Env>,
+    /// Next episode round of each environment.
+    rounds: Vec<u32>,
+    batch: Batch,
+}
+
+impl Shards {
+    /// Creates the environments and resets each to its first episode.
+    pub fn new(world: Arc<World>, cfg: ShardConfig) -> Result<Shards, SimError> {
+        let n = cfg.env.agents;
+        let stream = EpisodeStream::new(EpisodeSpec { agents: n, ..cfg.episodes })?;
+        let envs = (0..cfg.envs).map(|_| Env::new(world.clone(), cfg.env)).collect::<Result<_, _>>()?;
+        let px = world.camera().pixels();
+        let batch = Batch {
+            depth: vec![0.0; cfg.envs * n * px],
+            rgb: if cfg.rgb { vec![0; cfg.envs * n * px * 3] } else { Vec::new() },
+            rewards: vec![0.0; cfg.envs * n],
+            active: vec![0; cfg.envs * n],
+            dones: vec![0; cfg.envs],
+            finished: Vec::with_capacity(cfg.envs),
+        };
+        let mut shards = Shards { cfg, world, stream, envs, rounds: vec![0; cfg.envs], batch };
+        for e in 0..cfg.envs {
+            shards.start_next(e)?;
+        }
+        Ok(shards)
+    }
+
+    /// Environment `e`'s slices of the batch observation buffers.
+    fn obs_of<'a>(depth: &'a mut [f32], rgb: &'a mut [u8], e: usize, d: usize, r: usize) -> ObsMut<'a> {
+        let rgb: &mut [u8] = if rgb.is_empty() { &mut [] } else { &mut rgb[e * r..(e + 1) * r] };
+        ObsMut { depth: &mut depth[e * d..(e + 1) * d], rgb }
+    }
+
+    fn start_next(&mut self, e: usize) -> Result<(), SimError> {
+        let id = (self.cfg.first_env + e + self.rounds[e] as usize * self.cfg.total_envs) as u32;
+        self.rounds[e] += 1;
+        let episode = self.stream.episode(self.world.store(), id)?;
+        let (d, r) = self.per_env();
+        self.envs[e].reset(&episode, Self::obs_of(&mut self.batch.depth, &mut self.batch.rgb, e, d, r));
+        Ok(())
+    }
+
+    fn per_env(&self) -> (usize, usize) {
+        let d = self.cfg.env.agents * self.world.camera().pixels();
+        (d, if self.batch.rgb.is_empty() { 0 } else { d * 3 })
+    }
+
+    /// Steps every environment with its agents' actions (`envs × agents`),
+    /// resetting those that finish, and returns the batch outputs.
+    pub fn step(&mut self, actions: &[Action]) -> Result<&Batch, SimError> {
+        let n = self.cfg.env.agents;
+        assert_eq!(actions.len(), self.cfg.envs * n, "one action per agent of every env");
+        self.batch.finished.clear();
+        let (d, r) = self.per_env();
+        for e in 0..self.cfg.envs {
+            for (flag, agent) in self.batch.active[e * n..(e + 1) * n].iter_mut().zip(self.envs[e].agents()) {
+                *flag = u8::from(!agent.frozen);
+            }
+            let outcome = self.envs[e].step(
+                &actions[e * n..(e + 1) * n],
+                Self::obs_of(&mut self.batch.depth, &mut self.batch.rgb, e, d, r),
+                &mut self.batch.rewards[e * n..(e + 1) * n],
+            );
+            self.batch.dones[e] = u8::from(outcome.done());
+            if outcome.done() {
+                self.batch.finished.push(EpisodeMetrics::of(&self.envs[e]));
+                self.start_next(e)?;
+            }
+        }
+        Ok(&self.batch)
+    }
+
+    /// The current batch outputs (observations of the current step).
+    pub fn batch(&self) -> &Batch {
+        &self.batch
+    }
+
+    /// The environments (read-only; privileged policies such as the oracle
+    /// read their goal fields).
+    pub fn envs(&self) -> &[Env] {
+        &self.envs
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ShardConfig {
+        &self.cfg
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mastavn_sim::episode::EpisodeSet;
+    use mastavn_sim::{Camera, Observations, SceneSet, Sounds, Split};
+
+    fn config(envs: usize, first_env: usize, total_envs: usize) -> ShardConfig {
+        ShardConfig {
+            envs,
+            first_env,
+            total_envs,
+            env: EnvConfig { agents: 2, ..EnvConfig::default() },
+            episodes: EpisodeSpec {
+                set: SceneSet::ReplicaLike,
+                split: Split::Train,
+                sounds: Sounds::Heard,
+                seed: 9,
+                agents: 2,
+            },
+            rgb: false,
+        }
+    }
+
+    fn oracle_actions(shards: &Shards, out: &mut Vec<Action>) {
+        out.clear();
+        for env in shards.envs() {
+            for a in env.agents() {
+                out.push(env.goal().best_action(env.scene(), a.pose));
+            }
+        }
+    }
+
+    /// Oracle play through the shards: every episode succeeds, episodes are
+    /// the stream's ids in the documented order, and observations equal a
+    /// standalone environment's.
+    #[test]
+    fn shards_play_the_stream_in_order_and_match_single_envs() {
+        let world = World::new(SceneSet::ReplicaLike, Camera::default()).unwrap();
+        let cfg = config(3, 0, 3);
+        let mut shards = Shards::new(world.clone(), cfg).unwrap();
+        let eps = EpisodeSet::generate(world.store(), cfg.episodes, 9).unwrap();
+        // Env 1 starts on episode 1: compare its first observation.
+        let mut single = Env::new(world.clone(), cfg.env).unwrap();
+        let mut obs = Observations::new(&world, 2, false);
+        single.reset(&eps.episodes[1], obs.view_mut());
+        let per_env = 2 * world.camera().pixels();
+        assert_eq!(&shards.batch().depth[per_env..2 * per_env], &obs.depth[..]);
+
+        let mut actions = Vec::new();
+        let mut done_ids = Vec::new();
+        for _ in 0..2000 {
+            oracle_actions(&shards, &mut actions);
+            let b = shards.step(&actions).unwrap();
+            for m in &b.finished {
+                assert!(m.success && m.spl == 1.0 && m.sna == 1.0);
+                done_ids.push(m.episode);
+            }
+            assert_eq!(b.dones.iter().map(|&d| d as usize).sum::<usize>(), b.finished.len());
+            if done_ids.len() >= 9 {
+                break;
+            }
+        }
+        // Environment e plays e, e + 3, e + 6, … in that order.
+        for e in 0..3u32 {
+            let played: Vec<u32> = done_ids.iter().copied().filter(|id| id % 3 == e).collect();
+            let expect: Vec<u32> = (0..played.len() as u32).map(|k| e + 3 * k).collect();
+            assert_eq!(played, expect);
+        }
+    }
+
+    #[test]
+    fn frozen_agents_are_marked_inactive() {
+        let world = World::new(SceneSet::ReplicaLike, Camera::default()).unwrap();
+        let mut shards = Shards::new(world, config(1, 0, 1)).unwrap();
+        // Agent 0 stops off the target (starts are ≥ 4 steps away); agent 1 turns.
+        shards.step(&[Action::Stop, Action::TurnLeft]).unwrap();
+        let b = shards.step(&[Action::MoveForward, Action::TurnLeft]).unwrap();
+        assert_eq!(b.active, vec![0, 1]);
+        assert_eq!(b.rewards[0], 0.0);
+    }
+
+    #[test]
+    fn bad_team_size_is_an_error() {
+        let world = World::new(SceneSet::ReplicaLike, Camera::default()).unwrap();
+        let mut cfg = config(1, 0, 1);
+        cfg.env.agents = 9;
+        assert!(matches!(Shards::new(world, cfg), Err(SimError::AgentCount(9))));
+    }
+}
