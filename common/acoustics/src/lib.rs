@@ -1,0 +1,1 @@
+//! Acoustics (being written).

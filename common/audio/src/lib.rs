@@ -1,0 +1,2 @@
+//! Audio signals for MASTAVN: the procedural sound library, WAV files and
+//! resampling. (Being written.)
