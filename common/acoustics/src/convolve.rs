@@ -1,0 +1,155 @@
+//! FFT convolution of a looping source with a two-channel impulse response.
+//!
+//! The observation at step t is one second of `source ⊛ rir`, where the
+//! source loops (second t cycles through its seconds) and the reverb tail of
+//! what played before is carried in: output samples `[t·fs, (t+1)·fs)` of the
+//! convolution of the endless looped source. They depend on the input
+//! window `[t·fs − (L−1), (t+1)·fs)` only (L the RIR length), so one
+//! circular convolution of size `n ≥ fs + L − 1` gives them exactly, with
+//! the wrap-around confined to the discarded first `L − 1` outputs. At
+//! t = 0 the source is taken to have been looping already.
+
+use std::sync::Arc;
+
+use rustfft::num_complex::Complex;
+use rustfft::{Fft, FftPlanner};
+
+use crate::rir::Rir;
+
+/// The smallest 5-smooth number (2^a 3^b 5^c) ≥ `n`: fast FFT sizes.
+pub fn fft_size(n: usize) -> usize {
+    let mut m = n.max(1);
+    loop {
+        let mut k = m;
+        for p in [2, 3, 5] {
+            while k.is_multiple_of(p) {
+                k /= p;
+            }
+        }
+        if k == 1 {
+            return m;
+        }
+        m += 1;
+    }
+}
+
+/// Convolves one second of a looping source with RIRs of a fixed length.
+pub struct Convolver {
+    window: usize,
+    rir_len: usize,
+    n: usize,
+    fft: Arc<dyn Fft<f32>>,
+    ifft: Arc<dyn Fft<f32>>,
+    x: Vec<Complex<f32>>,
+    h: Vec<Complex<f32>>,
+    scratch: Vec<Complex<f32>>,
+}
+
+impl Convolver {
+    /// For outputs of `window` samples and RIRs of `rir_len` samples.
+    pub fn new(window: usize, rir_len: usize) -> Self {
+        let n = fft_size(window + rir_len - 1);
+        let mut planner = FftPlanner::new();
+        let fft = planner.plan_fft_forward(n);
+        let ifft = planner.plan_fft_inverse(n);
+        let scratch_len = fft.get_inplace_scratch_len().max(ifft.get_inplace_scratch_len());
+        Convolver {
+            window,
+            rir_len,
+            n,
+            fft,
+            ifft,
+            x: vec![Complex::default(); n],
+            h: vec![Complex::default(); n],
+            scratch: vec![Complex::default(); scratch_len],
+        }
+    }
+
+    /// FFT size in use.
+    pub fn fft_len(&self) -> usize {
+        self.n
+    }
+
+    /// Writes output second `step` of `source` (looping) ⊛ `rir` into one
+    /// slice per RIR channel.
+    pub fn second(&mut self, source: &[f32], step: u64, rir: &Rir, out: &mut [&mut [f32]]) {
+        assert_eq!(rir.len, self.rir_len, "RIR length");
+        assert_eq!(out.len(), rir.channels, "one output per channel");
+        assert!(!source.is_empty(), "empty source");
+        let (n, l, w) = (self.n, self.rir_len, self.window);
+        let len = source.len() as i64;
+        let first = step as i64 * w as i64 - (l as i64 - 1);
+        for (i, v) in self.x.iter_mut().enumerate() {
+            *v = if i < w + l - 1 {
+                Complex::new(source[(first + i as i64).rem_euclid(len) as usize], 0.0)
+            } else {
+                Complex::default()
+            };
+        }
+        for (i, v) in self.h.iter_mut().enumerate() {
+            let re = if i < l { rir.data[i] } else { 0.0 };
+            let im = if i < l && rir.channels == 2 { rir.data[l + i] } else { 0.0 };
+            *v = Complex::new(re, im);
+        }
+        self.fft.process_with_scratch(&mut self.x, &mut self.scratch);
+        self.fft.process_with_scratch(&mut self.h, &mut self.scratch);
+        // h = left + j·right. With X the (real) source spectrum,
+        // X·H = X·Left + j·X·Right, whose inverse is (x⊛left) + j(x⊛right):
+        // both outputs from one inverse FFT, no unpacking needed.
+        for (x, h) in self.x.iter_mut().zip(&self.h) {
+            *x *= *h;
+        }
+        self.ifft.process_with_scratch(&mut self.x, &mut self.scratch);
+        let scale = 1.0 / n as f32;
+        for (c, o) in out.iter_mut().enumerate() {
+            for (i, v) in o.iter_mut().enumerate().take(w) {
+                let z = self.x[l - 1 + i];
+                *v = if c == 0 { z.re } else { z.im } * scale;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fft_sizes_are_smooth() {
+        assert_eq!(fft_size(1000), 1000);
+        assert_eq!(fft_size(1001), 1024);
+        assert_eq!(fft_size(66_149), 67_500);
+    }
+
+    /// FFT convolution equals the direct sum over the looped source.
+    #[test]
+    fn matches_direct_convolution_with_carried_tail() {
+        let w = 100;
+        let l = 37;
+        let src: Vec<f32> = (0..250).map(|i| (i * 7919 % 113) as f32 / 56.0 - 1.0).collect();
+        let mut rir = Rir::zeros(100, 2, l);
+        for i in 0..l {
+            rir.data[i] = ((i * 31 % 17) as f32 - 8.0) / 8.0;
+            rir.data[l + i] = (i as f32 * 0.3).cos();
+        }
+        let mut conv = Convolver::new(w, l);
+        let (mut a, mut b) = (vec![0.0; w], vec![0.0; w]);
+        for step in [0u64, 1, 2, 7] {
+            conv.second(&src, step, &rir, &mut [&mut a, &mut b]);
+            for i in 0..w {
+                let t = step as i64 * w as i64 + i as i64;
+                let mut ea = 0.0f64;
+                let mut eb = 0.0f64;
+                for k in 0..l {
+                    let s = src[(t - k as i64).rem_euclid(src.len() as i64) as usize] as f64;
+                    ea += s * rir.data[k] as f64;
+                    eb += s * rir.data[l + k] as f64;
+                }
+                assert!(
+                    (a[i] as f64 - ea).abs() < 1e-4 && (b[i] as f64 - eb).abs() < 1e-4,
+                    "step {step} i {i}"
+                );
+            }
+        }
+    }
+}

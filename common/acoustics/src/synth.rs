@@ -1,0 +1,51 @@
+//! Impulse responses end to end: geometry → paths → samples.
+
+use mastavn_sim::nav::Pose;
+use mastavn_sim::scene::Scene;
+
+use crate::paths::Propagation;
+use crate::rir::{render, tables, Ears, Rir};
+use crate::scene::{propagate, propagate_shoebox, SceneAcoustics};
+use crate::RirConfig;
+
+/// The binaural ears of a listener with `pose`'s heading.
+pub fn ears_for(pose: Pose) -> Ears {
+    let (dx, dy) = pose.heading.left().step();
+    Ears::Binaural { left: [dx as f32, dy as f32, 0.0] }
+}
+
+/// The binaural RIR from a source on node `source` to a listener at `pose`.
+pub fn scene_rir(scene: &Scene, sa: &SceneAcoustics, source: u32, pose: Pose, cfg: &RirConfig) -> Rir {
+    let prop = scene_paths(scene, sa, source, pose.node, cfg);
+    let mut rir = Rir::zeros(cfg.sample_rate, 2, cfg.len());
+    render(&prop, ears_for(pose), &tables(cfg.sample_rate), &mut rir);
+    rir
+}
+
+/// The propagation paths between two nodes.
+pub fn scene_paths(
+    scene: &Scene,
+    sa: &SceneAcoustics,
+    source: u32,
+    receiver: u32,
+    cfg: &RirConfig,
+) -> Propagation {
+    propagate(scene, sa, scene.node_position(source), scene.node_position(receiver), cfg)
+}
+
+/// The RIR of a closed box (`--shoebox`): `size`, one absorption for all
+/// surfaces, positions in metres (x east, y south, z up), heard with `ears`.
+pub fn shoebox_rir(
+    size: [f32; 3],
+    alpha: f32,
+    source: [f32; 3],
+    listener: [f32; 3],
+    ears: Ears,
+    cfg: &RirConfig,
+) -> Rir {
+    let prop = propagate_shoebox(size, alpha, source, listener, cfg);
+    let channels = if matches!(ears, Ears::Omni) { 1 } else { 2 };
+    let mut rir = Rir::zeros(cfg.sample_rate, channels, cfg.len());
+    render(&prop, ears, &tables(cfg.sample_rate), &mut rir);
+    rir
+}
