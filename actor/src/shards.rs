@@ -39,6 +39,9 @@ pub struct Batch {
     pub depth: Vec<f32>,
     /// RGB, `envs × agents × pixels × 3` (empty unless asked for).
     pub rgb: Vec<u8>,
+    /// Audio spectrograms, `envs × agents × (hearing shape)` (empty when the
+    /// world does not hear).
+    pub audio: Vec<f32>,
     /// Reward of the last step, `envs × agents`.
     pub rewards: Vec<f32>,
     /// 1 where the agent acted in the last step (it was not frozen), else 0;
@@ -71,6 +74,7 @@ impl Shards {
         let batch = Batch {
             depth: vec![0.0; cfg.envs * n * px],
             rgb: if cfg.rgb { vec![0; cfg.envs * n * px * 3] } else { Vec::new() },
+            audio: vec![0.0; cfg.envs * n * world.hearing().map_or(0, |h| h.len())],
             rewards: vec![0.0; cfg.envs * n],
             active: vec![0; cfg.envs * n],
             dones: vec![0; cfg.envs],
@@ -83,24 +87,29 @@ impl Shards {
         Ok(shards)
     }
 
-    /// Environment `e`'s slices of the batch observation buffers.
-    fn obs_of<'a>(depth: &'a mut [f32], rgb: &'a mut [u8], e: usize, d: usize, r: usize) -> ObsMut<'a> {
-        let rgb: &mut [u8] = if rgb.is_empty() { &mut [] } else { &mut rgb[e * r..(e + 1) * r] };
-        ObsMut { depth: &mut depth[e * d..(e + 1) * d], rgb }
+    /// Environment `e`'s slices of the batch observation buffers (each
+    /// buffer holds `envs` equal parts, or is empty).
+    fn obs_of<'a>(
+        depth: &'a mut [f32],
+        rgb: &'a mut [u8],
+        audio: &'a mut [f32],
+        e: usize,
+        envs: usize,
+    ) -> ObsMut<'a> {
+        fn part<T>(v: &mut [T], e: usize, envs: usize) -> &mut [T] {
+            let k = v.len() / envs;
+            &mut v[e * k..(e + 1) * k]
+        }
+        ObsMut { depth: part(depth, e, envs), rgb: part(rgb, e, envs), audio: part(audio, e, envs) }
     }
 
     fn start_next(&mut self, e: usize) -> Result<(), SimError> {
         let id = (self.cfg.first_env + e + self.rounds[e] as usize * self.cfg.total_envs) as u32;
         self.rounds[e] += 1;
         let episode = self.stream.episode(self.world.store(), id)?;
-        let (d, r) = self.per_env();
-        self.envs[e].reset(&episode, Self::obs_of(&mut self.batch.depth, &mut self.batch.rgb, e, d, r));
+        let b = &mut self.batch;
+        self.envs[e].reset(&episode, Self::obs_of(&mut b.depth, &mut b.rgb, &mut b.audio, e, self.cfg.envs));
         Ok(())
-    }
-
-    fn per_env(&self) -> (usize, usize) {
-        let d = self.cfg.env.agents * self.world.camera().pixels();
-        (d, if self.batch.rgb.is_empty() { 0 } else { d * 3 })
     }
 
     /// Steps every environment with its agents' actions (`envs × agents`),
@@ -109,15 +118,15 @@ impl Shards {
         let n = self.cfg.env.agents;
         assert_eq!(actions.len(), self.cfg.envs * n, "one action per agent of every env");
         self.batch.finished.clear();
-        let (d, r) = self.per_env();
         for e in 0..self.cfg.envs {
             for (flag, agent) in self.batch.active[e * n..(e + 1) * n].iter_mut().zip(self.envs[e].agents()) {
                 *flag = u8::from(!agent.frozen);
             }
+            let b = &mut self.batch;
             let outcome = self.envs[e].step(
                 &actions[e * n..(e + 1) * n],
-                Self::obs_of(&mut self.batch.depth, &mut self.batch.rgb, e, d, r),
-                &mut self.batch.rewards[e * n..(e + 1) * n],
+                Self::obs_of(&mut b.depth, &mut b.rgb, &mut b.audio, e, self.cfg.envs),
+                &mut b.rewards[e * n..(e + 1) * n],
             );
             self.batch.dones[e] = u8::from(outcome.done());
             if outcome.done() {

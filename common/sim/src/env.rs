@@ -71,15 +71,19 @@ pub struct Observations {
     pub depth: Vec<f32>,
     /// RGB, `agents × rows × cols × 3`.
     pub rgb: Vec<u8>,
+    /// Audio spectrograms, `agents × (the hearing's shape)`.
+    pub audio: Vec<f32>,
 }
 
 impl Observations {
     /// Buffers for `agents` agents of `world` (RGB only when asked).
     pub fn new(world: &World, agents: usize, rgb: bool) -> Self {
         let px = world.camera().pixels();
+        let audio = world.hearing().map_or(0, |h| h.len());
         Observations {
             depth: vec![0.0; agents * px],
             rgb: if rgb { vec![0; agents * px * 3] } else { Vec::new() },
+            audio: vec![0.0; agents * audio],
         }
     }
 
@@ -90,7 +94,7 @@ impl Observations {
 
     /// The buffers as the environment writes them.
     pub fn view_mut(&mut self) -> ObsMut<'_> {
-        ObsMut { depth: &mut self.depth, rgb: &mut self.rgb }
+        ObsMut { depth: &mut self.depth, rgb: &mut self.rgb, audio: &mut self.audio }
     }
 }
 
@@ -101,6 +105,8 @@ pub struct ObsMut<'a> {
     pub depth: &'a mut [f32],
     /// RGB, `agents × rows × cols × 3`, or empty.
     pub rgb: &'a mut [u8],
+    /// Audio, `agents × (the hearing's shape)`, or empty.
+    pub audio: &'a mut [f32],
 }
 
 /// State of one agent in the current episode.
@@ -299,6 +305,21 @@ impl Env {
         if !obs.rgb.is_empty() {
             for (a, out) in self.agents.iter().zip(obs.rgb.chunks_exact_mut(px * 3)) {
                 views.rgb_into(&self.scene, a.pose, out);
+            }
+        }
+        if !obs.audio.is_empty() {
+            let hearing = self.world.hearing().expect("audio buffers need a world that hears");
+            let n = hearing.len();
+            for (a, out) in self.agents.iter().zip(obs.audio.chunks_exact_mut(n)) {
+                hearing.hear(
+                    self.scene_index,
+                    &self.scene,
+                    self.field.target(),
+                    self.sound,
+                    self.steps,
+                    a.pose,
+                    out,
+                );
             }
         }
     }

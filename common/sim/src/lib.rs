@@ -13,6 +13,7 @@ pub mod env;
 pub mod episode;
 pub mod error;
 pub mod generate;
+pub mod hearing;
 pub mod material;
 pub mod metrics;
 pub mod nav;

@@ -4,6 +4,7 @@
 use std::sync::{Arc, OnceLock};
 
 use crate::error::SimError;
+use crate::hearing::Hearing;
 use crate::scene::Scene;
 use crate::set::{SceneSet, SceneStore};
 use crate::vision::{Camera, ViewCache};
@@ -13,6 +14,7 @@ pub struct World {
     store: SceneStore,
     camera: Camera,
     views: Vec<OnceLock<ViewCache>>,
+    hearing: Option<Arc<dyn Hearing>>,
 }
 
 impl World {
@@ -23,9 +25,31 @@ impl World {
 
     /// A world over a store (e.g. [`SceneStore::with_scenes`]).
     pub fn from_store(store: SceneStore, camera: Camera) -> Result<Arc<World>, SimError> {
+        World::build(store, camera, None)
+    }
+
+    /// A world whose agents also hear, through `hearing`.
+    pub fn with_hearing(
+        store: SceneStore,
+        camera: Camera,
+        hearing: Arc<dyn Hearing>,
+    ) -> Result<Arc<World>, SimError> {
+        World::build(store, camera, Some(hearing))
+    }
+
+    fn build(
+        store: SceneStore,
+        camera: Camera,
+        hearing: Option<Arc<dyn Hearing>>,
+    ) -> Result<Arc<World>, SimError> {
         camera.validate()?;
         let views = (0..store.len()).map(|_| OnceLock::new()).collect();
-        Ok(Arc::new(World { store, camera, views }))
+        Ok(Arc::new(World { store, camera, views, hearing }))
+    }
+
+    /// What makes agents hear, if anything.
+    pub fn hearing(&self) -> Option<&Arc<dyn Hearing>> {
+        self.hearing.as_ref()
     }
 
     /// The scene set.
