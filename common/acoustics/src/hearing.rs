@@ -11,7 +11,7 @@
 
 use std::sync::{Arc, Mutex, OnceLock};
 
-use mastavn_sim::hearing::Hearing;
+use mastavn_sim::hearing::{Emission, Hearing};
 use mastavn_sim::nav::Pose;
 use mastavn_sim::scene::Scene;
 
@@ -134,20 +134,11 @@ impl Acoustics {
 
     /// The observation computed from scratch: RIR synthesis, convolution
     /// and spectrogram, no cache consulted or filled (the "cold" path).
-    pub fn hear_uncached(
-        &self,
-        scene_index: usize,
-        scene: &Scene,
-        source: u32,
-        sound: u32,
-        step: u32,
-        listener: Pose,
-        out: &mut [f32],
-    ) {
+    pub fn hear_uncached(&self, e: &Emission<'_>, listener: Pose, out: &mut [f32]) {
         let mut ws = self.workspace();
         let mut rir = std::mem::replace(&mut ws.rir, Rir::zeros(self.cfg.sample_rate, 2, 0));
-        self.synthesise(scene_index, scene, source, listener, &mut rir);
-        self.spectrogram_of(&mut ws, &rir, sound, step, out);
+        self.synthesise(e.scene_index, e.scene, e.source, listener, &mut rir);
+        self.spectrogram_of(&mut ws, &rir, e.sound, e.step, out);
         ws.rir = rir;
         self.pool.lock().expect("pool lock").push(ws);
     }
@@ -172,16 +163,8 @@ impl Hearing for Acoustics {
         self.shape
     }
 
-    fn hear(
-        &self,
-        scene_index: usize,
-        scene: &Scene,
-        source: u32,
-        sound: u32,
-        step: u32,
-        listener: Pose,
-        out: &mut [f32],
-    ) {
+    fn hear(&self, e: &Emission<'_>, listener: Pose, out: &mut [f32]) {
+        let (scene_index, scene, source, sound, step) = (e.scene_index, e.scene, e.source, e.sound, e.step);
         let rir_key = RirKey {
             scene: scene_index as u32,
             source,
@@ -216,6 +199,10 @@ mod tests {
     use mastavn_sim::nav::Heading;
     use mastavn_sim::SceneSet;
 
+    fn at(scene: &Scene, source: u32, step: u32) -> Emission<'_> {
+        Emission { scene_index: 0, scene, source, sound: 0, step }
+    }
+
     fn tone(fs: usize, f: f32, secs: usize) -> Arc<[f32]> {
         (0..fs * secs).map(|n| (2.0 * std::f32::consts::PI * f * n as f32 / fs as f32).sin() * 0.5).collect()
     }
@@ -229,16 +216,16 @@ mod tests {
         let pose = Pose { node: 3, heading: Heading::from_index(1) };
         let n = eng.len();
         let (mut a, mut b, mut c) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-        eng.hear(0, &scene, 40, 0, 4, pose, &mut a); // second 1 (4 mod 3)
-        eng.hear(0, &scene, 40, 0, 1, pose, &mut b); // cached: same second
-        eng.hear_uncached(0, &scene, 40, 0, 1, pose, &mut c);
+        eng.hear(&at(&scene, 40, 4), pose, &mut a); // second 1 (4 mod 3)
+        eng.hear(&at(&scene, 40, 1), pose, &mut b); // cached: same second
+        eng.hear_uncached(&at(&scene, 40, 1), pose, &mut c);
         assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
         assert!(a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()));
         assert!(a.iter().all(|v| v.is_finite()) && a.iter().any(|&v| v > 0.0));
         let (rir, spec) = eng.cache_stats();
         assert_eq!((spec.hits, spec.misses, rir.misses), (1, 1, 1));
         // Another second of the same source reuses the RIR.
-        eng.hear(0, &scene, 40, 0, 2, pose, &mut a);
+        eng.hear(&at(&scene, 40, 2), pose, &mut a);
         let (rir, _) = eng.cache_stats();
         assert_eq!((rir.hits, rir.misses), (1, 1));
     }
@@ -256,8 +243,8 @@ mod tests {
             v.sort_by(|&a, &b| scene.euclidean_steps(0, a).total_cmp(&scene.euclidean_steps(0, b)));
             v
         };
-        eng.hear(0, &scene, by_distance[0], 0, 0, listener, &mut near);
-        eng.hear(0, &scene, *by_distance.last().unwrap(), 0, 0, listener, &mut far);
+        eng.hear(&at(&scene, by_distance[0], 0), listener, &mut near);
+        eng.hear(&at(&scene, *by_distance.last().unwrap(), 0), listener, &mut far);
         let sum = |x: &[f32]| x.iter().sum::<f32>();
         assert!(sum(&near) > sum(&far), "{} vs {}", sum(&near), sum(&far));
     }

@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::episode::{check_agents, Episode};
 use crate::error::SimError;
+use crate::hearing::Emission;
 use crate::nav::{Action, GoalField, Pose};
 use crate::scene::{Scene, NO_NODE};
 use crate::world::World;
@@ -309,17 +310,15 @@ impl Env {
         }
         if !obs.audio.is_empty() {
             let hearing = self.world.hearing().expect("audio buffers need a world that hears");
-            let n = hearing.len();
-            for (a, out) in self.agents.iter().zip(obs.audio.chunks_exact_mut(n)) {
-                hearing.hear(
-                    self.scene_index,
-                    &self.scene,
-                    self.field.target(),
-                    self.sound,
-                    self.steps,
-                    a.pose,
-                    out,
-                );
+            let emission = Emission {
+                scene_index: self.scene_index,
+                scene: &self.scene,
+                source: self.field.target(),
+                sound: self.sound,
+                step: self.steps,
+            };
+            for (a, out) in self.agents.iter().zip(obs.audio.chunks_exact_mut(hearing.len())) {
+                hearing.hear(&emission, a.pose, out);
             }
         }
     }

@@ -6,6 +6,21 @@
 use crate::nav::Pose;
 use crate::scene::Scene;
 
+/// What is sounding: a sound on a node of a scene, at an episode step.
+#[derive(Clone, Copy, Debug)]
+pub struct Emission<'a> {
+    /// Index of the scene in its set (cache key).
+    pub scene_index: usize,
+    /// The scene.
+    pub scene: &'a Scene,
+    /// Node the source stands on.
+    pub source: u32,
+    /// Sound id.
+    pub sound: u32,
+    /// Episode step (0 at reset).
+    pub step: u32,
+}
+
 /// Produces the per-step audio observation of one agent.
 pub trait Hearing: Send + Sync {
     /// Shape of one agent's observation, e.g. `[65, 26, 2]`.
@@ -21,16 +36,6 @@ pub trait Hearing: Send + Sync {
         self.len() == 0
     }
 
-    /// Writes what a listener at `listener` hears at episode step `step`
-    /// from `sound` playing on node `source` of scene `scene_index`.
-    fn hear(
-        &self,
-        scene_index: usize,
-        scene: &Scene,
-        source: u32,
-        sound: u32,
-        step: u32,
-        listener: Pose,
-        out: &mut [f32],
-    );
+    /// Writes what a listener at `listener` hears of `emission`.
+    fn hear(&self, emission: &Emission<'_>, listener: Pose, out: &mut [f32]);
 }
