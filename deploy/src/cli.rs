@@ -24,6 +24,138 @@ pub enum Command {
     Episodes(EpisodesArgs),
     /// Evaluate a policy over an episode set.
     Eval(EvalArgs),
+    /// Write a room impulse response as a float WAV.
+    Rir(RirArgs),
+    /// Write the audio observation (spectrogram) of a WAV file as `.npy`.
+    Spectrogram(SpectrogramArgs),
+    /// List or export the sound library.
+    #[command(subcommand)]
+    Sounds(SoundsCommand),
+    /// Benchmarks (one JSON line per case with --json).
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Args, Debug)]
+pub struct RirArgs {
+    /// Scene set (scene mode).
+    #[arg(long, required_unless_present = "shoebox")]
+    pub set: Option<SetArg>,
+    /// Scene name (scene mode).
+    #[arg(long, required_unless_present = "shoebox")]
+    pub scene: Option<String>,
+    /// Source: a grid node (scene mode) or X,Y,Z metres (shoebox mode).
+    #[arg(long, allow_negative_numbers = true)]
+    pub source: String,
+    /// Receiver: a grid node (scene mode) or X,Y,Z metres (shoebox mode).
+    #[arg(long, allow_negative_numbers = true)]
+    pub receiver: String,
+    /// Receiver heading in degrees counter-clockwise from north (0, 90, 180, 270).
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
+    pub heading: i64,
+    /// A closed box LX,LY,LZ in metres instead of a scene.
+    #[arg(long, conflicts_with_all = ["set", "scene"])]
+    pub shoebox: Option<String>,
+    /// Absorption of every surface of the shoebox, in (0, 1).
+    #[arg(long, requires = "shoebox")]
+    pub absorption: Option<f32>,
+    /// One omnidirectional channel, no head model (shoebox mode).
+    #[arg(long, requires = "shoebox")]
+    pub omni: bool,
+    /// Sample rate in Hz (default: the set's, 16000 for a shoebox).
+    #[arg(long)]
+    pub sample_rate: Option<u32>,
+    /// Response length in seconds.
+    #[arg(long, default_value_t = 0.5)]
+    pub seconds: f32,
+    /// Highest image-source order.
+    #[arg(long, default_value_t = 2)]
+    pub order: u32,
+    /// Output WAV (32-bit float).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct SpectrogramArgs {
+    /// Input WAV (mono or stereo, any sample rate).
+    pub input: PathBuf,
+    /// Convolve the (mono-mixed) input with this RIR WAV first; the output
+    /// has the RIR's channels and sample rate.
+    #[arg(long)]
+    pub rir: Option<PathBuf>,
+    /// Output `.npy` (float32, shape 65 × frames × channels).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum SoundsCommand {
+    /// List the sounds with their family and split.
+    List(SoundsListArgs),
+    /// Write one sound as a WAV file.
+    Export(SoundsExportArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct SoundsListArgs {
+    /// Only sounds of this split.
+    #[arg(long)]
+    pub split: Option<SplitArg>,
+    /// A folder of WAV files to list instead of the procedural library.
+    #[arg(long)]
+    pub folder: Option<PathBuf>,
+    /// One JSON array instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct SoundsExportArgs {
+    /// Sound id.
+    #[arg(long)]
+    pub id: usize,
+    /// Sample rate in Hz.
+    #[arg(long, default_value_t = 16_000)]
+    pub sample_rate: u32,
+    /// Output WAV.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum BenchCommand {
+    /// Simulator throughput: warm (cached) full observations and cold
+    /// (uncached RIR + convolution + spectrogram) ones, on one core.
+    Sim(BenchSimArgs),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SimCase {
+    Warm,
+    Cold,
+}
+
+#[derive(Args, Debug)]
+pub struct BenchSimArgs {
+    /// Scene set (its sample rate is used).
+    #[arg(long, default_value = "mp3d-like")]
+    pub set: SetArg,
+    /// Seconds per measured case.
+    #[arg(long, default_value_t = 5.0)]
+    pub seconds: f64,
+    /// Environments stepped together.
+    #[arg(long, default_value_t = 16)]
+    pub envs: usize,
+    /// Agents per environment.
+    #[arg(long, default_value_t = 2)]
+    pub agents: usize,
+    /// Run only this case.
+    #[arg(long)]
+    pub case: Option<SimCase>,
+    /// Print one JSON object per case.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Subcommand, Debug)]

@@ -79,13 +79,18 @@ impl Convolver {
         let (n, l, w) = (self.n, self.rir_len, self.window);
         let len = source.len() as i64;
         let first = step as i64 * w as i64 - (l as i64 - 1);
-        for (i, v) in self.x.iter_mut().enumerate() {
-            *v = if i < w + l - 1 {
-                Complex::new(source[(first + i as i64).rem_euclid(len) as usize], 0.0)
-            } else {
-                Complex::default()
-            };
+        // Copy the cyclic window in runs up to the end of the source.
+        let mut pos = first.rem_euclid(len) as usize;
+        let mut i = 0;
+        while i < w + l - 1 {
+            let run = (source.len() - pos).min(w + l - 1 - i);
+            for (v, &s) in self.x[i..i + run].iter_mut().zip(&source[pos..pos + run]) {
+                *v = Complex::new(s, 0.0);
+            }
+            i += run;
+            pos = 0;
         }
+        self.x[w + l - 1..].iter_mut().for_each(|v| *v = Complex::default());
         for (i, v) in self.h.iter_mut().enumerate() {
             let re = if i < l { rir.data[i] } else { 0.0 };
             let im = if i < l && rir.channels == 2 { rir.data[l + i] } else { 0.0 };
@@ -110,9 +115,49 @@ impl Convolver {
     }
 }
 
+/// The full linear convolution of `x` with `h` (length `x + h − 1`), by FFT.
+pub fn convolve_full(x: &[f32], h: &[f32]) -> Vec<f32> {
+    if x.is_empty() || h.is_empty() {
+        return Vec::new();
+    }
+    let out_len = x.len() + h.len() - 1;
+    let n = fft_size(out_len);
+    let mut planner = FftPlanner::new();
+    let fft = planner.plan_fft_forward(n);
+    let ifft = planner.plan_fft_inverse(n);
+    // x in the real part, h in the imaginary part: one forward FFT gives
+    // both spectra, X[k] = (Z[k] + Z*[n−k])/2 and H[k] = (Z[k] − Z*[n−k])/2j.
+    let mut z: Vec<Complex<f32>> = (0..n)
+        .map(|i| Complex::new(x.get(i).copied().unwrap_or(0.0), h.get(i).copied().unwrap_or(0.0)))
+        .collect();
+    fft.process(&mut z);
+    let mut y: Vec<Complex<f32>> = (0..n)
+        .map(|k| {
+            let (a, b) = (z[k], z[(n - k) % n].conj());
+            let xs = (a + b) * 0.5;
+            let hs = (a - b) * Complex::new(0.0, -0.5);
+            xs * hs
+        })
+        .collect();
+    ifft.process(&mut y);
+    y[..out_len].iter().map(|c| c.re / n as f32).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn full_convolution_matches_the_direct_sum() {
+        let x: Vec<f32> = (0..50).map(|i| (i as f32 * 0.7).sin()).collect();
+        let h: Vec<f32> = (0..13).map(|i| 1.0 / (1.0 + i as f32)).collect();
+        let y = convolve_full(&x, &h);
+        assert_eq!(y.len(), 62);
+        for (n, &v) in y.iter().enumerate() {
+            let e: f32 = (0..h.len()).filter(|&k| n >= k && n - k < x.len()).map(|k| x[n - k] * h[k]).sum();
+            assert!((v - e).abs() < 1e-4, "{n}: {v} vs {e}");
+        }
+    }
 
     #[test]
     fn fft_sizes_are_smooth() {

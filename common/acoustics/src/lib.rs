@@ -9,9 +9,11 @@
 pub mod bands;
 pub mod cache;
 pub mod convolve;
+pub mod error;
 pub mod geometry;
 pub mod head;
 pub mod hearing;
+pub mod npy;
 pub mod paths;
 pub mod rir;
 pub mod room;
@@ -20,6 +22,8 @@ pub mod spectrogram;
 pub mod synth;
 
 use serde::{Deserialize, Serialize};
+
+pub use error::AcousticsError;
 
 /// Speed of sound, m/s.
 pub const SPEED_OF_SOUND: f32 = 343.0;
@@ -57,6 +61,17 @@ impl RirConfig {
             transmission: true,
             tail: true,
         }
+    }
+
+    /// Checks the sample rate and length.
+    pub fn validate(&self) -> Result<(), AcousticsError> {
+        if !(1000..=192_000).contains(&self.sample_rate) {
+            return Err(AcousticsError::SampleRate(self.sample_rate));
+        }
+        if !(self.seconds > 0.0 && self.seconds <= 10.0) {
+            return Err(AcousticsError::Seconds(self.seconds));
+        }
+        Ok(())
     }
 
     /// Samples per channel.

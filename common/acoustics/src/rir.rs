@@ -180,28 +180,38 @@ fn add_tail(t: &Tail, tables: &Tables, out: &mut Rir) {
     }
     let bank = &tables.noise;
     let offset = (t.seed % bank.len as u64) as usize;
+    // Energy E decaying as exp(−13.8 (t − origin)/T) has per-sample variance
+    // E·13.8/(T·fs)·exp(−13.8 (t − origin)/T): amplitude a₀·rⁿ per band.
+    let mut amp0 = [0.0f32; MAX_BANDS];
+    let mut step = [0.0f32; MAX_BANDS];
+    let elapsed = start as f32 / fs - t.origin;
+    for b in 0..bands {
+        let rate = 13.815_51 / t.rt60[b].max(1e-3);
+        amp0[b] = (t.energy[b] * rate / fs).sqrt() * (-0.5 * rate * elapsed).exp();
+        step[b] = (-0.5 * rate / fs).exp();
+    }
     for c in 0..out.channels {
         let dst = &mut out.data[c * out.len + start..(c + 1) * out.len];
-        for b in 0..bands {
-            // Energy E decaying as exp(−13.8 (t − origin)/T): the per-sample
-            // variance is E·13.8/(T·fs)·exp(−13.8 (t − origin)/T).
-            let rt = t.rt60[b].max(1e-3);
-            let rate = 13.815_51 / rt;
-            let elapsed = start as f32 / fs - t.origin;
-            let mut amp = (t.energy[b] * rate / fs).sqrt() * (-0.5 * rate * elapsed).exp();
-            let step = (-0.5 * rate / fs).exp();
-            let noise = &bank.noise[c][b];
-            let mut k = (offset + start + c * 7919) % bank.len;
-            for o in dst.iter_mut() {
-                *o += amp * noise[k];
-                amp *= step;
-                k += 1;
-                if k == bank.len {
-                    k = 0;
+        let noise = &bank.noise[c];
+        let mut amp = amp0;
+        let mut k = (offset + start + c * 7919) % bank.len;
+        // Bands innermost: their decays are independent, so the loop is not
+        // bound by one multiply chain.
+        let mut n = 0;
+        while n < dst.len() {
+            let run = (bank.len - k).min(dst.len() - n).min(256);
+            for (i, o) in dst[n..n + run].iter_mut().enumerate() {
+                let mut acc = 0.0;
+                for b in 0..bands {
+                    acc += amp[b] * noise[b][k + i];
+                    amp[b] *= step[b];
                 }
-                if amp < 1e-9 {
-                    break;
-                }
+                *o += acc;
+            }
+            n += run;
+            k = (k + run) % bank.len;
+            if amp[..bands].iter().all(|&a| a < 1e-9) {
+                break;
             }
         }
     }

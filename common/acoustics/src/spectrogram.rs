@@ -96,11 +96,16 @@ impl Spectrogram {
         self.mags.resize(c * nf * BINS, 0.0);
         for t in 0..nf {
             let s = t * HOP;
-            for k in 0..N_FFT {
-                let w = self.window[k];
-                let re = self.padded[0][s + k] * w;
-                let im = if c == 2 { self.padded[1][s + k] * w } else { 0.0 };
-                self.buf[k] = Complex::new(re, im);
+            let left = &self.padded[0][s..s + N_FFT];
+            if c == 2 {
+                let right = &self.padded[1][s..s + N_FFT];
+                for (((b, &w), &l), &r) in self.buf.iter_mut().zip(&self.window).zip(left).zip(right) {
+                    *b = Complex::new(l * w, r * w);
+                }
+            } else {
+                for ((b, &w), &l) in self.buf.iter_mut().zip(&self.window).zip(left) {
+                    *b = Complex::new(l * w, 0.0);
+                }
             }
             self.fft.process_with_scratch(&mut self.buf, &mut self.scratch);
             // Two real signals packed as re + j·im: X[k] = (Z[k] + Z*[N−k])/2,
@@ -108,11 +113,13 @@ impl Spectrogram {
             for k in 0..BINS {
                 let z = self.buf[k];
                 let zc = self.buf[(N_FFT - k) % N_FFT].conj();
+                // sqrt of the squared norm: `norm()` calls hypot, which is
+                // several times slower and guards a range we never reach.
                 if c == 2 {
-                    self.mags[t * BINS + k] = ((z + zc) * 0.5).norm();
-                    self.mags[nf * BINS + t * BINS + k] = ((z - zc) * 0.5).norm();
+                    self.mags[t * BINS + k] = ((z + zc) * 0.5).norm_sqr().sqrt();
+                    self.mags[nf * BINS + t * BINS + k] = ((z - zc) * 0.5).norm_sqr().sqrt();
                 } else {
-                    self.mags[t * BINS + k] = z.norm();
+                    self.mags[t * BINS + k] = z.norm_sqr().sqrt();
                 }
             }
         }
@@ -121,8 +128,9 @@ impl Spectrogram {
             let m = &self.mags[ch * nf * BINS..(ch + 1) * nf * BINS];
             for t in 0..nf {
                 let col = t / POOL;
-                for k in 0..BINS {
-                    out[((k / POOL) * cols + col) * c + ch] += m[t * BINS + k];
+                let frame = &m[t * BINS..(t + 1) * BINS];
+                for (row, block) in frame.chunks(POOL).enumerate() {
+                    out[(row * cols + col) * c + ch] += block.iter().sum::<f32>();
                 }
             }
         }

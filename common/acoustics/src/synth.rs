@@ -6,7 +6,7 @@ use mastavn_sim::scene::Scene;
 use crate::paths::Propagation;
 use crate::rir::{render, tables, Ears, Rir};
 use crate::scene::{propagate, propagate_shoebox, SceneAcoustics};
-use crate::RirConfig;
+use crate::{AcousticsError, RirConfig};
 
 /// The binaural ears of a listener with `pose`'s heading.
 pub fn ears_for(pose: Pose) -> Ears {
@@ -33,6 +33,28 @@ pub fn scene_paths(
     propagate(scene, sa, scene.node_position(source), scene.node_position(receiver), cfg)
 }
 
+/// Checks a shoebox request: positive size, absorption in (0, 1), both
+/// positions inside the box.
+pub fn check_shoebox(
+    size: [f32; 3],
+    alpha: f32,
+    source: [f32; 3],
+    listener: [f32; 3],
+) -> Result<(), AcousticsError> {
+    if size.iter().any(|&s| !(s > 0.0 && s.is_finite())) {
+        return Err(AcousticsError::RoomSize(size));
+    }
+    if !(alpha > 0.0 && alpha < 1.0) {
+        return Err(AcousticsError::Absorption(alpha));
+    }
+    for (what, pos) in [("source", source), ("receiver", listener)] {
+        if pos.iter().zip(&size).any(|(&p, &s)| !(p > 0.0 && p < s)) {
+            return Err(AcousticsError::OutsideRoom { what, pos, size });
+        }
+    }
+    Ok(())
+}
+
 /// The RIR of a closed box (`--shoebox`): `size`, one absorption for all
 /// surfaces, positions in metres (x east, y south, z up), heard with `ears`.
 pub fn shoebox_rir(
@@ -48,4 +70,27 @@ pub fn shoebox_rir(
     let mut rir = Rir::zeros(cfg.sample_rate, channels, cfg.len());
     render(&prop, ears, &tables(cfg.sample_rate), &mut rir);
     rir
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_shoebox_requests_are_named() {
+        let ok = check_shoebox([5.0, 4.0, 3.0], 0.3, [1.0, 1.0, 1.0], [2.0, 2.0, 1.5]);
+        assert!(ok.is_ok());
+        let e = check_shoebox([5.0, 4.0, 3.0], 1.2, [1.0, 1.0, 1.0], [2.0, 2.0, 1.5]).unwrap_err();
+        assert!(matches!(e, AcousticsError::Absorption(_)));
+        let e = check_shoebox([5.0, 4.0, 3.0], 0.0, [1.0, 1.0, 1.0], [2.0, 2.0, 1.5]).unwrap_err();
+        assert!(matches!(e, AcousticsError::Absorption(_)));
+        let e = check_shoebox([5.0, 4.0, 3.0], 0.3, [6.0, 1.0, 1.0], [2.0, 2.0, 1.5]).unwrap_err();
+        assert!(e.to_string().starts_with("source [6.0, 1.0, 1.0] is outside"), "{e}");
+        let e = check_shoebox([5.0, 4.0, 3.0], 0.3, [1.0, 1.0, 1.0], [2.0, 2.0, 3.5]).unwrap_err();
+        assert!(e.to_string().starts_with("receiver"), "{e}");
+        assert!(matches!(
+            check_shoebox([0.0, 4.0, 3.0], 0.3, [1.0; 3], [1.0; 3]),
+            Err(AcousticsError::RoomSize(_))
+        ));
+    }
 }

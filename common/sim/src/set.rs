@@ -117,6 +117,15 @@ impl SceneSet {
         }
     }
 
+    /// Audio sample rate (SoundSpaces' choice: 44.1 kHz for Replica,
+    /// 16 kHz for Matterport3D).
+    pub fn sample_rate(self) -> u32 {
+        match self {
+            SceneSet::ReplicaLike => 44_100,
+            SceneSet::Mp3dLike => 16_000,
+        }
+    }
+
     /// Number of scenes.
     pub fn len(self) -> usize {
         match self {

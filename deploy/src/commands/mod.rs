@@ -3,8 +3,10 @@
 
 use anyhow::Result;
 
-use crate::cli::{Cli, Command, ScenesCommand};
+use crate::cli::{BenchCommand, Cli, Command, ScenesCommand, SoundsCommand};
 
+mod audio;
+mod bench_sim;
 mod episodes;
 mod eval;
 mod render;
@@ -18,5 +20,10 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Render(a) => render::run(a),
         Command::Episodes(a) => episodes::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Rir(a) => audio::rir(a),
+        Command::Spectrogram(a) => audio::spectrogram(a),
+        Command::Sounds(SoundsCommand::List(a)) => audio::sounds_list(a),
+        Command::Sounds(SoundsCommand::Export(a)) => audio::sounds_export(a),
+        Command::Bench(BenchCommand::Sim(a)) => bench_sim::run(a),
     }
 }

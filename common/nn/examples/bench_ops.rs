@@ -1,0 +1,103 @@
+//! Throughput of the kernels that dominate MAST training and inference, against the
+//! single-core faer GEMM peak measured in the same run.
+//!
+//! Run: `cargo run -p mastavn-nn --example bench_ops` (dev profile: dependencies at
+//! opt-level 3, this crate at 1; `--release` for the numbers that matter).
+//! GFLOP/s counts 2·m·k·n per product.
+//!
+//! Recorded (release, 2-core dev VM shared with a concurrent build, load ≈ 3, so ±40%):
+//!   matmul fwd 1024x256x256      52–78 GFLOP/s (reference peak; NOTES.md says ≈100 idle)
+//!   matmul fwd+bwd               ≈ 100% of that peak
+//!   attention fused [64,64,128] h4: fwd ≈ 10, fwd+bwd ≈ 12–19 GFLOP/s (≈ 2x naive)
+//!   conv stack fwd+bwd           27–41 GFLOP/s
+//! Attention at head width 32 is bound by softmax and per-head GEMM overhead, not flops.
+
+use std::time::Instant;
+
+use mastavn_nn::gradcheck::randn;
+use mastavn_nn::{attention_naive, Conv2dConfig, Mask, Tape};
+
+fn time<F: FnMut()>(mut f: F) -> f64 {
+    f(); // warm-up
+    let reps = 5;
+    let start = Instant::now();
+    for _ in 0..reps {
+        f();
+    }
+    start.elapsed().as_secs_f64() / reps as f64
+}
+
+fn main() {
+    // Peak: one 1024x256x256 product (tape forward of a constant graph is a single GEMM
+    // plus one output allocation).
+    let (m, k, n) = (1024, 256, 256);
+    let (a, b) = (randn(&[m, k], 1), randn(&[k, n], 2));
+    let secs = time(|| {
+        let mut t = Tape::no_grad();
+        let (av, bv) = (t.constant(a.clone()), t.constant(b.clone()));
+        t.matmul(av, bv).unwrap();
+    });
+    let peak = 2.0 * (m * k * n) as f64 / secs / 1e9;
+    println!("matmul fwd {m}x{k}x{n}: {peak:.1} GFLOP/s (reference peak)");
+
+    // Training: dense layer forward + backward (3 GEMMs).
+    let secs = time(|| {
+        let mut t = Tape::new();
+        let (av, bv) = (t.leaf(a.clone()), t.leaf(b.clone()));
+        let y = t.matmul(av, bv).unwrap();
+        let l = t.sum(y);
+        t.backward(l).unwrap();
+    });
+    let g = 6.0 * (m * k * n) as f64 / secs / 1e9;
+    println!("matmul fwd+bwd: {g:.1} GFLOP/s ({:.0}% of peak)", 100.0 * g / peak);
+
+    // Attention: b = 64 sequences of 64 tokens, d = 128, 4 heads, causal mask.
+    let (bt, tk, d, heads) = (64, 64, 128, 4);
+    let (q, kk, v) = (randn(&[bt, tk, d], 3), randn(&[bt, tk, d], 4), randn(&[bt, tk, d], 5));
+    let mask = Mask::causal(tk);
+    let flops = 4.0 * (bt * tk * tk * d) as f64;
+    for (name, fused) in [("fused", true), ("naive", false)] {
+        let fwd = time(|| {
+            let mut t = Tape::no_grad();
+            let (qv, kv, vv) = (t.constant(q.clone()), t.constant(kk.clone()), t.constant(v.clone()));
+            if fused {
+                t.attention(qv, kv, vv, heads, &mask).unwrap();
+            } else {
+                attention_naive(&mut t, qv, kv, vv, heads, &mask).unwrap();
+            }
+        });
+        let train = time(|| {
+            let mut t = Tape::new();
+            let (qv, kv, vv) = (t.leaf(q.clone()), t.leaf(kk.clone()), t.leaf(v.clone()));
+            let y = if fused {
+                t.attention(qv, kv, vv, heads, &mask).unwrap()
+            } else {
+                attention_naive(&mut t, qv, kv, vv, heads, &mask).unwrap()
+            };
+            let l = t.sum(y);
+            t.backward(l).unwrap();
+        });
+        println!(
+            "attention {name} [{bt},{tk},{d}] h{heads}: fwd {:.1} GFLOP/s, fwd+bwd {:.1} GFLOP/s",
+            flops / fwd / 1e9,
+            3.0 * flops / train / 1e9
+        );
+    }
+
+    // Convolution: 32 depth images 64x64, 1 -> 32 channels 8x8 stride 4, then 32 -> 64 4x4 stride 2.
+    let x = randn(&[32, 1, 64, 64], 6);
+    let (w1, w2) = (randn(&[32, 1, 8, 8], 7), randn(&[64, 32, 4, 4], 8));
+    let (c1, c2) =
+        (Conv2dConfig { stride: (4, 4), padding: (0, 0) }, Conv2dConfig { stride: (2, 2), padding: (0, 0) });
+    let flops = 2.0 * (32 * 32 * 15 * 15 * 64) as f64 + 2.0 * (32 * 64 * 6 * 6 * 32 * 16) as f64;
+    let secs = time(|| {
+        let mut t = Tape::new();
+        let (xv, w1v, w2v) = (t.constant(x.clone()), t.leaf(w1.clone()), t.leaf(w2.clone()));
+        let h = t.conv2d(xv, w1v, None, c1).unwrap();
+        let h = t.relu(h);
+        let y = t.conv2d(h, w2v, None, c2).unwrap();
+        let l = t.sum(y);
+        t.backward(l).unwrap();
+    });
+    println!("conv stack fwd+bwd: {:.1} GFLOP/s (approx. 3x forward flops)", 3.0 * flops / secs / 1e9);
+}

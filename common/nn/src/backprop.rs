@@ -1,0 +1,355 @@
+//! Every backward rule, in one place. For a node y = op(inputs) with upstream gradient
+//! g = ∂L/∂y, each arm adds ∂L/∂input into the input's buffer (only for inputs that require
+//! grad). Fused kernels live beside their forward passes in [`crate::ops`]; the maths is here.
+
+use crate::gemm::{gemm, View};
+use crate::op::{Op, Unary};
+use crate::ops::attention;
+use crate::ops::conv::{conv2d_backward, Geometry};
+use crate::ops::elementwise::{GELU_A, GELU_C};
+use crate::ops::gru::{gru_backward, gru_dims, GruGrads, GruInputs};
+use crate::ops::layout::transpose_last2_into;
+use crate::ops::matmul::batch_dims;
+use crate::ops::norm::layer_norm_backward;
+use crate::ops::softmax::log_softmax_row;
+use crate::tape::{GradSlots, Tape, Var};
+use crate::tensor::Tensor;
+
+impl Unary {
+    /// dy/dx given x and y = f(x).
+    fn deriv(self, x: f32, y: f32) -> f32 {
+        match self {
+            // 1 where x > 0 (0 at the kink).
+            Unary::Relu => (x > 0.0) as u8 as f32,
+            // y = ½x(1 + t), t = tanh(u), u = c(x + a x³):
+            // y' = ½(1 + t) + ½x(1 − t²) c (1 + 3a x²).
+            Unary::Gelu => {
+                let t = (GELU_C * (x + GELU_A * x * x * x)).tanh();
+                0.5 * (1.0 + t) + 0.5 * x * (1.0 - t * t) * GELU_C * (1.0 + 3.0 * GELU_A * x * x)
+            }
+            // tanh' = 1 − y².
+            Unary::Tanh => 1.0 - y * y,
+            // σ' = y (1 − y).
+            Unary::Sigmoid => y * (1.0 - y),
+            // (eˣ)' = y.
+            Unary::Exp => y,
+            // (ln x)' = 1/x.
+            Unary::Log => 1.0 / x,
+            // 1 strictly inside [lo, hi], 0 where clamped.
+            Unary::Clamp(lo, hi) => (x > lo && x < hi) as u8 as f32,
+            // (s x + c)' = s.
+            Unary::Affine(s, _) => s,
+        }
+    }
+}
+
+/// Adds `scale · Σ_reps g` (g viewed as [reps, dst.len()]) into `dst`: the adjoint of
+/// suffix broadcasting.
+fn add_reduced(dst: &mut [f32], g: &[f32], scale: f32) {
+    for chunk in g.chunks_exact(dst.len().max(1)) {
+        dst.iter_mut().zip(chunk).for_each(|(d, v)| *d += scale * v);
+    }
+}
+
+/// Propagates `g` = ∂L/∂`out` through `op` into `slots`.
+pub(crate) fn backward(t: &Tape<'_>, op: &Op, out: Var, g: &Tensor, slots: &mut GradSlots<'_, '_>) {
+    let gv = g.data();
+    let val = |v: Var| t.value(v).data();
+    match op {
+        // dx = g ⊙ f'(x, y)
+        Op::Unary { x, f } => {
+            if let Some(dx) = slots.get(*x) {
+                let (xs, ys) = (val(*x), val(out));
+                for i in 0..gv.len() {
+                    dx.data_mut()[i] += gv[i] * f.deriv(xs[i], ys[i]);
+                }
+            }
+        }
+        // da = g; db = Σ_broadcast g  (negated for sub)
+        Op::Add { a, b } | Op::Sub { a, b } => {
+            let sign = if matches!(op, Op::Sub { .. }) { -1.0 } else { 1.0 };
+            if let Some(da) = slots.get(*a) {
+                add_reduced(da.data_mut(), gv, 1.0);
+            }
+            if let Some(db) = slots.get(*b) {
+                add_reduced(db.data_mut(), gv, sign);
+            }
+        }
+        // da = g ⊙ b; db = Σ_broadcast g ⊙ a
+        Op::Mul { a, b } => {
+            let (av, bv) = (val(*a), val(*b));
+            let n = bv.len().max(1);
+            if let Some(da) = slots.get(*a) {
+                for (i, d) in da.data_mut().iter_mut().enumerate() {
+                    *d += gv[i] * bv[i % n];
+                }
+            }
+            if let Some(db) = slots.get(*b) {
+                let db = db.data_mut();
+                for i in 0..gv.len() {
+                    db[i % n] += gv[i] * av[i];
+                }
+            }
+        }
+        // The selected operand takes g (a on ties).
+        Op::Minimum { a, b } | Op::Maximum { a, b } => {
+            let is_min = matches!(op, Op::Minimum { .. });
+            let (av, bv) = (val(*a), val(*b));
+            let pick_a = |i: usize| if is_min { av[i] <= bv[i] } else { av[i] >= bv[i] };
+            if let Some(da) = slots.get(*a) {
+                da.data_mut()
+                    .iter_mut()
+                    .enumerate()
+                    .filter(|(i, _)| pick_a(*i))
+                    .for_each(|(i, d)| *d += gv[i]);
+            }
+            if let Some(db) = slots.get(*b) {
+                db.data_mut()
+                    .iter_mut()
+                    .enumerate()
+                    .filter(|(i, _)| !pick_a(*i))
+                    .for_each(|(i, d)| *d += gv[i]);
+            }
+        }
+        // Y = A B: dA = G Bᵀ, dB = Aᵀ G (A viewed as [rows, k]).
+        Op::MatMul { a, b } => {
+            let sa = t.shape(*a);
+            let (m, k, n) = (sa.rows(), sa.last(), t.shape(*b).dims()[1]);
+            let gm = View::new(gv, m, n);
+            if let Some(da) = slots.get(*a) {
+                gemm(da.data_mut(), k, true, gm, View::new(val(*b), k, n).t(), 1.0);
+            }
+            if let Some(db) = slots.get(*b) {
+                gemm(db.data_mut(), n, true, View::new(val(*a), m, k).t(), gm, 1.0);
+            }
+        }
+        // Per batch index: dA_i = G_i B_iᵀ, dB_i = A_iᵀ G_i.
+        Op::BatchMatMul { a, b } => {
+            let (batch, m, k) = batch_dims(t.shape(*a));
+            let n = t.shape(*b).last();
+            let (av, bv) = (val(*a), val(*b));
+            let (mut da, mut db) = (slots.take(*a), slots.take(*b));
+            for i in 0..batch {
+                let gm = View::new(&gv[i * m * n..][..m * n], m, n);
+                if let Some(da) = da.as_mut() {
+                    let bi = View::new(&bv[i * k * n..][..k * n], k, n);
+                    gemm(&mut da.data_mut()[i * m * k..][..m * k], k, true, gm, bi.t(), 1.0);
+                }
+                if let Some(db) = db.as_mut() {
+                    let ai = View::new(&av[i * m * k..][..m * k], m, k);
+                    gemm(&mut db.data_mut()[i * k * n..][..k * n], n, true, ai.t(), gm, 1.0);
+                }
+            }
+            slots.give(*a, da);
+            slots.give(*b, db);
+        }
+        // x̂ = (x − μ) rstd, y = γ x̂ + β: dβ = Σ g, dγ = Σ g x̂,
+        // dx = rstd (ĝ − mean ĝ − x̂ mean(ĝ x̂)) with ĝ = g γ (per row).
+        Op::LayerNorm { x, gain, bias, stats } => {
+            let (mut dx, mut dg, mut db) = (slots.take(*x), slots.take(*gain), slots.take(*bias));
+            layer_norm_backward(
+                val(*x),
+                val(*gain),
+                stats,
+                gv,
+                dx.as_mut().map(|d| d.data_mut()),
+                dg.as_mut().map(|d| d.data_mut()),
+                db.as_mut().map(|d| d.data_mut()),
+            );
+            slots.give(*x, dx);
+            slots.give(*gain, dg);
+            slots.give(*bias, db);
+        }
+        // dx = y ⊙ (g − Σ_row g ⊙ y)
+        Op::Softmax { x } => {
+            if let Some(dx) = slots.get(*x) {
+                let d = t.shape(*x).last();
+                let rows = val(out).chunks_exact(d).zip(gv.chunks_exact(d));
+                for ((yr, gr), dxr) in rows.zip(dx.data_mut().chunks_exact_mut(d)) {
+                    let dot: f32 = yr.iter().zip(gr).map(|(y, g)| y * g).sum();
+                    for j in 0..d {
+                        dxr[j] += yr[j] * (gr[j] - dot);
+                    }
+                }
+            }
+        }
+        // y = x − lse(x): dx = g − softmax(x) Σ_row g, softmax(x) = eʸ.
+        Op::LogSoftmax { x } => {
+            if let Some(dx) = slots.get(*x) {
+                let d = t.shape(*x).last();
+                let rows = val(out).chunks_exact(d).zip(gv.chunks_exact(d));
+                for ((yr, gr), dxr) in rows.zip(dx.data_mut().chunks_exact_mut(d)) {
+                    let s: f32 = gr.iter().sum();
+                    for j in 0..d {
+                        dxr[j] += gr[j] - yr[j].exp() * s;
+                    }
+                }
+            }
+        }
+        // Per head: dV = Pᵀ dO; dP = dO Vᵀ; dS = P ⊙ (dP − rowsum(dP ⊙ P));
+        // dQ = dS K / √dh; dK = dSᵀ Q / √dh.
+        Op::Attention { q, k, v, heads, probs } => {
+            let dims = t.attention_dims(*q, *k, *v, *heads);
+            let (mut dq, mut dk, mut dv) = (slots.take(*q), slots.take(*k), slots.take(*v));
+            attention::backward(
+                val(*q),
+                val(*k),
+                val(*v),
+                probs,
+                gv,
+                dims,
+                dq.as_mut().map(|d| d.data_mut()),
+                dk.as_mut().map(|d| d.data_mut()),
+                dv.as_mut().map(|d| d.data_mut()),
+            );
+            slots.give(*q, dq);
+            slots.give(*k, dk);
+            slots.give(*v, dv);
+        }
+        // Per image, Y = W cols + b: dW = Σ dY colsᵀ, db = Σ dY, dX = col2im(Wᵀ dY).
+        Op::Conv2d { x, w, b, cfg } => {
+            let geo = Geometry::new(t.shape(*x), t.shape(*w), *cfg).expect("checked in forward");
+            let (mut dx, mut dw) = (slots.take(*x), slots.take(*w));
+            let mut db = b.and_then(|b| slots.take(b));
+            conv2d_backward(
+                geo,
+                val(*x),
+                val(*w),
+                gv,
+                dx.as_mut().map(|d| d.data_mut()),
+                dw.as_mut().map(|d| d.data_mut()),
+                db.as_mut().map(|d| d.data_mut()),
+            );
+            slots.give(*x, dx);
+            slots.give(*w, dw);
+            if let Some(b) = b {
+                slots.give(*b, db);
+            }
+        }
+        // h' = (1 − z) n + z h, n = tanh(a_n), a_n = gx_n + r ghn:
+        // da_n = g (1 − z)(1 − n²); da_z = g (h − n) z (1 − z); da_r = da_n ghn r (1 − r);
+        // dgx = (da_r, da_z, da_n), dgh = (da_r, da_z, da_n r);
+        // dx = dgx W_ihᵀ, dW_ih = xᵀ dgx, db_ih = Σ dgx; dh = g z + dgh W_hhᵀ, likewise W_hh, b_hh.
+        Op::Gru { x, h, w_ih, w_hh, b_ih, b_hh, gates } => {
+            let inputs = GruInputs { x: *x, h: *h, w_ih: *w_ih, w_hh: *w_hh, b_ih: *b_ih, b_hh: *b_hh };
+            let dims = gru_dims(t, &inputs).expect("checked in forward");
+            let vars = [*x, *h, *w_ih, *w_hh, *b_ih, *b_hh];
+            let mut taken: Vec<Option<Tensor>> = vars.iter().map(|&v| slots.take(v)).collect();
+            let mut it = taken.iter_mut().map(|d| d.as_mut().map(|d| d.data_mut()));
+            let mut next = || it.next().expect("six inputs");
+            let d = GruGrads { x: next(), h: next(), w_ih: next(), w_hh: next(), b_ih: next(), b_hh: next() };
+            gru_backward(dims, val(*x), val(*h), val(*w_ih), val(*w_hh), gates, gv, d);
+            for (v, g) in vars.into_iter().zip(taken) {
+                slots.give(v, g);
+            }
+        }
+        // Each input takes its slice of g.
+        Op::Concat { inputs, axis } => {
+            let (outer, total, inner) = g.shape().split_at_axis(*axis);
+            let mut offset = 0;
+            for &x in inputs {
+                let len = t.shape(x).dims()[*axis];
+                if let Some(dx) = slots.get(x) {
+                    let chunk = len * inner;
+                    for o in 0..outer {
+                        let src = &gv[(o * total + offset) * inner..][..chunk];
+                        dx.data_mut()[o * chunk..(o + 1) * chunk]
+                            .iter_mut()
+                            .zip(src)
+                            .for_each(|(d, s)| *d += s);
+                    }
+                }
+                offset += len;
+            }
+        }
+        // g lands in the narrowed window, zero elsewhere.
+        Op::Narrow { x, axis, start } => {
+            if let Some(dx) = slots.get(*x) {
+                let (outer, n, inner) = t.shape(*x).split_at_axis(*axis);
+                let len = g.dims()[*axis];
+                for o in 0..outer {
+                    let dst = &mut dx.data_mut()[(o * n + start) * inner..][..len * inner];
+                    let src = &gv[o * len * inner..][..len * inner];
+                    dst.iter_mut().zip(src).for_each(|(d, s)| *d += s);
+                }
+            }
+        }
+        // Same elements: dx = g.
+        Op::Reshape { x } => {
+            if let Some(dx) = slots.get(*x) {
+                dx.data_mut().iter_mut().zip(gv).for_each(|(d, s)| *d += s);
+            }
+        }
+        // dx = gᵀ (last two dims).
+        Op::TransposeLast2 { x } => {
+            if let Some(dx) = slots.get(*x) {
+                let r = g.shape().rank();
+                let (m, n) = (g.dims()[r - 2], g.dims()[r - 1]);
+                transpose_last2_into(gv, dx.data_mut(), m, n, true);
+            }
+        }
+        // y = s Σ x: dx = s g everywhere.
+        Op::Sum { x, scale } => {
+            if let Some(dx) = slots.get(*x) {
+                let s = scale * gv[0];
+                dx.data_mut().iter_mut().for_each(|d| *d += s);
+            }
+        }
+        // y[o, i] = s Σ_a x[o, a, i]: dx[o, a, i] = s g[o, i].
+        Op::SumAxis { x, axis, scale } => {
+            if let Some(dx) = slots.get(*x) {
+                let (outer, n, inner) = t.shape(*x).split_at_axis(*axis);
+                for o in 0..outer {
+                    let src = &gv[o * inner..][..inner];
+                    for a in 0..n {
+                        let dst = &mut dx.data_mut()[(o * n + a) * inner..][..inner];
+                        dst.iter_mut().zip(src).for_each(|(d, s)| *d += scale * s);
+                    }
+                }
+            }
+        }
+        // lp = z_a − lse(z): dz = g (onehot(a) − softmax(z)).
+        Op::CategoricalLogProb { logits, actions } => {
+            if let Some(dz) = slots.get(*logits) {
+                let a = t.shape(*logits).last();
+                let mut lp = vec![0.0; a];
+                let rows = val(*logits).chunks_exact(a).zip(dz.data_mut().chunks_exact_mut(a));
+                for (r, (zr, dzr)) in rows.enumerate() {
+                    log_softmax_row(zr, &mut lp);
+                    for j in 0..a {
+                        dzr[j] -= gv[r] * lp[j].exp();
+                    }
+                    dzr[actions[r]] += gv[r];
+                }
+            }
+        }
+        // H = −Σ p l, l = log p: dH/dz_i = −p_i (l_i + H).
+        Op::CategoricalEntropy { logits } => {
+            if let Some(dz) = slots.get(*logits) {
+                let a = t.shape(*logits).last();
+                let mut lp = vec![0.0; a];
+                let rows = val(*logits).chunks_exact(a).zip(dz.data_mut().chunks_exact_mut(a));
+                for (r, (zr, dzr)) in rows.enumerate() {
+                    log_softmax_row(zr, &mut lp);
+                    let h = val(out)[r];
+                    for j in 0..a {
+                        let p = lp[j].exp();
+                        if p > 0.0 {
+                            dzr[j] -= gv[r] * p * (lp[j] + h);
+                        }
+                    }
+                }
+            }
+        }
+        // dtable[idx[i]] += g[i].
+        Op::GatherRows { table, idx } => {
+            if let Some(dt) = slots.get(*table) {
+                let d = t.shape(*table).last();
+                for (i, &row) in idx.iter().enumerate() {
+                    let dst = &mut dt.data_mut()[row * d..][..d];
+                    dst.iter_mut().zip(&gv[i * d..][..d]).for_each(|(a, s)| *a += s);
+                }
+            }
+        }
+    }
+}

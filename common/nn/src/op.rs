@@ -1,0 +1,143 @@
+//! The recorded operations. Each variant holds the input nodes and whatever the forward pass
+//! saved for backward (statistics, probabilities, gates); the rules that consume them are
+//! all in [`crate::backprop`]. Broadcasting, where allowed, is *suffix* broadcasting: the
+//! second operand's shape equals the trailing dimensions of the first (bias `[n]` over
+//! `[.., n]`, position embedding `[t, d]` over `[b, t, d]`, scalar over anything).
+
+use crate::ops::conv::Conv2dConfig;
+use crate::tape::Var;
+
+/// Elementwise functions y = f(x).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Unary {
+    Relu,
+    /// GELU, tanh approximation: 0.5 x (1 + tanh(√(2/π) (x + 0.044715 x³))).
+    Gelu,
+    Tanh,
+    Sigmoid,
+    Exp,
+    Log,
+    /// min(max(x, lo), hi).
+    Clamp(f32, f32),
+    /// s x + c.
+    Affine(f32, f32),
+}
+
+/// One recorded operation.
+pub(crate) enum Op {
+    Unary {
+        x: Var,
+        f: Unary,
+    },
+    /// a + b, b suffix-broadcast.
+    Add {
+        a: Var,
+        b: Var,
+    },
+    /// a - b, b suffix-broadcast.
+    Sub {
+        a: Var,
+        b: Var,
+    },
+    /// a ⊙ b, b suffix-broadcast.
+    Mul {
+        a: Var,
+        b: Var,
+    },
+    /// Elementwise min / max of equal shapes.
+    Minimum {
+        a: Var,
+        b: Var,
+    },
+    Maximum {
+        a: Var,
+        b: Var,
+    },
+    /// a [.., k] · b [k, n].
+    MatMul {
+        a: Var,
+        b: Var,
+    },
+    /// a [.., m, k] · b [.., m, k] per leading index.
+    BatchMatMul {
+        a: Var,
+        b: Var,
+    },
+    /// Over the last dim; `stats` holds (mean, 1/std) per row.
+    LayerNorm {
+        x: Var,
+        gain: Var,
+        bias: Var,
+        stats: Vec<f32>,
+    },
+    Softmax {
+        x: Var,
+    },
+    LogSoftmax {
+        x: Var,
+    },
+    /// Fused multi-head attention; `probs` is [batch, heads, tq, tk].
+    Attention {
+        q: Var,
+        k: Var,
+        v: Var,
+        heads: usize,
+        probs: Vec<f32>,
+    },
+    Conv2d {
+        x: Var,
+        w: Var,
+        b: Option<Var>,
+        cfg: Conv2dConfig,
+    },
+    /// GRU cell; `gates` holds (r, z, n, W_hn h + b_hn) per batch row, 4·hidden wide.
+    Gru {
+        x: Var,
+        h: Var,
+        w_ih: Var,
+        w_hh: Var,
+        b_ih: Var,
+        b_hh: Var,
+        gates: Vec<f32>,
+    },
+    Concat {
+        inputs: Vec<Var>,
+        axis: usize,
+    },
+    Narrow {
+        x: Var,
+        axis: usize,
+        start: usize,
+    },
+    Reshape {
+        x: Var,
+    },
+    TransposeLast2 {
+        x: Var,
+    },
+    /// scale · Σ x (scale = 1/n for the mean).
+    Sum {
+        x: Var,
+        scale: f32,
+    },
+    /// scale · Σ over `axis` (removed).
+    SumAxis {
+        x: Var,
+        axis: usize,
+        scale: f32,
+    },
+    /// log p(action) under softmax(logits) per row.
+    CategoricalLogProb {
+        logits: Var,
+        actions: Vec<usize>,
+    },
+    /// −Σ p log p per row.
+    CategoricalEntropy {
+        logits: Var,
+    },
+    /// Rows `idx` of a [v, d] table (embedding lookup).
+    GatherRows {
+        table: Var,
+        idx: Vec<usize>,
+    },
+}

@@ -1,0 +1,397 @@
+//! Masked multi-head scaled dot-product attention, fused: for queries Q [b, tq, d], keys
+//! K [b, tk, d] and values V [b, tk, dv], head h uses the column block h of width d/heads
+//! (dv/heads for V); scores S = Q_h K_hᵀ / √(d/heads) + mask, weights P = softmax(S) per
+//! query row, output O_h = P V_h, heads concatenated back to [b, tq, dv]. A *mask* entry of
+//! −∞ hides a key from a query; a query row with every key hidden outputs 0.
+//!
+//! The fused op keeps only P ([b, heads, tq, tk]) for backward and does every product
+//! with faer on strided views, with no per-head copies. [`attention_naive`] builds the same
+//! function from primitive ops; tests hold the two to agree, values and gradients.
+
+use crate::error::{NnError, Result};
+use crate::gemm::{gemm, View};
+use crate::op::Op;
+use crate::ops::softmax::softmax_in_place;
+use crate::shape::Shape;
+use crate::tape::{Tape, Var};
+use crate::tensor::Tensor;
+
+/// Which keys each query may see.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Mask {
+    /// Every query sees every key.
+    None,
+    /// Added to the scores: shape [tq, tk] (shared by the batch) or [b, tq, tk];
+    /// 0 lets through, −∞ hides, finite values bias.
+    Additive(Tensor),
+}
+
+impl Mask {
+    /// From booleans (true = may attend) of shape [tq, tk] or [b, tq, tk].
+    pub fn from_bool(allowed: &[bool], dims: &[usize]) -> Result<Mask> {
+        let data = allowed.iter().map(|&a| if a { 0.0 } else { f32::NEG_INFINITY }).collect();
+        Ok(Mask::Additive(Tensor::from_vec(dims, data)?))
+    }
+
+    /// Query i sees keys 0..=i (agent j attends to agents ≤ j).
+    pub fn causal(t: usize) -> Mask {
+        let allowed: Vec<bool> = (0..t * t).map(|i| i % t <= i / t).collect();
+        Mask::from_bool(&allowed, &[t, t]).expect("t x t fits")
+    }
+
+    /// The additive rows for batch `b`, or `None`.
+    fn rows(&self, b: usize, tq: usize, tk: usize) -> Option<&[f32]> {
+        match self {
+            Mask::None => None,
+            Mask::Additive(t) if t.shape().rank() == 2 => Some(t.data()),
+            Mask::Additive(t) => Some(&t.data()[b * tq * tk..(b + 1) * tq * tk]),
+        }
+    }
+}
+
+/// Checked dimensions of one attention call.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Dims {
+    pub b: usize,
+    pub tq: usize,
+    pub tk: usize,
+    pub d: usize,
+    pub dv: usize,
+    pub heads: usize,
+}
+
+impl Dims {
+    fn check(q: Shape, k: Shape, v: Shape, heads: usize, mask: &Mask) -> Result<Dims> {
+        let mismatch = |lhs: Shape, rhs: Shape| NnError::ShapeMismatch {
+            op: "attention",
+            lhs: lhs.to_vec(),
+            rhs: rhs.to_vec(),
+        };
+        for s in [q, k, v] {
+            if s.rank() != 3 {
+                return Err(NnError::Rank { op: "attention", expected: "rank 3 [b, t, d]", got: s.to_vec() });
+            }
+        }
+        let (qd, kd, vd) = (q.dims(), k.dims(), v.dims());
+        if qd[0] != kd[0] || qd[2] != kd[2] {
+            return Err(mismatch(q, k));
+        }
+        if kd[0] != vd[0] || kd[1] != vd[1] {
+            return Err(mismatch(k, v));
+        }
+        let dims = Dims { b: qd[0], tq: qd[1], tk: kd[1], d: qd[2], dv: vd[2], heads };
+        if heads == 0 || dims.d / heads * heads != dims.d || dims.dv / heads * heads != dims.dv {
+            let msg = format!("{heads} heads do not divide widths {} and {}", dims.d, dims.dv);
+            return Err(NnError::Invalid { op: "attention", msg });
+        }
+        if let Mask::Additive(m) = mask {
+            let ok = m.dims() == [dims.tq, dims.tk] || m.dims() == [dims.b, dims.tq, dims.tk];
+            if !ok {
+                return Err(NnError::ShapeMismatch {
+                    op: "attention mask",
+                    lhs: q.to_vec(),
+                    rhs: m.dims().to_vec(),
+                });
+            }
+        }
+        Ok(dims)
+    }
+
+    fn dh(&self) -> usize {
+        self.d / self.heads
+    }
+
+    fn dvh(&self) -> usize {
+        self.dv / self.heads
+    }
+
+    pub fn scale(&self) -> f32 {
+        1.0 / (self.dh() as f32).sqrt()
+    }
+}
+
+/// Forward: fills `out` [b, tq, dv] and `probs`, which is either [b, heads, tq, tk] (kept
+/// for backward or display) or a single [tq, tk] scratch reused by every head (inference).
+fn forward(q: &[f32], k: &[f32], v: &[f32], mask: &Mask, n: Dims, probs: &mut [f32], out: &mut [f32]) {
+    let (dh, dvh, pp) = (n.dh(), n.dvh(), n.tq * n.tk);
+    let keep = probs.len() > pp;
+    for b in 0..n.b {
+        let m = mask.rows(b, n.tq, n.tk);
+        for h in 0..n.heads {
+            let p = if keep { &mut probs[(b * n.heads + h) * pp..][..pp] } else { &mut probs[..pp] };
+            let qh = View::strided(&q[b * n.tq * n.d + h * dh..], n.tq, dh, n.d);
+            let kh = View::strided(&k[b * n.tk * n.d + h * dh..], n.tk, dh, n.d);
+            gemm(p, n.tk, false, qh, kh.t(), n.scale());
+            if let Some(m) = m {
+                p.iter_mut().zip(m).for_each(|(s, a)| *s += a);
+            }
+            for row in p.chunks_exact_mut(n.tk) {
+                softmax_in_place(row);
+            }
+            let vh = View::strided(&v[b * n.tk * n.dv + h * dvh..], n.tk, dvh, n.dv);
+            gemm(&mut out[b * n.tq * n.dv + h * dvh..], n.dv, false, View::new(p, n.tq, n.tk), vh, 1.0);
+        }
+    }
+}
+
+/// Backward: accumulates dQ, dK, dV (each optional) from the output gradient `g`.
+/// dV_h = Pᵀ dO_h; dP = dO_h V_hᵀ; dS = P ⊙ (dP − rowsum(dP ⊙ P)); dQ_h = s dS K_h;
+/// dK_h = s dSᵀ Q_h (s the 1/√dh scale).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn backward(
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    probs: &[f32],
+    g: &[f32],
+    n: Dims,
+    mut dq: Option<&mut [f32]>,
+    mut dk: Option<&mut [f32]>,
+    mut dv: Option<&mut [f32]>,
+) {
+    let (dh, dvh, pp) = (n.dh(), n.dvh(), n.tq * n.tk);
+    let mut ds = vec![0.0f32; pp];
+    for b in 0..n.b {
+        for h in 0..n.heads {
+            let p = &probs[(b * n.heads + h) * pp..][..pp];
+            let go = View::strided(&g[b * n.tq * n.dv + h * dvh..], n.tq, dvh, n.dv);
+            if let Some(dv) = dv.as_deref_mut() {
+                gemm(&mut dv[b * n.tk * n.dv + h * dvh..], n.dv, true, View::new(p, n.tq, n.tk).t(), go, 1.0);
+            }
+            if dq.is_none() && dk.is_none() {
+                continue;
+            }
+            let vh = View::strided(&v[b * n.tk * n.dv + h * dvh..], n.tk, dvh, n.dv);
+            gemm(&mut ds, n.tk, false, go, vh.t(), 1.0);
+            for (dsr, pr) in ds.chunks_exact_mut(n.tk).zip(p.chunks_exact(n.tk)) {
+                let dot: f32 = dsr.iter().zip(pr).map(|(a, b)| a * b).sum();
+                dsr.iter_mut().zip(pr).for_each(|(d, &pv)| *d = pv * (*d - dot));
+            }
+            let dsv = View::new(&ds, n.tq, n.tk);
+            if let Some(dq) = dq.as_deref_mut() {
+                let kh = View::strided(&k[b * n.tk * n.d + h * dh..], n.tk, dh, n.d);
+                gemm(&mut dq[b * n.tq * n.d + h * dh..], n.d, true, dsv, kh, n.scale());
+            }
+            if let Some(dk) = dk.as_deref_mut() {
+                let qh = View::strided(&q[b * n.tq * n.d + h * dh..], n.tq, dh, n.d);
+                gemm(&mut dk[b * n.tk * n.d + h * dh..], n.d, true, dsv.t(), qh, n.scale());
+            }
+        }
+    }
+}
+
+impl Tape<'_> {
+    /// Fused masked multi-head attention → [b, tq, dv].
+    pub fn attention(&mut self, q: Var, k: Var, v: Var, heads: usize, mask: &Mask) -> Result<Var> {
+        Ok(self.attention_impl(q, k, v, heads, mask, false)?.0)
+    }
+
+    /// [`Tape::attention`] that also returns the weights P [b, heads, tq, tk], for
+    /// visualisation (not differentiable).
+    pub fn attention_with_weights(
+        &mut self,
+        q: Var,
+        k: Var,
+        v: Var,
+        heads: usize,
+        mask: &Mask,
+    ) -> Result<(Var, Tensor)> {
+        let (out, w) = self.attention_impl(q, k, v, heads, mask, true)?;
+        Ok((out, w.expect("weights requested")))
+    }
+
+    fn attention_impl(
+        &mut self,
+        q: Var,
+        k: Var,
+        v: Var,
+        heads: usize,
+        mask: &Mask,
+        want_weights: bool,
+    ) -> Result<(Var, Option<Tensor>)> {
+        let n = Dims::check(self.shape(q), self.shape(k), self.shape(v), heads, mask)?;
+        let keep = want_weights || self.would_record(&[q, k, v]);
+        let heads_kept = if keep { n.b * n.heads } else { 1 };
+        let mut probs = vec![0.0; heads_kept * n.tq * n.tk];
+        let mut out = vec![0.0; n.b * n.tq * n.dv];
+        forward(
+            self.value(q).data(),
+            self.value(k).data(),
+            self.value(v).data(),
+            mask,
+            n,
+            &mut probs,
+            &mut out,
+        );
+        let weights = want_weights.then(|| {
+            Tensor::from_parts(Shape::new(&[n.b, n.heads, n.tq, n.tk]).expect("rank 4"), probs.clone())
+        });
+        let y = Tensor::from_parts(Shape::new(&[n.b, n.tq, n.dv])?, out);
+        let var = self.push(y, &[q, k, v], || Op::Attention { q, k, v, heads, probs });
+        Ok((var, weights))
+    }
+
+    /// Dimensions of an attention call that was already recorded (for backward).
+    pub(crate) fn attention_dims(&self, q: Var, k: Var, v: Var, heads: usize) -> Dims {
+        Dims::check(self.shape(q), self.shape(k), self.shape(v), heads, &Mask::None)
+            .expect("checked in forward")
+    }
+}
+
+/// The same function as [`Tape::attention`], written with primitive ops (narrow, bmm,
+/// transpose, scale, add, softmax, concat): slow, obviously right, the reference for tests.
+pub fn attention_naive(
+    tape: &mut Tape<'_>,
+    q: Var,
+    k: Var,
+    v: Var,
+    heads: usize,
+    mask: &Mask,
+) -> Result<Var> {
+    let n = Dims::check(tape.shape(q), tape.shape(k), tape.shape(v), heads, mask)?;
+    let mask = match mask {
+        Mask::None => None,
+        Mask::Additive(t) => Some(tape.constant(t.clone())),
+    };
+    let mut outs = Vec::with_capacity(heads);
+    for h in 0..heads {
+        let qh = tape.narrow(q, 2, h * n.dh(), n.dh())?;
+        let kh = tape.narrow(k, 2, h * n.dh(), n.dh())?;
+        let vh = tape.narrow(v, 2, h * n.dvh(), n.dvh())?;
+        let kt = tape.transpose_last2(kh)?;
+        let s = tape.bmm(qh, kt)?;
+        let mut s = tape.scale(s, n.scale());
+        if let Some(m) = mask {
+            s = tape.add(s, m)?;
+        }
+        let p = tape.softmax(s);
+        outs.push(tape.bmm(p, vh)?);
+    }
+    tape.concat(&outs, 2)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gradcheck::{assert_grads, compare_implementations, randn};
+    use proptest::prelude::*;
+
+    #[allow(clippy::too_many_arguments)]
+    fn fused_vs_naive(
+        b: usize,
+        tq: usize,
+        tk: usize,
+        d: usize,
+        dv: usize,
+        heads: usize,
+        mask: &Mask,
+        seed: u64,
+    ) {
+        let inputs = [randn(&[b, tq, d], seed), randn(&[b, tk, d], seed + 1), randn(&[b, tk, dv], seed + 2)];
+        let (dy, dg) = compare_implementations(
+            &inputs,
+            seed + 3,
+            |t, v| t.attention(v[0], v[1], v[2], heads, mask),
+            |t, v| attention_naive(t, v[0], v[1], v[2], heads, mask),
+        )
+        .unwrap();
+        assert!(dy < 1e-5 && dg < 1e-4, "output diff {dy}, gradient diff {dg}");
+    }
+
+    #[test]
+    fn fused_matches_naive_with_every_mask_kind() {
+        fused_vs_naive(2, 4, 4, 8, 8, 2, &Mask::None, 1);
+        fused_vs_naive(2, 4, 4, 8, 8, 2, &Mask::causal(4), 2);
+        // Cross-attention, tq ≠ tk, dv ≠ d, a per-batch boolean mask.
+        let allowed: Vec<bool> = (0..2 * 3 * 5).map(|i| i % 3 != 1).collect();
+        fused_vs_naive(2, 3, 5, 6, 4, 2, &Mask::from_bool(&allowed, &[2, 3, 5]).unwrap(), 3);
+        // Finite additive biases.
+        fused_vs_naive(1, 3, 3, 4, 4, 1, &Mask::Additive(randn(&[3, 3], 9)), 4);
+    }
+
+    #[test]
+    fn inference_scratch_path_matches_the_recorded_path() {
+        // A no-grad tape reuses one [tq, tk] buffer for every head instead of keeping P.
+        let (q, k) = (randn(&[3, 4, 6], 1), randn(&[3, 5, 6], 2));
+        let mask = Mask::Additive(randn(&[4, 5], 3));
+        let run = |mut t: Tape<'_>| {
+            let (qv, kv) = (t.leaf(q.clone()), t.leaf(k.clone()));
+            let y = t.attention(qv, kv, kv, 3, &mask).unwrap();
+            t.value(y).clone()
+        };
+        assert_eq!(run(Tape::no_grad()), run(Tape::new()));
+    }
+
+    #[test]
+    fn fused_attention_gradcheck() {
+        let inputs = [randn(&[2, 3, 4], 1), randn(&[2, 3, 4], 2), randn(&[2, 3, 4], 3)];
+        let mask = Mask::causal(3);
+        assert_grads(&inputs, |t, v| t.attention(v[0], v[1], v[2], 2, &mask));
+    }
+
+    #[test]
+    fn self_attention_of_one_tensor_sums_the_three_gradients() {
+        // q = k = v = x: the rule takes x's buffer three times (see GradSlots::take).
+        assert_grads(&[randn(&[1, 3, 4], 5)], |t, v| t.attention(v[0], v[0], v[0], 2, &Mask::None));
+    }
+
+    #[test]
+    fn weights_are_distributions_that_respect_the_mask() {
+        let mut t = Tape::new();
+        let q = t.leaf(randn(&[1, 3, 4], 1));
+        let k = t.constant(randn(&[1, 3, 4], 2));
+        let (_, w) = t.attention_with_weights(q, k, k, 2, &Mask::causal(3)).unwrap();
+        assert_eq!(w.dims(), &[1, 2, 3, 3]);
+        for (r, row) in w.data().chunks(3).enumerate() {
+            let i = r % 3; // query index
+            assert!((row.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+            assert!(row[i + 1..].iter().all(|&p| p == 0.0), "query {i} sees the future: {row:?}");
+        }
+    }
+
+    #[test]
+    fn a_query_with_every_key_masked_outputs_zero_and_finite_gradients() {
+        let mask = Mask::from_bool(&[true, true, false, false], &[2, 2]).unwrap();
+        let mut t = Tape::new();
+        let q = t.leaf(randn(&[1, 2, 2], 1));
+        let kv = t.leaf(randn(&[1, 2, 2], 2));
+        let y = t.attention(q, kv, kv, 1, &mask).unwrap();
+        assert_eq!(&t.value(y).data()[2..], &[0.0, 0.0]);
+        let l = t.sum(y);
+        let g = t.backward(l).unwrap();
+        assert!(g.wrt(q).unwrap().data().iter().chain(g.wrt(kv).unwrap().data()).all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn bad_shapes_are_named() {
+        let mut t = Tape::new();
+        let q = t.constant(randn(&[1, 2, 6], 1));
+        let k = t.constant(randn(&[1, 2, 4], 2));
+        assert!(matches!(
+            t.attention(q, k, k, 2, &Mask::None),
+            Err(NnError::ShapeMismatch { op: "attention", .. })
+        ));
+        assert!(matches!(t.attention(q, q, q, 4, &Mask::None), Err(NnError::Invalid { .. })));
+        let bad_mask = Mask::causal(3);
+        assert!(matches!(t.attention(q, q, q, 2, &bad_mask), Err(NnError::ShapeMismatch { .. })));
+    }
+
+    proptest! {
+        #![proptest_config(crate::gradcheck::prop_config(24))]
+        #[test]
+        fn prop_fused_matches_naive(
+            b in 1usize..3, tq in 1usize..6, tk in 1usize..6, heads in 1usize..4,
+            dh in 1usize..4, dvh in 1usize..4, causal_rows in proptest::bool::ANY, seed in 0u64..1000,
+        ) {
+            // With `causal_rows`, query i sees keys ≤ i (clamped so that none is fully masked
+            // when tk < tq is not an issue: key 0 is always visible).
+            let mask = if causal_rows {
+                let allowed: Vec<bool> = (0..tq * tk).map(|i| i % tk <= i / tk).collect();
+                Mask::from_bool(&allowed, &[tq, tk]).unwrap()
+            } else {
+                Mask::None
+            };
+            fused_vs_naive(b, tq, tk, heads * dh, heads * dvh, heads, &mask, seed);
+        }
+    }
+}

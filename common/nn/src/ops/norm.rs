@@ -1,0 +1,146 @@
+//! Layer normalisation over the last dimension: x̂ = (x − μ) / √(σ² + ε), y = γ ⊙ x̂ + β,
+//! with μ, σ² the mean and (biased) variance of each row. Fused forward and backward; the
+//! textbook version lives in the tests beside it.
+
+use crate::error::{NnError, Result};
+use crate::op::Op;
+use crate::tape::{Tape, Var};
+use crate::tensor::Tensor;
+
+impl Tape<'_> {
+    /// LayerNorm of x [.., d] with gain γ [d] and bias β [d].
+    pub fn layer_norm(&mut self, x: Var, gain: Var, bias: Var, eps: f32) -> Result<Var> {
+        let (sx, sg, sb) = (self.shape(x), self.shape(gain), self.shape(bias));
+        let d = sx.last();
+        for s in [sg, sb] {
+            if s.dims() != [d] || sx.rank() == 0 {
+                return Err(NnError::ShapeMismatch { op: "layer_norm", lhs: sx.to_vec(), rhs: s.to_vec() });
+            }
+        }
+        let (xv, gv, bv) = (self.value(x).data(), self.value(gain).data(), self.value(bias).data());
+        let rows = sx.rows();
+        let mut out = vec![0.0; xv.len()];
+        let mut stats = Vec::with_capacity(2 * rows);
+        for (xr, yr) in xv.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
+            let mean = xr.iter().sum::<f32>() / d as f32;
+            let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d as f32;
+            let rstd = 1.0 / (var + eps).sqrt();
+            for j in 0..d {
+                yr[j] = (xr[j] - mean) * rstd * gv[j] + bv[j];
+            }
+            stats.extend([mean, rstd]);
+        }
+        let y = Tensor::from_parts(sx, out);
+        Ok(self.push(y, &[x, gain, bias], || Op::LayerNorm { x, gain, bias, stats }))
+    }
+}
+
+/// Backward of [`Tape::layer_norm`], accumulating into whichever gradients are wanted:
+/// dβ = Σ_rows g, dγ = Σ_rows g ⊙ x̂, dx = rstd · (ĝ − mean(ĝ) − x̂ · mean(ĝ ⊙ x̂)), ĝ = g ⊙ γ.
+pub(crate) fn layer_norm_backward(
+    x: &[f32],
+    gain: &[f32],
+    stats: &[f32],
+    g: &[f32],
+    mut dx: Option<&mut [f32]>,
+    mut dgain: Option<&mut [f32]>,
+    mut dbias: Option<&mut [f32]>,
+) {
+    let d = gain.len();
+    for (r, (xr, gr)) in x.chunks_exact(d).zip(g.chunks_exact(d)).enumerate() {
+        let (mean, rstd) = (stats[2 * r], stats[2 * r + 1]);
+        let (mut mg, mut mgx) = (0.0f32, 0.0f32);
+        for j in 0..d {
+            let xh = (xr[j] - mean) * rstd;
+            let gh = gr[j] * gain[j];
+            mg += gh;
+            mgx += gh * xh;
+            if let Some(dg) = dgain.as_deref_mut() {
+                dg[j] += gr[j] * xh;
+            }
+            if let Some(db) = dbias.as_deref_mut() {
+                db[j] += gr[j];
+            }
+        }
+        let (mg, mgx) = (mg / d as f32, mgx / d as f32);
+        if let Some(dx) = dx.as_deref_mut() {
+            let dxr = &mut dx[r * d..(r + 1) * d];
+            for j in 0..d {
+                let xh = (xr[j] - mean) * rstd;
+                dxr[j] += rstd * (gr[j] * gain[j] - mg - xh * mgx);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::gradcheck::{assert_grads, randn};
+    use crate::tape::Tape;
+    use crate::tensor::Tensor;
+    use proptest::prelude::*;
+
+    /// Textbook LayerNorm in f64: the slow reference for the fused kernel.
+    fn reference(x: &Tensor, g: &[f32], b: &[f32], eps: f64) -> Vec<f64> {
+        let d = g.len();
+        let mut out = Vec::new();
+        for row in x.data().chunks(d) {
+            let mean = row.iter().map(|&v| v as f64).sum::<f64>() / d as f64;
+            let var = row.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / d as f64;
+            for j in 0..d {
+                out.push((row[j] as f64 - mean) / (var + eps).sqrt() * g[j] as f64 + b[j] as f64);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn layer_norm_gradcheck() {
+        let inputs = [randn(&[2, 3, 5], 1), randn(&[5], 2), randn(&[5], 3)];
+        assert_grads(&inputs, |t, v| t.layer_norm(v[0], v[1], v[2], 1e-5));
+    }
+
+    #[test]
+    fn hand_derived_layer_norm_bias_and_gain_gradients() {
+        // L = Σ LN(x): dL/dβ = number of rows, dL/dγ = Σ_rows x̂ (here ±1 for a two-wide row).
+        let mut t = Tape::new();
+        let x = t.constant(Tensor::from_vec(&[2, 2], vec![1., 3., 5., -5.]).unwrap());
+        let g = t.leaf(Tensor::from_vec(&[2], vec![1., 1.]).unwrap());
+        let b = t.leaf(Tensor::zeros(&[2]).unwrap());
+        let y = t.layer_norm(x, g, b, 0.0).unwrap();
+        let l = t.sum(y);
+        let gr = t.backward(l).unwrap();
+        assert_eq!(gr.wrt(b).unwrap().data(), &[2., 2.]);
+        // x̂ rows: (−1, 1) and (1, −1)
+        let dg = gr.wrt(g).unwrap().data();
+        assert!(dg.iter().all(|v| v.abs() < 1e-6), "{dg:?}");
+    }
+
+    proptest! {
+        #![proptest_config(crate::gradcheck::prop_config(24))]
+        #[test]
+        fn prop_fused_matches_textbook(rows in 1usize..5, d in 2usize..20, shift in -50.0f32..50.0, seed in 0u64..1000) {
+            let mut x = randn(&[rows, d], seed);
+            x.data_mut().iter_mut().for_each(|v| *v += shift);
+            let (g, b) = (randn(&[d], seed + 1), randn(&[d], seed + 2));
+            let mut t = Tape::no_grad();
+            let (xv, gv, bv) = (t.constant(x.clone()), t.constant(g.clone()), t.constant(b.clone()));
+            let y = t.layer_norm(xv, gv, bv, 1e-5).unwrap();
+            let want = reference(&x, g.data(), b.data(), 1e-5);
+            for (a, w) in t.value(y).data().iter().zip(&want) {
+                prop_assert!((*a as f64 - w).abs() < 1e-3 * (1.0 + w.abs()), "{a} vs {w}");
+            }
+        }
+
+        #[test]
+        fn prop_layer_norm_gradcheck(rows in 1usize..3, d in 2usize..7, seed in 0u64..1000) {
+            // The curvature of LN scales as 1/σ of the row, so values are spread at least 0.4
+            // apart (σ ≥ 0.2): a row of nearly equal values defeats the 1e-2 difference step,
+            // which says nothing about the rule.
+            let mut x = randn(&[rows, d], seed);
+            x.data_mut().iter_mut().enumerate().for_each(|(i, v)| *v = (i % d) as f32 + 0.3 * v.clamp(-1.0, 1.0));
+            let inputs = [x, randn(&[d], seed + 1), randn(&[d], seed + 2)];
+            assert_grads(&inputs, |t, v| t.layer_norm(v[0], v[1], v[2], 1e-5));
+        }
+    }
+}

@@ -1,0 +1,301 @@
+//! The reverse-mode tape. A *node* is one tensor produced during the forward pass; a
+//! [`Var`] names a node. A node *requires grad* when it is a trainable leaf (a parameter or
+//! an input marked with [`Tape::leaf`]) or was computed from one; only such nodes record the
+//! [`Op`] that made them, so constant sub-graphs (observations, masks) cost no memory for
+//! backward. [`Tape::backward`] walks the nodes in reverse, applying the rules in
+//! [`crate::backprop`], and returns the gradients of the leaves.
+
+use crate::backprop;
+use crate::error::{NnError, Result};
+use crate::op::Op;
+use crate::params::{ParamId, ParamStore};
+use crate::shape::Shape;
+use crate::tensor::Tensor;
+
+/// Handle to a node of one [`Tape`]. Using a `Var` on another tape is a logic error (it
+/// panics or reads the wrong node).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Var(pub(crate) usize);
+
+enum Value<'a> {
+    Owned(Tensor),
+    /// Parameters are read from the store in place: no copy per forward pass.
+    Param(&'a Tensor),
+}
+
+struct Node<'a> {
+    value: Value<'a>,
+    op: Option<Op>,
+    requires_grad: bool,
+    param: Option<ParamId>,
+}
+
+/// A forward computation recorded for differentiation. `'a` is the borrow of the
+/// [`ParamStore`] whose parameters the graph reads.
+pub struct Tape<'a> {
+    nodes: Vec<Node<'a>>,
+    recording: bool,
+}
+
+impl Default for Tape<'_> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<'a> Tape<'a> {
+    /// A tape that records ops for [`Tape::backward`].
+    pub fn new() -> Self {
+        Tape { nodes: Vec::new(), recording: true }
+    }
+
+    /// A tape for inference: nothing requires grad, no op is recorded.
+    pub fn no_grad() -> Self {
+        Tape { nodes: Vec::new(), recording: false }
+    }
+
+    /// Whether this tape records ops.
+    pub fn is_recording(&self) -> bool {
+        self.recording
+    }
+
+    /// Number of nodes so far.
+    pub fn len(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// Whether no node has been added.
+    pub fn is_empty(&self) -> bool {
+        self.nodes.is_empty()
+    }
+
+    /// A tensor that needs no gradient (an observation, a mask, a target).
+    pub fn constant(&mut self, value: Tensor) -> Var {
+        self.push_leaf(Value::Owned(value), false, None)
+    }
+
+    /// An input whose gradient [`Tape::backward`] should return (tests, probes).
+    pub fn leaf(&mut self, value: Tensor) -> Var {
+        let rg = self.recording;
+        self.push_leaf(Value::Owned(value), rg, None)
+    }
+
+    /// A parameter of `store`, read in place; its gradient goes back to the store through
+    /// [`Gradients::accumulate_into`].
+    pub fn param(&mut self, store: &'a ParamStore, id: ParamId) -> Var {
+        let rg = self.recording;
+        self.push_leaf(Value::Param(store.value(id)), rg, Some(id))
+    }
+
+    /// A named parameter of `store`.
+    pub fn param_named(&mut self, store: &'a ParamStore, name: &str) -> Result<Var> {
+        Ok(self.param(store, store.id(name)?))
+    }
+
+    /// A copy of `v` cut from the graph: no gradient flows through it.
+    pub fn detach(&mut self, v: Var) -> Var {
+        let t = self.value(v).clone();
+        self.constant(t)
+    }
+
+    /// The tensor of a node.
+    pub fn value(&self, v: Var) -> &Tensor {
+        match &self.nodes[v.0].value {
+            Value::Owned(t) => t,
+            Value::Param(t) => t,
+        }
+    }
+
+    /// The shape of a node.
+    pub fn shape(&self, v: Var) -> Shape {
+        self.value(v).shape()
+    }
+
+    /// Whether gradients flow to `v`.
+    pub fn requires_grad(&self, v: Var) -> bool {
+        self.nodes[v.0].requires_grad
+    }
+
+    fn push_leaf(&mut self, value: Value<'a>, requires_grad: bool, param: Option<ParamId>) -> Var {
+        self.nodes.push(Node { value, op: None, requires_grad, param });
+        Var(self.nodes.len() - 1)
+    }
+
+    /// Whether an op on `inputs` would be recorded (so its saved tensors are needed).
+    pub(crate) fn would_record(&self, inputs: &[Var]) -> bool {
+        self.recording && inputs.iter().any(|v| self.nodes[v.0].requires_grad)
+    }
+
+    /// Adds the result of an op. `op` is only built (and its saved tensors only kept) when
+    /// one of `inputs` requires grad.
+    pub(crate) fn push(&mut self, value: Tensor, inputs: &[Var], op: impl FnOnce() -> Op) -> Var {
+        let requires_grad = self.would_record(inputs);
+        let op = if requires_grad { Some(op()) } else { None };
+        self.nodes.push(Node { value: Value::Owned(value), op, requires_grad, param: None });
+        Var(self.nodes.len() - 1)
+    }
+
+    /// Reverse-mode differentiation of the one-element node `loss`: d loss / d leaf for
+    /// every leaf that requires grad and that `loss` depends on.
+    pub fn backward(&self, loss: Var) -> Result<Gradients> {
+        let shape = self.shape(loss);
+        if shape.numel() != 1 {
+            return Err(NnError::Rank {
+                op: "backward",
+                expected: "a one-element loss",
+                got: shape.to_vec(),
+            });
+        }
+        let mut grads: Vec<Option<Tensor>> = (0..=loss.0).map(|_| None).collect();
+        if self.nodes[loss.0].requires_grad {
+            grads[loss.0] = Some(Tensor::from_parts(shape, vec![1.0]));
+        }
+        for i in (0..=loss.0).rev() {
+            let Some(op) = &self.nodes[i].op else { continue };
+            let (lower, upper) = grads.split_at_mut(i);
+            // Intermediate gradients are dropped as soon as they are propagated.
+            let Some(g) = upper[0].take() else { continue };
+            backprop::backward(self, op, Var(i), &g, &mut GradSlots { tape: self, slots: lower });
+        }
+        let params = (0..=loss.0).filter_map(|i| self.nodes[i].param.map(|p| (p, i))).collect();
+        Ok(Gradients { grads, params })
+    }
+}
+
+/// The gradient buffers of the nodes below the one being differentiated; a slot is created
+/// (zeroed) on first use and only for nodes that require grad.
+pub(crate) struct GradSlots<'t, 'a> {
+    tape: &'t Tape<'a>,
+    slots: &'t mut [Option<Tensor>],
+}
+
+impl GradSlots<'_, '_> {
+    /// The gradient buffer of `v`, or `None` when no gradient flows to `v`.
+    pub fn get(&mut self, v: Var) -> Option<&mut Tensor> {
+        if !self.tape.requires_grad(v) {
+            return None;
+        }
+        let shape = self.tape.shape(v);
+        Some(self.slots[v.0].get_or_insert_with(|| Tensor::zeros_of(shape)))
+    }
+
+    /// Takes the gradient buffer of `v` out (a zeroed one if absent) so that a rule can
+    /// hold several inputs' buffers at once; pair with [`GradSlots::give`]. If the same
+    /// node is taken twice (attention of x with itself), the second take is a fresh buffer
+    /// and `give` sums the two.
+    pub fn take(&mut self, v: Var) -> Option<Tensor> {
+        if !self.tape.requires_grad(v) {
+            return None;
+        }
+        let shape = self.tape.shape(v);
+        Some(self.slots[v.0].take().unwrap_or_else(|| Tensor::zeros_of(shape)))
+    }
+
+    /// Returns a buffer from [`GradSlots::take`].
+    pub fn give(&mut self, v: Var, g: Option<Tensor>) {
+        let Some(g) = g else { return };
+        match &mut self.slots[v.0] {
+            Some(existing) => existing.data_mut().iter_mut().zip(g.data()).for_each(|(e, x)| *e += x),
+            slot => *slot = Some(g),
+        }
+    }
+}
+
+/// The result of [`Tape::backward`]: gradients of the leaves.
+#[derive(Debug)]
+pub struct Gradients {
+    grads: Vec<Option<Tensor>>,
+    params: Vec<(ParamId, usize)>,
+}
+
+impl Gradients {
+    /// d loss / d `v` for a leaf `v`; `None` if `v` is not a leaf that requires grad or the
+    /// loss does not depend on it.
+    pub fn wrt(&self, v: Var) -> Option<&Tensor> {
+        self.grads.get(v.0).and_then(Option::as_ref)
+    }
+
+    /// Adds the parameter gradients into `store`'s gradient buffers (which accumulate until
+    /// [`ParamStore::zero_grad`]). `store` must be the store the tape read.
+    pub fn accumulate_into(&self, store: &mut ParamStore) {
+        for &(id, node) in &self.params {
+            if let Some(g) = &self.grads[node] {
+                let dst = store.grad_mut(id);
+                assert_eq!(dst.shape(), g.shape(), "gradient of {id:?} does not fit its store");
+                for (d, s) in dst.data_mut().iter_mut().zip(g.data()) {
+                    *d += s;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn t(v: &[f32]) -> Tensor {
+        Tensor::from_vec(&[v.len()], v.to_vec()).unwrap()
+    }
+
+    #[test]
+    fn fan_out_accumulates_gradients() {
+        // L = Σ (x⊙x + 3x): dL/dx = 2x + 3.
+        let mut tape = Tape::new();
+        let x = tape.leaf(t(&[1.0, -1.0]));
+        let sq = tape.mul(x, x).unwrap();
+        let lin = tape.scale(x, 3.0);
+        let s = tape.add(sq, lin).unwrap();
+        let l = tape.sum(s);
+        let g = tape.backward(l).unwrap();
+        assert_eq!(g.wrt(x).unwrap().data(), &[5.0, 1.0]);
+    }
+
+    #[test]
+    fn parameter_gradients_accumulate_until_zero_grad() {
+        let mut store = ParamStore::new();
+        let w = store.insert("w", t(&[2.0])).unwrap();
+        for _ in 0..2 {
+            let mut tape = Tape::new();
+            let wv = tape.param(&store, w);
+            // d/dw w² = 2w = 4
+            let sq = tape.mul(wv, wv).unwrap();
+            let l = tape.sum(sq);
+            let g = tape.backward(l).unwrap();
+            drop(tape);
+            g.accumulate_into(&mut store);
+        }
+        assert_eq!(store.grad(w).data(), &[8.0]);
+        store.zero_grad();
+        assert_eq!(store.grad(w).data(), &[0.0]);
+    }
+
+    #[test]
+    fn no_grad_tape_and_detach_record_nothing() {
+        let store = {
+            let mut s = ParamStore::new();
+            s.insert("w", t(&[1.0])).unwrap();
+            s
+        };
+        let mut tape = Tape::no_grad();
+        let w = tape.param_named(&store, "w").unwrap();
+        let y = tape.exp(w);
+        assert!(!tape.requires_grad(y));
+        assert!(tape.backward(y).unwrap().wrt(w).is_none());
+
+        let mut tape = Tape::new();
+        let x = tape.leaf(t(&[1.0]));
+        let d = tape.detach(x);
+        let y = tape.mul(x, d).unwrap();
+        let g = tape.backward(y).unwrap();
+        // y = x · stop(x): dy/dx = stop(x) = 1, not 2x.
+        assert_eq!(g.wrt(x).unwrap().data(), &[1.0]);
+    }
+
+    #[test]
+    fn backward_needs_a_one_element_loss() {
+        let mut tape = Tape::new();
+        let x = tape.leaf(t(&[1.0, 2.0]));
+        assert!(matches!(tape.backward(x), Err(NnError::Rank { op: "backward", .. })));
+    }
+}

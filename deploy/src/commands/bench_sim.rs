@@ -1,0 +1,164 @@
+//! `mastavn bench sim`: simulator throughput on one core.
+//!
+//! - **warm**: environment shards stepped with random-walk actions, full
+//!   observations (depth + binaural spectrogram) for every agent. A first
+//!   pass fills the caches; the measured passes replay the same episodes and
+//!   actions, so every observation is a cache hit (the hit rate is printed
+//!   to show it).
+//! - **cold**: observations computed from scratch: RIR synthesis, FFT
+//!   convolution and spectrogram, no cache consulted, for random (scene,
+//!   source, listener, heading, sound, step).
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::Result;
+use serde_json::json;
+
+use mastavn_acoustics::hearing::{Acoustics, CacheConfig};
+use mastavn_acoustics::RirConfig;
+use mastavn_actor::shards::{ShardConfig, Shards};
+use mastavn_audio::SoundLibrary;
+use mastavn_sim::hearing::{Emission, Hearing};
+use mastavn_sim::rng::Rng;
+use mastavn_sim::set::SceneStore;
+use mastavn_sim::{Action, Camera, EnvConfig, EpisodeSpec, Heading, Pose, SceneSet, Sounds, Split, World};
+
+use crate::cli::{BenchSimArgs, SimCase};
+
+fn random_walk(shards: &Shards, rng: &mut Rng, out: &mut Vec<Action>) {
+    out.clear();
+    for env in shards.envs() {
+        for a in env.agents() {
+            out.push(if a.pose.node == env.goal().target() {
+                Action::Stop
+            } else {
+                Action::from_index(1 + rng.below(3))
+            });
+        }
+    }
+}
+
+pub fn run(a: BenchSimArgs) -> Result<()> {
+    let set: SceneSet = a.set.into();
+    mastavn_sim::episode::check_agents(a.agents)?;
+    let fs = set.sample_rate();
+    let lib = SoundLibrary::procedural();
+    let sounds: Vec<Arc<[f32]>> = (0..lib.len()).map(|id| lib.samples(id, fs).into()).collect();
+    let cfg = RirConfig::for_rate(fs);
+    let cache = CacheConfig { rir_bytes: 1 << 30, spectrogram_bytes: 2 << 30 };
+    let engine = Arc::new(Acoustics::new(cfg, set.len(), sounds, cache));
+    let world = World::with_hearing(SceneStore::new(set), Camera::default(), engine.clone())?;
+    let shard_cfg = ShardConfig {
+        envs: a.envs,
+        first_env: 0,
+        total_envs: a.envs,
+        env: EnvConfig { agents: a.agents, ..EnvConfig::default() },
+        episodes: EpisodeSpec { set, split: Split::Train, sounds: Sounds::Heard, seed: 0, agents: a.agents },
+        rgb: false,
+    };
+
+    let mut cases = Vec::new();
+    if a.case != Some(SimCase::Cold) {
+        cases.push(warm(&a, &world, &engine, shard_cfg)?);
+    }
+    if a.case != Some(SimCase::Warm) {
+        cases.push(cold(&a, &world, &engine));
+    }
+    for case in cases {
+        if a.json {
+            println!("{case}");
+        } else {
+            println!("{}", serde_json::to_string_pretty(&case)?);
+        }
+    }
+    Ok(())
+}
+
+fn warm(
+    a: &BenchSimArgs,
+    world: &Arc<World>,
+    engine: &Acoustics,
+    shard_cfg: ShardConfig,
+) -> Result<serde_json::Value> {
+    let set = world.set();
+    let fs = set.sample_rate();
+    // Fill the caches along one action sequence, then replay it.
+    let fill_steps = 200usize;
+    let mut rng = Rng::new(1);
+    let mut actions = Vec::new();
+    let mut script = Vec::with_capacity(fill_steps);
+    let mut shards = Shards::new(world.clone(), shard_cfg)?;
+    for _ in 0..fill_steps {
+        random_walk(&shards, &mut rng, &mut actions);
+        script.push(actions.clone());
+        shards.step(&actions)?;
+    }
+    let before = engine.cache_stats().1;
+    let start = Instant::now();
+    let mut agent_steps = 0u64;
+    while start.elapsed().as_secs_f64() < a.seconds {
+        let mut shards = Shards::new(world.clone(), shard_cfg)?;
+        for acts in &script {
+            shards.step(acts)?;
+        }
+        agent_steps += (script.len() * a.envs * a.agents) as u64;
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    let after = engine.cache_stats().1;
+    let lookups = (after.hits + after.misses) - (before.hits + before.misses);
+    let hit_rate = (after.hits - before.hits) as f64 / lookups.max(1) as f64;
+    Ok(json!({
+        "bench": "sim",
+        "case": "warm",
+        "set": set.name(),
+        "sample_rate": fs,
+        "envs": a.envs,
+        "agents": a.agents,
+        "observation": format!("depth {}x{} + spectrogram {:?}", world.camera().width, world.camera().height, engine.shape()),
+        "agent_steps": agent_steps,
+        "seconds": elapsed,
+        "agent_steps_per_s_per_core": agent_steps as f64 / elapsed,
+        "spectrogram_hit_rate": hit_rate,
+        "spectrogram_cache_mb": after.bytes as f64 / 1e6,
+    }))
+}
+
+fn cold(a: &BenchSimArgs, world: &World, engine: &Acoustics) -> serde_json::Value {
+    let set = world.set();
+    let fs = set.sample_rate();
+    let cfg = engine.config();
+    let scenes = set.scenes_in(Split::Train);
+    let store = world.store();
+    let mut out = vec![0.0; engine.len()];
+    let mut rng = Rng::new(2);
+    let start = Instant::now();
+    let mut count = 0u64;
+    while start.elapsed().as_secs_f64() < a.seconds {
+        let index = *rng.pick(&scenes);
+        let scene = store.get(index);
+        let n = scene.num_nodes();
+        let emission = Emission {
+            scene_index: index,
+            scene,
+            source: rng.below(n) as u32,
+            sound: rng.below(73) as u32,
+            step: rng.below(10) as u32,
+        };
+        let pose = Pose { node: rng.below(n) as u32, heading: Heading::from_index(rng.below(4)) };
+        engine.hear_uncached(&emission, pose, &mut out);
+        count += 1;
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    json!({
+        "bench": "sim",
+        "case": "cold",
+        "set": set.name(),
+        "sample_rate": fs,
+        "rir_seconds": cfg.seconds,
+        "image_order": cfg.max_order,
+        "observations": count,
+        "seconds": elapsed,
+        "cold_obs_per_s_per_core": count as f64 / elapsed,
+    })
+}
