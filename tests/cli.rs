@@ -222,3 +222,112 @@ fn bad_input_is_named_and_exits_non_zero() {
     assert!(err.contains("invalid value 'replica'"), "{err}");
     assert!(!Path::new(&out).exists(), "nothing written on failure");
 }
+
+#[test]
+fn rir_spectrogram_and_sounds_commands() {
+    let dir = TempDir::new("audio");
+    let (rir, rir2, shoe, snd, spec, spec2) = (
+        dir.file("rir.wav"),
+        dir.file("rir2.wav"),
+        dir.file("shoe.wav"),
+        dir.file("s.wav"),
+        dir.file("s.npy"),
+        dir.file("t.npy"),
+    );
+    let scene_rir = |out: &str| {
+        ok(&[
+            "rir",
+            "--set",
+            "mp3d-like",
+            "--scene",
+            "house_03",
+            "--source",
+            "10",
+            "--receiver",
+            "50",
+            "--heading",
+            "90",
+            "--out",
+            out,
+        ])
+    };
+    scene_rir(&rir);
+    scene_rir(&rir2);
+    assert_eq!(std::fs::read(&rir).unwrap(), std::fs::read(&rir2).unwrap(), "deterministic RIR");
+    ok(&[
+        "rir",
+        "--shoebox",
+        "5,4,3",
+        "--absorption",
+        "0.3",
+        "--source",
+        "1,1,1.5",
+        "--receiver",
+        "3,2.5,1.5",
+        "--omni",
+        "--sample-rate",
+        "16000",
+        "--out",
+        &shoe,
+    ]);
+    let wav = std::fs::read(&shoe).unwrap();
+    assert!(wav.starts_with(b"RIFF") && wav.len() > 8000 * 4, "a one-channel float WAV of 0.5 s");
+    ok(&["sounds", "export", "--id", "84", "--out", &snd]);
+    let out = ok(&["spectrogram", &snd, "--rir", &rir, "--out", &spec]);
+    assert!(out.contains("shape [65,"), "{out}");
+    let npy = std::fs::read(&spec).unwrap();
+    assert!(npy.starts_with(b"\x93NUMPY"));
+    let header = String::from_utf8_lossy(&npy[10..128]);
+    assert!(header.contains("'shape': (65,") && header.contains(", 2)"), "{header}");
+    ok(&["spectrogram", &snd, "--out", &spec2]);
+    let list = ok(&["sounds", "list", "--split", "test", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&list).unwrap();
+    assert_eq!(v.as_array().unwrap().len(), 18);
+}
+
+#[test]
+fn bad_audio_input_is_named() {
+    let dir = TempDir::new("badaudio");
+    let text = dir.file("notes.wav");
+    std::fs::write(&text, "this is not audio").unwrap();
+    let err = fails(&["spectrogram", &text, "--out", &dir.file("x.npy")]);
+    assert!(err.contains("notes.wav") && err.contains("not a readable WAV"), "{err}");
+    let missing = dir.file("missing.wav");
+    let err = fails(&["spectrogram", &missing, "--out", &dir.file("x.npy")]);
+    assert!(err.contains("missing.wav"), "{err}");
+    let shoe = |alpha: &str, src: &str| {
+        fails(&[
+            "rir",
+            "--shoebox",
+            "5,4,3",
+            "--absorption",
+            alpha,
+            "--source",
+            src,
+            "--receiver",
+            "2,2,1.5",
+            "--out",
+            &dir.file("r.wav"),
+        ])
+    };
+    assert!(shoe("1.5", "1,1,1").contains("absorption 1.5 must be strictly between 0 and 1"));
+    assert!(shoe("0", "1,1,1").contains("absorption 0 must be strictly between 0 and 1"));
+    assert!(shoe("0.3", "9,1,1").contains("source [9.0, 1.0, 1.0] is outside the [5.0, 4.0, 3.0] m room"));
+    assert!(shoe("0.3", "1,1").contains("expected three comma-separated numbers"));
+    let err = fails(&["sounds", "export", "--id", "102", "--out", &dir.file("s.wav")]);
+    assert!(err.contains("sound id 102 is out of range"), "{err}");
+    let err = fails(&[
+        "rir",
+        "--set",
+        "replica-like",
+        "--scene",
+        "room_0",
+        "--source",
+        "0",
+        "--receiver",
+        "99999",
+        "--out",
+        &dir.file("r.wav"),
+    ]);
+    assert!(err.contains("node 99999 is out of range"), "{err}");
+}

@@ -16,12 +16,15 @@ use rustfft::{Fft, FftPlanner};
 
 use crate::rir::Rir;
 
-/// The smallest 5-smooth number (2^a 3^b 5^c) ≥ `n`: fast FFT sizes.
+/// The smallest 3-smooth number (2^a 3^b) ≥ `n`. Measured with rustfft on
+/// this machine, such sizes beat the nearest sizes with a factor 5 (69,984
+/// points: 145 µs against 188 µs for 67,500) and powers of two up to 2×
+/// larger.
 pub fn fft_size(n: usize) -> usize {
     let mut m = n.max(1);
     loop {
         let mut k = m;
-        for p in [2, 3, 5] {
+        for p in [2, 3] {
             while k.is_multiple_of(p) {
                 k /= p;
             }
@@ -161,9 +164,10 @@ mod tests {
 
     #[test]
     fn fft_sizes_are_smooth() {
-        assert_eq!(fft_size(1000), 1000);
-        assert_eq!(fft_size(1001), 1024);
-        assert_eq!(fft_size(66_149), 67_500);
+        assert_eq!(fft_size(1000), 1024);
+        assert_eq!(fft_size(1025), 1152);
+        assert_eq!(fft_size(66_149), 69_984);
+        assert_eq!(fft_size(23_999), 24_576);
     }
 
     /// FFT convolution equals the direct sum over the looped source.
