@@ -1,0 +1,132 @@
+//! Policies of MASTAVN behind one [`Policy`] trait: the MAST transformer
+//! ([`mast`]), its ablations, and the AV-Nav CNN+GRU baseline ([`avnav`]).
+//!
+//! Terms:
+//! - **agent-step**: one agent's observation at one step: a depth image
+//!   `[rows][cols]` and a binaural spectrogram `[freq][frames][2]`.
+//! - **batch**: `envs × agents` agent-steps, env-major (`[env][agent]`).
+//! - **temporal state**: a per-agent recurrent vector carried across steps
+//!   and zeroed at episode start.
+//! - **sequence**: `steps × envs × agents` agent-steps of one rollout segment,
+//!   evaluated with back-propagation through time for training.
+
+pub mod avnav;
+pub mod layers;
+pub mod mast;
+pub mod patches;
+
+use mastavn_nn::{ParamStore, Tape, Var};
+
+/// Number of actions (STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT).
+pub const ACTIONS: usize = 4;
+
+/// Errors of the model layer.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// An error from the tensor layer.
+    #[error(transparent)]
+    Nn(#[from] mastavn_nn::NnError),
+    /// A configuration value that cannot work.
+    #[error("model config: {0}")]
+    Config(String),
+    /// Buffers that do not match the observation spec.
+    #[error("{what}: expected {expected} values, got {got}")]
+    Size {
+        /// Which buffer.
+        what: &'static str,
+        /// Values expected.
+        expected: usize,
+        /// Values given.
+        got: usize,
+    },
+}
+
+/// Result of the model layer.
+pub type Result<T> = std::result::Result<T, ModelError>;
+
+/// Shapes of one agent's observation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ObsSpec {
+    /// Depth image rows.
+    pub depth_rows: usize,
+    /// Depth image columns.
+    pub depth_cols: usize,
+    /// Spectrogram `[freq, frames, channels]`.
+    pub audio: [usize; 3],
+}
+
+impl ObsSpec {
+    /// Floats of one depth image.
+    pub fn depth_len(&self) -> usize {
+        self.depth_rows * self.depth_cols
+    }
+    /// Floats of one spectrogram.
+    pub fn audio_len(&self) -> usize {
+        self.audio.iter().product()
+    }
+}
+
+/// One step of observations for a batch.
+#[derive(Clone, Copy, Debug)]
+pub struct StepObs<'a> {
+    /// Environments.
+    pub envs: usize,
+    /// Depth, `envs × agents × depth_len`.
+    pub depth: &'a [f32],
+    /// Audio, `envs × agents × audio_len`.
+    pub audio: &'a [f32],
+}
+
+/// A rollout segment for training.
+#[derive(Clone, Copy, Debug)]
+pub struct SeqObs<'a> {
+    /// Steps.
+    pub steps: usize,
+    /// Environments.
+    pub envs: usize,
+    /// Depth, `steps × envs × agents × depth_len`.
+    pub depth: &'a [f32],
+    /// Audio, `steps × envs × agents × audio_len`.
+    pub audio: &'a [f32],
+    /// Temporal state at the segment start, `envs × agents × state_len`.
+    pub state: &'a [f32],
+    /// 1 where env `e`'s episode ended after step `t` (`steps × envs`): the
+    /// state is zeroed before step `t + 1`.
+    pub dones: &'a [u8],
+}
+
+/// Outputs of one batched step.
+#[derive(Clone, Debug, Default)]
+pub struct ActOut {
+    /// Action logits, `envs × agents × ACTIONS`.
+    pub logits: Vec<f32>,
+    /// Values, `envs × agents`.
+    pub values: Vec<f32>,
+}
+
+/// What every policy provides.
+pub trait Policy {
+    /// Agents per environment.
+    fn agents(&self) -> usize;
+    /// Observation shapes.
+    fn obs_spec(&self) -> ObsSpec;
+    /// Floats of one agent's temporal state.
+    fn state_len(&self) -> usize;
+    /// The parameters (checkpoint keys are their names).
+    fn params(&self) -> &ParamStore;
+    /// The parameters, mutably (optimiser steps).
+    fn params_mut(&mut self) -> &mut ParamStore;
+    /// One batched step without gradients: writes logits and values and
+    /// replaces `state` (`envs × agents × state_len`) with the new state.
+    fn act(&self, obs: &StepObs<'_>, state: &mut [f32], out: &mut ActOut) -> Result<()>;
+    /// A sequence on `tape` for training: logits `[steps·envs·agents, 4]`
+    /// and values `[steps·envs·agents]`, rows in `[step][env][agent]` order.
+    fn evaluate<'a>(&'a self, tape: &mut Tape<'a>, seq: &SeqObs<'_>) -> Result<(Var, Var)>;
+}
+
+pub(crate) fn check_len(what: &'static str, expected: usize, got: usize) -> Result<()> {
+    if expected != got {
+        return Err(ModelError::Size { what, expected, got });
+    }
+    Ok(())
+}

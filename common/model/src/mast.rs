@@ -1,0 +1,435 @@
+//! MAST, the multi-agent scalable transformer (SPEC §4, paper §3.1–3.2),
+//! and its ablations.
+//!
+//! Per step, for each agent j:
+//! 1. depth and spectrogram are cut into patches and linearly embedded, plus
+//!    learned position embeddings and a modality embedding;
+//! 2. a visual and an audio encoder (separate weights, shared by agents; L
+//!    post-LN blocks of MHSA + MLP) give the sequences Iʲ and Bʲ;
+//! 3. the joint sequence C = (I¹, B¹, …, Iᴺ, Bᴺ) gets an agent embedding;
+//! 4. the decoder's query for agent j is its previous temporal state
+//!    (projected) plus its agent embedding; queries attend to each other
+//!    agent-causally (j sees ≤ j) and cross-attend to C (j sees the tokens of
+//!    agents ≤ j, or all of them with `full_attention`), then an MLP; all
+//!    post-LN with residuals;
+//! 5. a GRU cell turns the decoder output and the previous state into the new
+//!    temporal state sʲ_t;
+//! 6. linear actor (4 logits) and critic (1 value) heads read sʲ_t; their
+//!    weights are shared by the agents, which the agent embedding tells apart.
+//!
+//! Ablations (paper §4.5): `NoEncoder` feeds the embeddings straight to the
+//! decoder; `NoDecoder` replaces the decoder by an MLP from the joint
+//! observation (each agent's mean token, concatenated) to per-agent inputs.
+
+use mastavn_nn::{Mask, ParamId, ParamStore, Rng, Tape, Tensor, Var};
+use serde::{Deserialize, Serialize};
+
+use crate::layers::{Attention, EncoderBlock, Gru, LayerNorm, Linear, Mlp};
+use crate::patches::{audio_grid, audio_patches, depth_grid, depth_patches, PatchGrid};
+use crate::{check_len, ActOut, ModelError, ObsSpec, Policy, Result, SeqObs, StepObs, ACTIONS};
+
+/// Which MAST.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Variant {
+    /// Encoders and decoder.
+    Full,
+    /// w/o EN: no encoder blocks.
+    NoEncoder,
+    /// w/o DE: an MLP instead of the attention decoder.
+    NoDecoder,
+}
+
+/// MAST hyper-parameters.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MastConfig {
+    /// Token width.
+    pub d_model: usize,
+    /// Attention heads (divides `d_model`).
+    pub heads: usize,
+    /// Blocks per encoder.
+    pub encoder_layers: usize,
+    /// Decoder blocks.
+    pub decoder_layers: usize,
+    /// MLP hidden width.
+    pub mlp_hidden: usize,
+    /// Side of a depth patch in pixels (divides the image size).
+    pub depth_patch: usize,
+    /// Audio patch (frequency bins, frames).
+    pub audio_patch: [usize; 2],
+    /// Let every agent's query see every agent's tokens (no agent-causal mask).
+    pub full_attention: bool,
+    /// Full model or an ablation.
+    pub variant: Variant,
+    /// Seed of the initialisation.
+    pub seed: u64,
+}
+
+impl Default for MastConfig {
+    fn default() -> Self {
+        MastConfig {
+            d_model: 64,
+            heads: 4,
+            encoder_layers: 1,
+            decoder_layers: 1,
+            mlp_hidden: 128,
+            depth_patch: 16,
+            audio_patch: [13, 13],
+            full_attention: false,
+            variant: Variant::Full,
+            seed: 0,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct DecoderBlock {
+    self_attn: Attention,
+    ln1: LayerNorm,
+    cross: Attention,
+    ln2: LayerNorm,
+    mlp: Mlp,
+    ln3: LayerNorm,
+}
+
+/// The MAST policy.
+pub struct Mast {
+    cfg: MastConfig,
+    spec: ObsSpec,
+    agents: usize,
+    store: ParamStore,
+    vgrid: PatchGrid,
+    agrid: PatchGrid,
+    vis_embed: Linear,
+    aud_embed: Linear,
+    vis_pos: ParamId,
+    aud_pos: ParamId,
+    modality: ParamId,
+    agent_emb: ParamId,
+    vis_enc: Vec<EncoderBlock>,
+    aud_enc: Vec<EncoderBlock>,
+    query: Linear,
+    decoder: Vec<DecoderBlock>,
+    joint_mlp: Option<(Linear, Linear)>,
+    gru: Gru,
+    actor: Linear,
+    critic: Linear,
+    self_mask: Mask,
+    cross_mask: Mask,
+    token_agent: Vec<usize>,
+}
+
+impl Mast {
+    /// A freshly initialised model for `agents` agents observing `spec`.
+    pub fn new(cfg: MastConfig, spec: ObsSpec, agents: usize) -> Result<Mast> {
+        let bad = |m: String| Err(ModelError::Config(m));
+        if !(1..=8).contains(&agents) {
+            return bad(format!("agents = {agents} is outside 1..=8"));
+        }
+        if cfg.d_model == 0 || cfg.heads == 0 || !cfg.d_model.is_multiple_of(cfg.heads) {
+            return bad(format!("heads = {} must divide d_model = {}", cfg.heads, cfg.d_model));
+        }
+        let p = cfg.depth_patch;
+        if p == 0 || !spec.depth_rows.is_multiple_of(p) || !spec.depth_cols.is_multiple_of(p) {
+            return bad(format!(
+                "depth_patch = {p} must divide the {}x{} image",
+                spec.depth_rows, spec.depth_cols
+            ));
+        }
+        if cfg.audio_patch.contains(&0) {
+            return bad("audio_patch sides must be positive".into());
+        }
+        let d = cfg.d_model;
+        let vgrid = depth_grid(spec.depth_rows, spec.depth_cols, p);
+        let agrid = audio_grid(spec.audio, cfg.audio_patch[0], cfg.audio_patch[1]);
+        let mut rng = Rng::new(cfg.seed);
+        let mut store = ParamStore::new();
+        let s = &mut store;
+        let sqrt2 = std::f32::consts::SQRT_2;
+        let vis_embed = Linear::new(s, "embed.visual", vgrid.len, d, sqrt2, &mut rng)?;
+        let aud_embed = Linear::new(s, "embed.audio", agrid.len, d, sqrt2, &mut rng)?;
+        let small = |dims: &[usize], rng: &mut Rng| mastavn_nn::init::normal(dims, 0.02, rng);
+        let vis_pos = s.insert("embed.visual_pos", small(&[vgrid.count(), d], &mut rng)?)?;
+        let aud_pos = s.insert("embed.audio_pos", small(&[agrid.count(), d], &mut rng)?)?;
+        let modality = s.insert("embed.modality", small(&[2, d], &mut rng)?)?;
+        let agent_emb = s.insert("embed.agent", small(&[agents, d], &mut rng)?)?;
+        let encoders = if cfg.variant == Variant::NoEncoder { 0 } else { cfg.encoder_layers };
+        let mut vis_enc = Vec::new();
+        let mut aud_enc = Vec::new();
+        for l in 0..encoders {
+            vis_enc.push(EncoderBlock::new(
+                s,
+                &format!("encoder.visual.block{l}"),
+                d,
+                cfg.heads,
+                cfg.mlp_hidden,
+                &mut rng,
+            )?);
+            aud_enc.push(EncoderBlock::new(
+                s,
+                &format!("encoder.audio.block{l}"),
+                d,
+                cfg.heads,
+                cfg.mlp_hidden,
+                &mut rng,
+            )?);
+        }
+        let query = Linear::new(s, "decoder.query", d, d, 1.0, &mut rng)?;
+        let mut decoder = Vec::new();
+        let mut joint_mlp = None;
+        if cfg.variant == Variant::NoDecoder {
+            joint_mlp = Some((
+                Linear::new(s, "joint.fc1", agents * d, cfg.mlp_hidden * agents, sqrt2, &mut rng)?,
+                Linear::new(s, "joint.fc2", cfg.mlp_hidden * agents, agents * d, 1.0, &mut rng)?,
+            ));
+        } else {
+            for l in 0..cfg.decoder_layers {
+                let name = format!("decoder.block{l}");
+                decoder.push(DecoderBlock {
+                    self_attn: Attention::new(s, &format!("{name}.self_attn"), d, cfg.heads, &mut rng)?,
+                    ln1: LayerNorm::new(s, &format!("{name}.ln1"), d)?,
+                    cross: Attention::new(s, &format!("{name}.cross_attn"), d, cfg.heads, &mut rng)?,
+                    ln2: LayerNorm::new(s, &format!("{name}.ln2"), d)?,
+                    mlp: Mlp::new(s, &format!("{name}.mlp"), d, cfg.mlp_hidden, &mut rng)?,
+                    ln3: LayerNorm::new(s, &format!("{name}.ln3"), d)?,
+                });
+            }
+        }
+        let gru = Gru::new(s, "temporal.gru", d, d, &mut rng)?;
+        let actor = Linear::new(s, "head.actor", d, ACTIONS, 0.01, &mut rng)?;
+        let critic = Linear::new(s, "head.critic", d, 1, 1.0, &mut rng)?;
+        let per_agent = vgrid.count() + agrid.count();
+        let token_agent: Vec<usize> = (0..agents * per_agent).map(|i| i / per_agent).collect();
+        let allowed: Vec<bool> = (0..agents)
+            .flat_map(|j| token_agent.iter().map(move |&a| cfg.full_attention || a <= j))
+            .collect();
+        let cross_mask = Mask::from_bool(&allowed, &[agents, agents * per_agent])?;
+        let self_mask = if cfg.full_attention { Mask::None } else { Mask::causal(agents) };
+        Ok(Mast {
+            cfg,
+            spec,
+            agents,
+            store,
+            vgrid,
+            agrid,
+            vis_embed,
+            aud_embed,
+            vis_pos,
+            aud_pos,
+            modality,
+            agent_emb,
+            vis_enc,
+            aud_enc,
+            query,
+            decoder,
+            joint_mlp,
+            gru,
+            actor,
+            critic,
+            self_mask,
+            cross_mask,
+            token_agent,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &MastConfig {
+        &self.cfg
+    }
+
+    fn patches(&self, envs: usize, depth: &[f32], audio: &[f32]) -> Result<(Tensor, Tensor)> {
+        let bn = envs * self.agents;
+        check_len("depth", bn * self.spec.depth_len(), depth.len())?;
+        check_len("audio", bn * self.spec.audio_len(), audio.len())?;
+        let (vg, ag) = (self.vgrid, self.agrid);
+        let mut vp = vec![0.0; bn * vg.count() * vg.len];
+        let mut ap = vec![0.0; bn * ag.count() * ag.len];
+        let [pf, pt] = self.cfg.audio_patch;
+        for i in 0..bn {
+            let img = &depth[i * self.spec.depth_len()..][..self.spec.depth_len()];
+            depth_patches(
+                img,
+                self.spec.depth_cols,
+                self.cfg.depth_patch,
+                vg,
+                &mut vp[i * vg.count() * vg.len..],
+            );
+            let spec = &audio[i * self.spec.audio_len()..][..self.spec.audio_len()];
+            audio_patches(spec, self.spec.audio, pf, pt, ag, &mut ap[i * ag.count() * ag.len..]);
+        }
+        Ok((
+            Tensor::from_vec(&[bn, vg.count(), vg.len], vp)?,
+            Tensor::from_vec(&[bn, ag.count(), ag.len], ap)?,
+        ))
+    }
+
+    /// One step: logits `[bn, 4]`, values `[bn, 1]`, new state `[bn, d]`,
+    /// and the last decoder block's cross-attention weights when asked.
+    #[allow(clippy::type_complexity)]
+    fn step<'a>(
+        &'a self,
+        t: &mut Tape<'a>,
+        envs: usize,
+        depth: &[f32],
+        audio: &[f32],
+        state: Var,
+        keep_weights: bool,
+    ) -> Result<(Var, Var, Var, Option<Tensor>)> {
+        let s = &self.store;
+        let (n, d) = (self.agents, self.cfg.d_model);
+        let bn = envs * n;
+        let (vp, ap) = self.patches(envs, depth, audio)?;
+        let embed =
+            |t: &mut Tape<'a>, lin: &Linear, x: Tensor, pos: ParamId, modality: usize| -> Result<Var> {
+                let x = t.constant(x);
+                let e = lin.forward(t, s, x)?;
+                let p = t.param(s, pos);
+                let e = t.add(e, p)?;
+                let table = t.param(s, self.modality);
+                let m = t.gather_rows(table, &[modality])?;
+                let m = t.reshape(m, &[d])?;
+                Ok(t.add(e, m)?)
+            };
+        let mut vis = embed(t, &self.vis_embed, vp, self.vis_pos, 0)?;
+        let mut aud = embed(t, &self.aud_embed, ap, self.aud_pos, 1)?;
+        for b in &self.vis_enc {
+            vis = b.forward(t, s, vis)?;
+        }
+        for b in &self.aud_enc {
+            aud = b.forward(t, s, aud)?;
+        }
+        let per_agent = self.vgrid.count() + self.agrid.count();
+        let tokens = t.concat(&[vis, aud], 1)?; // [bn, per_agent, d]
+        let agent_table = t.param(s, self.agent_emb);
+        let mut weights = None;
+        let dec_out = if let Some((fc1, fc2)) = &self.joint_mlp {
+            let pooled = t.mean_axis(tokens, 1)?; // [bn, d]
+            let ids: Vec<usize> = (0..bn).map(|i| i % n).collect();
+            let ae = t.gather_rows(agent_table, &ids)?;
+            let pooled = t.add(pooled, ae)?;
+            let joint = t.reshape(pooled, &[envs, n * d])?;
+            let h = fc1.forward(t, s, joint)?;
+            let h = t.gelu(h);
+            let out = fc2.forward(t, s, h)?;
+            t.reshape(out, &[bn, d])?
+        } else {
+            let joint = t.reshape(tokens, &[envs, n * per_agent, d])?;
+            let ae = t.gather_rows(agent_table, &self.token_agent)?; // [n·per_agent, d]
+            let joint = t.add(joint, ae)?;
+            let q = self.query.forward(t, s, state)?;
+            let q = t.reshape(q, &[envs, n, d])?;
+            let mut q = t.add(q, agent_table)?;
+            let last = self.decoder.len().saturating_sub(1);
+            for (l, b) in self.decoder.iter().enumerate() {
+                let (a, _) = b.self_attn.forward(t, s, q, q, &self.self_mask, false)?;
+                let x = t.add(q, a)?;
+                let x = b.ln1.forward(t, s, x)?;
+                let (c, w) = b.cross.forward(t, s, x, joint, &self.cross_mask, keep_weights && l == last)?;
+                if w.is_some() {
+                    weights = w;
+                }
+                let x = t.add(x, c)?;
+                let x = b.ln2.forward(t, s, x)?;
+                let m = b.mlp.forward(t, s, x)?;
+                let x = t.add(x, m)?;
+                q = b.ln3.forward(t, s, x)?;
+            }
+            t.reshape(q, &[bn, d])?
+        };
+        let new_state = self.gru.forward(t, s, dec_out, state)?;
+        let logits = self.actor.forward(t, s, new_state)?;
+        let values = self.critic.forward(t, s, new_state)?;
+        Ok((logits, values, new_state, weights))
+    }
+
+    /// Like [`Policy::act`], also returning the last decoder block's
+    /// cross-attention weights `[envs, heads, agents, agents·tokens]` (for
+    /// the attention figure; `None` for the no-decoder ablation).
+    pub fn act_with_attention(
+        &self,
+        obs: &StepObs<'_>,
+        state: &mut [f32],
+        out: &mut ActOut,
+    ) -> Result<Option<Tensor>> {
+        let bn = obs.envs * self.agents;
+        check_len("state", bn * self.cfg.d_model, state.len())?;
+        let mut t = Tape::no_grad();
+        let h = t.constant(Tensor::from_vec(&[bn, self.cfg.d_model], state.to_vec())?);
+        let (logits, values, new_state, w) = self.step(&mut t, obs.envs, obs.depth, obs.audio, h, true)?;
+        out.logits.clear();
+        out.logits.extend_from_slice(t.value(logits).data());
+        out.values.clear();
+        out.values.extend_from_slice(t.value(values).data());
+        state.copy_from_slice(t.value(new_state).data());
+        Ok(w)
+    }
+}
+
+impl Policy for Mast {
+    fn agents(&self) -> usize {
+        self.agents
+    }
+
+    fn obs_spec(&self) -> ObsSpec {
+        self.spec
+    }
+
+    fn state_len(&self) -> usize {
+        self.cfg.d_model
+    }
+
+    fn params(&self) -> &ParamStore {
+        &self.store
+    }
+
+    fn params_mut(&mut self) -> &mut ParamStore {
+        &mut self.store
+    }
+
+    fn act(&self, obs: &StepObs<'_>, state: &mut [f32], out: &mut ActOut) -> Result<()> {
+        let bn = obs.envs * self.agents;
+        check_len("state", bn * self.cfg.d_model, state.len())?;
+        let mut t = Tape::no_grad();
+        let h = t.constant(Tensor::from_vec(&[bn, self.cfg.d_model], state.to_vec())?);
+        let (logits, values, new_state, _) = self.step(&mut t, obs.envs, obs.depth, obs.audio, h, false)?;
+        out.logits.clear();
+        out.logits.extend_from_slice(t.value(logits).data());
+        out.values.clear();
+        out.values.extend_from_slice(t.value(values).data());
+        state.copy_from_slice(t.value(new_state).data());
+        Ok(())
+    }
+
+    fn evaluate<'a>(&'a self, t: &mut Tape<'a>, seq: &SeqObs<'_>) -> Result<(Var, Var)> {
+        let (n, d) = (self.agents, self.cfg.d_model);
+        let bn = seq.envs * n;
+        check_len("state", bn * d, seq.state.len())?;
+        check_len("dones", seq.steps * seq.envs, seq.dones.len())?;
+        let (dl, al) = (bn * self.spec.depth_len(), bn * self.spec.audio_len());
+        let mut state = t.constant(Tensor::from_vec(&[bn, d], seq.state.to_vec())?);
+        let mut logits = Vec::with_capacity(seq.steps);
+        let mut values = Vec::with_capacity(seq.steps);
+        for step in 0..seq.steps {
+            let depth = &seq.depth[step * dl..(step + 1) * dl];
+            let audio = &seq.audio[step * al..(step + 1) * al];
+            let (lg, v, s, _) = self.step(t, seq.envs, depth, audio, state, false)?;
+            logits.push(lg);
+            values.push(v);
+            let dones = &seq.dones[step * seq.envs..(step + 1) * seq.envs];
+            state = if dones.iter().any(|&x| x != 0) {
+                // Zero the state of environments whose episode just ended.
+                let keep: Vec<f32> =
+                    (0..bn * d).map(|i| if dones[i / (n * d)] != 0 { 0.0 } else { 1.0 }).collect();
+                let keep = t.constant(Tensor::from_vec(&[bn, d], keep)?);
+                t.mul(s, keep)?
+            } else {
+                s
+            };
+        }
+        let logits = t.concat(&logits, 0)?;
+        let values = t.concat(&values, 0)?;
+        let values = t.reshape(values, &[seq.steps * bn])?;
+        Ok((logits, values))
+    }
+}

@@ -1,0 +1,101 @@
+//! Cutting observations into patches (plain data rearrangement before the
+//! tape: observations need no gradient).
+//!
+//! - depth `[rows][cols]` → `(rows/p)·(cols/p)` patches of `p·p` pixels,
+//!   row-major over the patch grid (rows and cols must be multiples of p).
+//! - spectrogram `[freq][frames][ch]` → patches of `pf × pt × ch`, over a grid
+//!   `ceil(freq/pf) × ceil(frames/pt)`; cells past the edge are zero.
+
+/// Patch geometry of one modality.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PatchGrid {
+    /// Patches along the first axis.
+    pub rows: usize,
+    /// Patches along the second axis.
+    pub cols: usize,
+    /// Values per patch.
+    pub len: usize,
+}
+
+impl PatchGrid {
+    /// Patches per observation.
+    pub fn count(&self) -> usize {
+        self.rows * self.cols
+    }
+}
+
+/// The grid of depth patches of side `p`.
+pub fn depth_grid(rows: usize, cols: usize, p: usize) -> PatchGrid {
+    PatchGrid { rows: rows / p, cols: cols / p, len: p * p }
+}
+
+/// The grid of audio patches `pf × pt` over `[freq, frames, ch]`.
+pub fn audio_grid(shape: [usize; 3], pf: usize, pt: usize) -> PatchGrid {
+    PatchGrid { rows: shape[0].div_ceil(pf), cols: shape[1].div_ceil(pt), len: pf * pt * shape[2] }
+}
+
+/// Writes the depth patches of one image into `out` (`count × len`).
+pub fn depth_patches(img: &[f32], cols: usize, p: usize, grid: PatchGrid, out: &mut [f32]) {
+    for gr in 0..grid.rows {
+        for gc in 0..grid.cols {
+            let dst = &mut out[(gr * grid.cols + gc) * grid.len..][..grid.len];
+            for r in 0..p {
+                let src = &img[(gr * p + r) * cols + gc * p..][..p];
+                dst[r * p..(r + 1) * p].copy_from_slice(src);
+            }
+        }
+    }
+}
+
+/// Writes the audio patches of one spectrogram into `out` (`count × len`).
+pub fn audio_patches(
+    spec: &[f32],
+    shape: [usize; 3],
+    pf: usize,
+    pt: usize,
+    grid: PatchGrid,
+    out: &mut [f32],
+) {
+    let [freq, frames, ch] = shape;
+    for gr in 0..grid.rows {
+        for gc in 0..grid.cols {
+            let dst = &mut out[(gr * grid.cols + gc) * grid.len..][..grid.len];
+            for f in 0..pf {
+                for t in 0..pt {
+                    let (ff, tt) = (gr * pf + f, gc * pt + t);
+                    for c in 0..ch {
+                        dst[(f * pt + t) * ch + c] =
+                            if ff < freq && tt < frames { spec[(ff * frames + tt) * ch + c] } else { 0.0 };
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn depth_patches_tile_the_image() {
+        let img: Vec<f32> = (0..16).map(|v| v as f32).collect(); // 4×4
+        let g = depth_grid(4, 4, 2);
+        let mut out = vec![0.0; g.count() * g.len];
+        depth_patches(&img, 4, 2, g, &mut out);
+        // Patch (0,1) holds pixels (0,2),(0,3),(1,2),(1,3) = 2,3,6,7.
+        assert_eq!(&out[4..8], &[2.0, 3.0, 6.0, 7.0]);
+    }
+
+    #[test]
+    fn audio_patches_zero_pad_the_edges() {
+        let shape = [3, 3, 2];
+        let spec: Vec<f32> = (1..=18).map(|v| v as f32).collect();
+        let g = audio_grid(shape, 2, 2);
+        assert_eq!((g.rows, g.cols, g.len), (2, 2, 8));
+        let mut out = vec![-1.0; g.count() * g.len];
+        audio_patches(&spec, shape, 2, 2, g, &mut out);
+        // Last patch covers freq 2..4, frames 2..4: only (2,2) exists.
+        assert_eq!(&out[24..32], &[17.0, 18.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    }
+}
