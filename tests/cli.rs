@@ -331,3 +331,71 @@ fn bad_audio_input_is_named() {
     ]);
     assert!(err.contains("node 99999 is out of range"), "{err}");
 }
+
+const TINY_TRAIN: &str = r#"
+total_env_steps = 64
+rollout_steps = 8
+
+[env]
+set = "mp3d-like"
+scenes = 1
+agents = 2
+envs = 2
+image_size = 32
+max_steps = 50
+
+[model.mast]
+d_model = 16
+heads = 2
+mlp_hidden = 16
+depth_patch = 8
+
+[ppo]
+epochs = 1
+
+[eval]
+episodes = 2
+"#;
+
+/// The real training entry point for a few updates (cleanrl-style smoke test).
+#[test]
+fn train_inline_runs_end_to_end_on_a_tiny_config() {
+    let dir = TempDir::new("train");
+    let cfg = dir.file("tiny.toml");
+    std::fs::write(&cfg, TINY_TRAIN).unwrap();
+    let out_dir = dir.file("run");
+    let out = ok(&["train", "--inline", "--config", &cfg, "--out", &out_dir, "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["env_steps"].as_u64(), Some(64));
+    assert_eq!(v["eval"]["episodes"].as_u64(), Some(2));
+    let metrics = std::fs::read_to_string(format!("{out_dir}/metrics.jsonl")).unwrap();
+    let lines: Vec<serde_json::Value> = metrics.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 4, "64 env steps / (8 steps × 2 envs) = 4 updates");
+    for (i, l) in lines.iter().enumerate() {
+        assert_eq!(l["update"].as_u64(), Some(i as u64 + 1));
+        assert!(l["ppo"]["entropy"].as_f64().unwrap() > 0.0);
+        assert!(l["ppo"]["optimizer_steps"].as_u64().unwrap() >= 1);
+    }
+}
+
+#[test]
+fn bad_training_configs_name_the_key_and_start_nothing() {
+    let dir = TempDir::new("badcfg");
+    let cases = [
+        ("[env]\nagentz = 2\n", "agentz"),
+        ("[ppo]\nlr = -0.001\n", "lr"),
+        ("[env]\nagents = 0\n", "env.agents"),
+        ("[env]\nenvs = 0\n", "env.envs"),
+        ("total_env_steps = \"many\"\n", "total_env_steps"),
+    ];
+    for (i, (text, key)) in cases.iter().enumerate() {
+        let cfg = dir.file(&format!("bad{i}.toml"));
+        std::fs::write(&cfg, text).unwrap();
+        let out_dir = dir.file(&format!("run{i}"));
+        let err = fails(&["train", "--inline", "--config", &cfg, "--out", &out_dir]);
+        assert!(err.contains(key), "{text:?}: {err}");
+        assert!(!Path::new(&out_dir).exists(), "nothing started for {text:?}");
+    }
+    let err = fails(&["train", "--config", "no-such-preset-or-file"]);
+    assert!(err.contains("cannot read config no-such-preset-or-file"), "{err}");
+}

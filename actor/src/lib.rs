@@ -2,4 +2,5 @@
 //! environments stepped in lock-step into flat buffers, which the actor
 //! daemon and single-process training run their policy over.
 
+pub mod collect;
 pub mod shards;

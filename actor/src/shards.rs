@@ -30,6 +30,9 @@ pub struct ShardConfig {
     pub episodes: EpisodeSpec,
     /// Render RGB as well as depth.
     pub rgb: bool,
+    /// Draw episodes from the first this-many scenes of the split only
+    /// (0 = all).
+    pub scene_limit: usize,
 }
 
 /// Flat per-step outputs of the batch.
@@ -68,7 +71,7 @@ impl Shards {
     /// Creates the environments and resets each to its first episode.
     pub fn new(world: Arc<World>, cfg: ShardConfig) -> Result<Shards, SimError> {
         let n = cfg.env.agents;
-        let stream = EpisodeStream::new(EpisodeSpec { agents: n, ..cfg.episodes })?;
+        let stream = EpisodeStream::limited(EpisodeSpec { agents: n, ..cfg.episodes }, cfg.scene_limit)?;
         let envs = (0..cfg.envs).map(|_| Env::new(world.clone(), cfg.env)).collect::<Result<_, _>>()?;
         let px = world.camera().pixels();
         let batch = Batch {
@@ -174,6 +177,7 @@ mod tests {
                 agents: 2,
             },
             rgb: false,
+            scene_limit: 0,
         }
     }
 

@@ -31,9 +31,30 @@ pub enum Command {
     /// List or export the sound library.
     #[command(subcommand)]
     Sounds(SoundsCommand),
+    /// Train a policy (PPO). With no flags: the built-in `smoke` config.
+    Train(TrainArgs),
     /// Benchmarks (one JSON line per case with --json).
     #[command(subcommand)]
     Bench(BenchCommand),
+}
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Run environments and learner in this one process (no IPC). The
+    /// distributed actor-learner runtime is not available yet, so this is
+    /// also what a plain `mastavn train` does.
+    #[arg(long)]
+    pub inline: bool,
+    /// A preset (smoke, replica, mp3d, ablation-no-encoder,
+    /// ablation-no-decoder, avnav) or a TOML file.
+    #[arg(long, default_value = "smoke")]
+    pub config: String,
+    /// Directory for metrics.jsonl and the report.
+    #[arg(long, default_value = "runs/latest")]
+    pub out: PathBuf,
+    /// Print the final report as one JSON object.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug)]

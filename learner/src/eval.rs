@@ -49,6 +49,44 @@ pub fn evaluate(
     Ok(EvalReport { episodes, summary })
 }
 
+/// A trained policy acting for one environment's agents in evaluation:
+/// greedy actions, temporal state zeroed at every episode start.
+pub struct NeuralPolicy<'p> {
+    policy: &'p dyn mastavn_model::Policy,
+    state: Vec<f32>,
+    out: mastavn_model::ActOut,
+}
+
+impl<'p> NeuralPolicy<'p> {
+    /// Wraps `policy`.
+    pub fn new(policy: &'p dyn mastavn_model::Policy) -> Self {
+        NeuralPolicy {
+            policy,
+            state: vec![0.0; policy.agents() * policy.state_len()],
+            out: Default::default(),
+        }
+    }
+}
+
+impl Policy for NeuralPolicy<'_> {
+    fn needs_observations(&self) -> bool {
+        true
+    }
+
+    fn begin_episode(&mut self, _env: &Env) {
+        self.state.fill(0.0);
+    }
+
+    fn act(&mut self, _env: &Env, obs: &Observations, actions: &mut [Action]) {
+        let step = mastavn_model::StepObs { envs: 1, depth: &obs.depth, audio: &obs.audio };
+        self.policy.act(&step, &mut self.state, &mut self.out).expect("observation sizes match the policy");
+        for (i, a) in actions.iter_mut().enumerate() {
+            let row = &self.out.logits[i * mastavn_model::ACTIONS..(i + 1) * mastavn_model::ACTIONS];
+            *a = Action::from_index(mastavn_actor::collect::greedy(row));
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,4 +1,7 @@
-//! The learner side of MASTAVN. For now: evaluation of a policy over an
-//! episode set. PPO training and the learner daemon build on this crate.
+//! The learner side of MASTAVN: the training configuration, the PPO learner
+//! step with single-process training, and evaluation of policies over
+//! episode sets.
 
+pub mod config;
 pub mod eval;
+pub mod train;

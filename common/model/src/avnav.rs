@@ -14,7 +14,7 @@ use crate::{check_len, ActOut, ModelError, ObsSpec, Policy, Result, SeqObs, Step
 
 /// AV-Nav hyper-parameters.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct AvNavConfig {
     /// Width of each encoder's output and of the GRU state (SoundSpaces: 512).
     pub hidden: usize,
@@ -137,17 +137,16 @@ impl AvNav {
     }
 
     fn step<'a>(
-        &'a self,
+        &self,
         t: &mut Tape<'a>,
-        envs: usize,
-        depth: &[f32],
-        audio: &[f32],
+        s: &'a ParamStore,
+        obs: &StepObs<'_>,
         state: Var,
     ) -> Result<(Var, Var, Var)> {
-        let bn = envs * self.agents;
+        let (depth, audio) = (obs.depth, obs.audio);
+        let bn = obs.envs * self.agents;
         check_len("depth", bn * self.spec.depth_len(), depth.len())?;
         check_len("audio", bn * self.spec.audio_len(), audio.len())?;
-        let s = &self.store;
         let [c, r, w] = self.visual.input;
         let x = t.constant(Tensor::from_vec(&[bn, c, r, w], depth.to_vec())?);
         // Spectrograms are [freq][frames][ch]; the CNN wants [ch][freq][frames].
@@ -207,7 +206,7 @@ impl Policy for AvNav {
         check_len("state", bn * self.cfg.hidden, state.len())?;
         let mut t = Tape::no_grad();
         let h = t.constant(Tensor::from_vec(&[bn, self.cfg.hidden], state.to_vec())?);
-        let (logits, values, new_state) = self.step(&mut t, obs.envs, obs.depth, obs.audio, h)?;
+        let (logits, values, new_state) = self.step(&mut t, &self.store, obs, h)?;
         out.logits.clear();
         out.logits.extend_from_slice(t.value(logits).data());
         out.values.clear();
@@ -216,7 +215,7 @@ impl Policy for AvNav {
         Ok(())
     }
 
-    fn evaluate<'a>(&'a self, t: &mut Tape<'a>, seq: &SeqObs<'_>) -> Result<(Var, Var)> {
+    fn evaluate<'a>(&self, t: &mut Tape<'a>, store: &'a ParamStore, seq: &SeqObs<'_>) -> Result<(Var, Var)> {
         let (n, d) = (self.agents, self.cfg.hidden);
         let bn = seq.envs * n;
         check_len("state", bn * d, seq.state.len())?;
@@ -225,13 +224,12 @@ impl Policy for AvNav {
         let mut state = t.constant(Tensor::from_vec(&[bn, d], seq.state.to_vec())?);
         let (mut logits, mut values) = (Vec::new(), Vec::new());
         for step in 0..seq.steps {
-            let (lg, v, s) = self.step(
-                t,
-                seq.envs,
-                &seq.depth[step * dl..(step + 1) * dl],
-                &seq.audio[step * al..(step + 1) * al],
-                state,
-            )?;
+            let obs = StepObs {
+                envs: seq.envs,
+                depth: &seq.depth[step * dl..(step + 1) * dl],
+                audio: &seq.audio[step * al..(step + 1) * al],
+            };
+            let (lg, v, s) = self.step(t, store, &obs, state)?;
             logits.push(lg);
             values.push(v);
             let dones = &seq.dones[step * seq.envs..(step + 1) * seq.envs];

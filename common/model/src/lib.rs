@@ -119,9 +119,16 @@ pub trait Policy {
     /// One batched step without gradients: writes logits and values and
     /// replaces `state` (`envs × agents × state_len`) with the new state.
     fn act(&self, obs: &StepObs<'_>, state: &mut [f32], out: &mut ActOut) -> Result<()>;
-    /// A sequence on `tape` for training: logits `[steps·envs·agents, 4]`
-    /// and values `[steps·envs·agents]`, rows in `[step][env][agent]` order.
-    fn evaluate<'a>(&'a self, tape: &mut Tape<'a>, seq: &SeqObs<'_>) -> Result<(Var, Var)>;
+    /// A sequence on `tape` for training with the parameters in `store`
+    /// (this policy's own, or a copy being optimised): logits
+    /// `[steps·envs·agents, 4]` and values `[steps·envs·agents]`, rows in
+    /// `[step][env][agent]` order.
+    fn evaluate<'a>(
+        &self,
+        tape: &mut Tape<'a>,
+        store: &'a ParamStore,
+        seq: &SeqObs<'_>,
+    ) -> Result<(Var, Var)>;
 }
 
 pub(crate) fn check_len(what: &'static str, expected: usize, got: usize) -> Result<()> {

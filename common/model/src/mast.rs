@@ -42,7 +42,7 @@ pub enum Variant {
 
 /// MAST hyper-parameters.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct MastConfig {
     /// Token width.
     pub d_model: usize,
@@ -268,18 +268,16 @@ impl Mast {
     /// and the last decoder block's cross-attention weights when asked.
     #[allow(clippy::type_complexity)]
     fn step<'a>(
-        &'a self,
+        &self,
         t: &mut Tape<'a>,
-        envs: usize,
-        depth: &[f32],
-        audio: &[f32],
+        s: &'a ParamStore,
+        obs: &StepObs<'_>,
         state: Var,
         keep_weights: bool,
     ) -> Result<(Var, Var, Var, Option<Tensor>)> {
-        let s = &self.store;
-        let (n, d) = (self.agents, self.cfg.d_model);
+        let (n, d, envs) = (self.agents, self.cfg.d_model, obs.envs);
         let bn = envs * n;
-        let (vp, ap) = self.patches(envs, depth, audio)?;
+        let (vp, ap) = self.patches(envs, obs.depth, obs.audio)?;
         let embed =
             |t: &mut Tape<'a>, lin: &Linear, x: Tensor, pos: ParamId, modality: usize| -> Result<Var> {
                 let x = t.constant(x);
@@ -356,7 +354,7 @@ impl Mast {
         check_len("state", bn * self.cfg.d_model, state.len())?;
         let mut t = Tape::no_grad();
         let h = t.constant(Tensor::from_vec(&[bn, self.cfg.d_model], state.to_vec())?);
-        let (logits, values, new_state, w) = self.step(&mut t, obs.envs, obs.depth, obs.audio, h, true)?;
+        let (logits, values, new_state, w) = self.step(&mut t, &self.store, obs, h, true)?;
         out.logits.clear();
         out.logits.extend_from_slice(t.value(logits).data());
         out.values.clear();
@@ -392,7 +390,7 @@ impl Policy for Mast {
         check_len("state", bn * self.cfg.d_model, state.len())?;
         let mut t = Tape::no_grad();
         let h = t.constant(Tensor::from_vec(&[bn, self.cfg.d_model], state.to_vec())?);
-        let (logits, values, new_state, _) = self.step(&mut t, obs.envs, obs.depth, obs.audio, h, false)?;
+        let (logits, values, new_state, _) = self.step(&mut t, &self.store, obs, h, false)?;
         out.logits.clear();
         out.logits.extend_from_slice(t.value(logits).data());
         out.values.clear();
@@ -401,7 +399,7 @@ impl Policy for Mast {
         Ok(())
     }
 
-    fn evaluate<'a>(&'a self, t: &mut Tape<'a>, seq: &SeqObs<'_>) -> Result<(Var, Var)> {
+    fn evaluate<'a>(&self, t: &mut Tape<'a>, store: &'a ParamStore, seq: &SeqObs<'_>) -> Result<(Var, Var)> {
         let (n, d) = (self.agents, self.cfg.d_model);
         let bn = seq.envs * n;
         check_len("state", bn * d, seq.state.len())?;
@@ -413,7 +411,8 @@ impl Policy for Mast {
         for step in 0..seq.steps {
             let depth = &seq.depth[step * dl..(step + 1) * dl];
             let audio = &seq.audio[step * al..(step + 1) * al];
-            let (lg, v, s, _) = self.step(t, seq.envs, depth, audio, state, false)?;
+            let (lg, v, s, _) =
+                self.step(t, store, &StepObs { envs: seq.envs, depth, audio }, state, false)?;
             logits.push(lg);
             values.push(v);
             let dones = &seq.dones[step * seq.envs..(step + 1) * seq.envs];

@@ -78,7 +78,7 @@ fn view(s: &Seq) -> SeqObs<'_> {
 /// Σ w·logits + Σ u·values on a no-grad tape (f64 accumulation).
 fn loss_value(p: &dyn Policy, s: &Seq, w: &[f32], u: &[f32]) -> f64 {
     let mut t = Tape::no_grad();
-    let (lg, v) = p.evaluate(&mut t, &view(s)).unwrap();
+    let (lg, v) = p.evaluate(&mut t, p.params(), &view(s)).unwrap();
     let a: f64 = t.value(lg).data().iter().zip(w).map(|(&x, &y)| x as f64 * y as f64).sum();
     let b: f64 = t.value(v).data().iter().zip(u).map(|(&x, &y)| x as f64 * y as f64).sum();
     a + b
@@ -101,7 +101,7 @@ fn whole_model_gradients_match_finite_differences() {
         let u = random(rows, &mut rng);
         let analytic: Vec<Tensor> = {
             let mut t = Tape::new();
-            let (lg, v) = p.evaluate(&mut t, &view(&s)).unwrap();
+            let (lg, v) = p.evaluate(&mut t, p.params(), &view(&s)).unwrap();
             let wc = t.constant(Tensor::from_vec(&[rows, ACTIONS], w.clone()).unwrap());
             let uc = t.constant(Tensor::from_vec(&[rows], u.clone()).unwrap());
             let a = t.mul(lg, wc).unwrap();
@@ -160,7 +160,7 @@ fn act_matches_the_first_step_of_evaluate() {
     for (name, p) in policies() {
         let s = seq(p.as_ref(), 2, 3, 7);
         let mut t = Tape::no_grad();
-        let (lg, v) = p.evaluate(&mut t, &view(&s)).unwrap();
+        let (lg, v) = p.evaluate(&mut t, p.params(), &view(&s)).unwrap();
         let bn = s.envs * p.agents();
         let mut state = s.state.clone();
         let mut out = ActOut::default();

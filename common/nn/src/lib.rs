@@ -5,6 +5,8 @@
 //! inputs need gradients; [`Tape::backward`] applies the rules of `backprop`) → ops (methods
 //! on [`Tape`], one module per concept in [`ops`]) → [`ParamStore`] (named parameters, the
 //! checkpoint keys) → [`optim`] (Adam, gradient clipping) and [`init`] (orthogonal).
+//! [`checkpoint`] saves and loads stores and Adam state as safetensors files; [`bench`]
+//! measures the GEMM peak and times closures.
 //!
 //! ```
 //! use mastavn_nn::{ParamStore, Tape, Tensor};
@@ -24,6 +26,8 @@
 #![warn(missing_docs)]
 
 mod backprop;
+pub mod bench;
+pub mod checkpoint;
 pub mod error;
 mod gemm;
 pub mod gradcheck;
@@ -37,6 +41,7 @@ pub mod shape;
 pub mod tape;
 pub mod tensor;
 
+pub use checkpoint::CheckpointError;
 pub use error::{NnError, Result};
 pub use ops::attention::{attention_naive, Mask};
 pub use ops::categorical::{argmax_rows, sample_categorical};

@@ -27,7 +27,7 @@ use crate::world::World;
 
 /// Reward shaping.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct RewardConfig {
     /// Penalty per action taken.
     pub time_penalty: f32,

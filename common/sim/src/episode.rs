@@ -186,10 +186,19 @@ pub struct EpisodeStream {
 impl EpisodeStream {
     /// Checks the spec and prepares the draw.
     pub fn new(spec: EpisodeSpec) -> Result<Self, SimError> {
+        EpisodeStream::limited(spec, 0)
+    }
+
+    /// Like [`EpisodeStream::new`], drawing only from the first `scenes`
+    /// scenes of the split (0 = all of them): small training experiments.
+    pub fn limited(spec: EpisodeSpec, scenes: usize) -> Result<Self, SimError> {
         check_agents(spec.agents)?;
         let pool = spec.sounds.pool(spec.split)?;
-        let scenes = spec.set.scenes_in(spec.split);
-        Ok(EpisodeStream { spec, scenes, pool, field: GoalField::default() })
+        let mut list = spec.set.scenes_in(spec.split);
+        if scenes > 0 {
+            list.truncate(scenes);
+        }
+        Ok(EpisodeStream { spec, scenes: list, pool, field: GoalField::default() })
     }
 
     /// The spec.

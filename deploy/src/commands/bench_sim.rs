@@ -56,6 +56,7 @@ pub fn run(a: BenchSimArgs) -> Result<()> {
         env: EnvConfig { agents: a.agents, ..EnvConfig::default() },
         episodes: EpisodeSpec { set, split: Split::Train, sounds: Sounds::Heard, seed: 0, agents: a.agents },
         rgb: false,
+        scene_limit: 0,
     };
 
     let mut cases = Vec::new();

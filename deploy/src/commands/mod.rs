@@ -11,6 +11,7 @@ mod episodes;
 mod eval;
 mod render;
 mod scenes;
+mod train;
 
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
@@ -25,5 +26,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Sounds(SoundsCommand::List(a)) => audio::sounds_list(a),
         Command::Sounds(SoundsCommand::Export(a)) => audio::sounds_export(a),
         Command::Bench(BenchCommand::Sim(a)) => bench_sim::run(a),
+        Command::Train(a) => train::run(a),
     }
 }

@@ -122,12 +122,7 @@ fn forward(q: &[f32], k: &[f32], v: &[f32], mask: &Mask, n: Dims, probs: &mut [f
             let qh = View::strided(&q[b * n.tq * n.d + h * dh..], n.tq, dh, n.d);
             let kh = View::strided(&k[b * n.tk * n.d + h * dh..], n.tk, dh, n.d);
             gemm(p, n.tk, false, qh, kh.t(), n.scale());
-            if let Some(m) = m {
-                p.iter_mut().zip(m).for_each(|(s, a)| *s += a);
-            }
-            for row in p.chunks_exact_mut(n.tk) {
-                softmax_in_place(row);
-            }
+            masked_softmax_rows(p, n.tk, m);
             let vh = View::strided(&v[b * n.tk * n.dv + h * dvh..], n.tk, dvh, n.dv);
             gemm(&mut out[b * n.tq * n.dv + h * dvh..], n.dv, false, View::new(p, n.tq, n.tk), vh, 1.0);
         }
@@ -163,10 +158,7 @@ pub(crate) fn backward(
             }
             let vh = View::strided(&v[b * n.tk * n.dv + h * dvh..], n.tk, dvh, n.dv);
             gemm(&mut ds, n.tk, false, go, vh.t(), 1.0);
-            for (dsr, pr) in ds.chunks_exact_mut(n.tk).zip(p.chunks_exact(n.tk)) {
-                let dot: f32 = dsr.iter().zip(pr).map(|(a, b)| a * b).sum();
-                dsr.iter_mut().zip(pr).for_each(|(d, &pv)| *d = pv * (*d - dot));
-            }
+            softmax_backward_rows(&mut ds, p, n.tk);
             let dsv = View::new(&ds, n.tq, n.tk);
             if let Some(dq) = dq.as_deref_mut() {
                 let kh = View::strided(&k[b * n.tk * n.d + h * dh..], n.tk, dh, n.d);
@@ -178,6 +170,75 @@ pub(crate) fn backward(
             }
         }
     }
+}
+
+/// Scores to weights, in place: adds the additive `mask` rows (if any) to the [tq, tk]
+/// block `p`, then softmax per row of width `tk`. Runs an AVX2 build of the loops when the
+/// CPU has it (eight lanes instead of the baseline target's four; elementwise, so the
+/// results are bit-identical to the baseline build).
+fn masked_softmax_rows(p: &mut [f32], tk: usize, mask: Option<&[f32]>) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { masked_softmax_rows_avx2(p, tk, mask) };
+    }
+    masked_softmax_rows_body(p, tk, mask)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn masked_softmax_rows_avx2(p: &mut [f32], tk: usize, mask: Option<&[f32]>) {
+    masked_softmax_rows_body(p, tk, mask)
+}
+
+#[inline(always)]
+fn masked_softmax_rows_body(p: &mut [f32], tk: usize, mask: Option<&[f32]>) {
+    if let Some(m) = mask {
+        p.iter_mut().zip(m).for_each(|(s, a)| *s += a);
+    }
+    for row in p.chunks_exact_mut(tk) {
+        softmax_in_place(row);
+    }
+}
+
+/// The softmax backward per row of width `tk`, in place on `ds` (holding dP on entry):
+/// dS = P ⊙ (dP − rowsum(dP ⊙ P)). AVX2 build when available, as [`masked_softmax_rows`].
+fn softmax_backward_rows(ds: &mut [f32], p: &[f32], tk: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { softmax_backward_rows_avx2(ds, p, tk) };
+    }
+    softmax_backward_rows_body(ds, p, tk)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn softmax_backward_rows_avx2(ds: &mut [f32], p: &[f32], tk: usize) {
+    softmax_backward_rows_body(ds, p, tk)
+}
+
+#[inline(always)]
+fn softmax_backward_rows_body(ds: &mut [f32], p: &[f32], tk: usize) {
+    for (dsr, pr) in ds.chunks_exact_mut(tk).zip(p.chunks_exact(tk)) {
+        let dot = dot8(dsr, pr);
+        dsr.iter_mut().zip(pr).for_each(|(d, &pv)| *d = pv * (*d - dot));
+    }
+}
+
+/// Σ aᵢbᵢ with eight running partial sums (a single accumulator is a serial chain that
+/// does not vectorise).
+#[inline(always)]
+fn dot8(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        for i in 0..8 {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    acc.iter().sum::<f32>() + tail
 }
 
 impl Tape<'_> {
@@ -320,6 +381,28 @@ mod tests {
             t.value(y).clone()
         };
         assert_eq!(run(Tape::no_grad()), run(Tape::new()));
+    }
+
+    #[test]
+    fn vector_builds_of_the_row_loops_are_bit_identical_to_the_baseline_build() {
+        // Rows of width 13 (a vector tail), with a row fully masked and finite biases.
+        let (tq, tk) = (5, 13);
+        let scores = randn(&[tq, tk], 1).into_vec().iter().map(|x| 4.0 * x).collect::<Vec<_>>();
+        let mut mask = randn(&[tq, tk], 2).into_vec();
+        mask[2 * tk..3 * tk].fill(f32::NEG_INFINITY);
+        mask[7] = f32::NEG_INFINITY;
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for m in [None, Some(&mask[..])] {
+            let (mut fast, mut base) = (scores.clone(), scores.clone());
+            masked_softmax_rows(&mut fast, tk, m);
+            masked_softmax_rows_body(&mut base, tk, m);
+            assert_eq!(bits(&fast), bits(&base));
+            let dp = randn(&[tq, tk], 3).into_vec();
+            let (mut fast_ds, mut base_ds) = (dp.clone(), dp);
+            softmax_backward_rows(&mut fast_ds, &fast, tk);
+            softmax_backward_rows_body(&mut base_ds, &base, tk);
+            assert_eq!(bits(&fast_ds), bits(&base_ds));
+        }
     }
 
     #[test]

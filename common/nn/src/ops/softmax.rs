@@ -18,11 +18,16 @@ pub(crate) fn fast_exp(x: f32) -> f32 {
     // 1.5·2²³: adding and subtracting it rounds to the nearest integer.
     const ROUND: f32 = 12_582_912.0;
     let xc = x.clamp(-87.3, 88.7);
-    let n = (xc * LOG2E + ROUND) - ROUND;
+    let shifted = xc * LOG2E + ROUND;
+    let n = shifted - ROUND;
     let r = xc - n * LN2_HI - n * LN2_LO;
     let p = 1.0
         + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    // 2ⁿ from the bits of `shifted` = 1.5·2²³ + n, whose low mantissa bits hold n in two's
+    // complement: a bit cast and integer adds, which vectorise (`n as i32` is a saturating
+    // conversion that compiles to scalar code per lane).
+    let n_bits = shifted.to_bits().wrapping_sub(ROUND.to_bits());
+    let scale = f32::from_bits(n_bits.wrapping_add(127) << 23);
     if x < -87.3 {
         0.0
     } else {
@@ -46,7 +51,9 @@ pub(crate) fn sum8(row: &[f32]) -> f32 {
 }
 
 /// softmax of one row, in place. Separate passes (max, exp, sum, scale) so that each one
-/// vectorises.
+/// vectorises. Always inlined, so that callers compiled for wider vector units (see
+/// `ops::attention`) get it at their width.
+#[inline(always)]
 pub(crate) fn softmax_in_place(row: &mut [f32]) {
     let m = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     if m == f32::NEG_INFINITY {
@@ -113,6 +120,31 @@ mod tests {
         assert!(worst < 3.0 * f32::EPSILON as f64, "worst relative error {worst:e}");
         assert_eq!(super::fast_exp(f32::NEG_INFINITY), 0.0);
         assert_eq!(super::fast_exp(0.0), 1.0);
+    }
+
+    #[test]
+    fn fast_exp_matches_the_saturating_cast_formulation_bit_for_bit() {
+        // The former 2ⁿ via `n as i32`, kept as the reference for the bit-cast version.
+        fn reference(x: f32) -> f32 {
+            let xc = x.clamp(-87.3, 88.7);
+            let n = (xc * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
+            let r = xc - n * 0.693_145_75 - n * 1.428_606_8e-6;
+            let p = 1.0
+                + r * (1.0
+                    + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+            let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+            if x < -87.3 {
+                0.0
+            } else {
+                p * scale
+            }
+        }
+        let edges = [f32::NEG_INFINITY, f32::INFINITY, -87.3, -87.29, 88.7, 88.69, -0.0, 1e-30];
+        let sweep = (0..=400_000).map(|i| -100.0 + 200.0 * i as f32 / 400_000.0);
+        for x in edges.into_iter().chain(sweep) {
+            assert_eq!(super::fast_exp(x).to_bits(), reference(x).to_bits(), "x = {x}");
+        }
+        assert!(super::fast_exp(f32::NAN).is_nan());
     }
 
     #[test]

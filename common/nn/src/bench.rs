@@ -1,0 +1,96 @@
+//! Micro-benchmark helpers for `mastavn bench model`: the single-thread GEMM peak of this
+//! machine, measured through the same faer wrapper every op of the crate uses, and a timer
+//! for arbitrary closures. Numbers, not assertions: never use these in timed tests.
+//!
+//! FLOP convention: one product of an (m×k) matrix by a (k×n) matrix counts 2·m·k·n
+//! floating-point operations (one multiply and one add per term), the convention of BLAS
+//! benchmarks and of `examples/bench_ops.rs`.
+//!
+//! ```
+//! let gflops = mastavn_nn::bench::gemm_peak_gflops(64, 64, 64, 0.01);
+//! assert!(gflops > 0.0);
+//! ```
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+use crate::gemm::{gemm, View};
+
+/// Floating-point operations of one (m×k)·(k×n) product: 2·m·k·n.
+pub fn gemm_flops(m: usize, k: usize, n: usize) -> f64 {
+    2.0 * m as f64 * k as f64 * n as f64
+}
+
+/// Single-thread f32 GEMM throughput in GFLOP/s (10⁹ FLOP per second, FLOPs counted as in
+/// [`gemm_flops`]) of C = A·B with A (m×k) and B (k×n) row-major, through the crate's faer
+/// wrapper with `Par::Seq` (the path dense layers and attention take). Runs a warm-up of
+/// about a tenth of `seconds` (at least one product), then products for at least `seconds`
+/// of wall time. Zero-sized products return 0.
+pub fn gemm_peak_gflops(m: usize, k: usize, n: usize, seconds: f64) -> f64 {
+    if m == 0 || k == 0 || n == 0 {
+        return 0.0;
+    }
+    // Deterministic, non-trivial operands (no denormals, no zeros).
+    let fill = |len: usize, salt: usize| -> Vec<f32> {
+        (0..len).map(|i| ((i * 7 + salt) % 13) as f32 / 13.0 - 0.5).collect()
+    };
+    let (a, b) = (fill(m * k, 1), fill(k * n, 5));
+    let mut c = vec![0.0f32; m * n];
+    let mut product = || {
+        gemm(&mut c, n, false, View::new(black_box(&a), m, k), View::new(black_box(&b), k, n), 1.0);
+        black_box(&mut c);
+    };
+    calls_per_second(seconds, &mut product) * gemm_flops(m, k, n) / 1e9
+}
+
+/// Calls `f` repeatedly for at least `seconds` of wall time (after a warm-up of about a
+/// tenth of that, and at least one call) and returns calls per second. Wrap inputs and
+/// outputs of `f` in [`std::hint::black_box`] so that the work is not optimised away.
+pub fn calls_per_second<F: FnMut()>(seconds: f64, mut f: F) -> f64 {
+    let budget = Duration::from_secs_f64(seconds.max(0.0));
+    let warm = budget / 10;
+    let start = Instant::now();
+    f();
+    while start.elapsed() < warm {
+        f();
+    }
+    let start = Instant::now();
+    let mut calls = 0u64;
+    loop {
+        f();
+        calls += 1;
+        let elapsed = start.elapsed();
+        if elapsed >= budget {
+            return calls as f64 / elapsed.as_secs_f64().max(1e-12);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::cell::Cell;
+
+    #[test]
+    fn the_timer_runs_for_the_budget_and_counts_calls() {
+        let calls = Cell::new(0u32);
+        let start = Instant::now();
+        let rate = calls_per_second(0.05, || {
+            calls.set(calls.get() + 1);
+            std::thread::sleep(Duration::from_millis(5));
+        });
+        let wall = start.elapsed().as_secs_f64();
+        assert!(wall >= 0.05, "ran {wall} s");
+        // 5 ms per call: at most 200 calls/s, and well above 0.
+        assert!(rate > 20.0 && rate <= 200.0, "{rate} calls/s");
+        assert!(calls.get() >= 2, "warm-up plus measured calls");
+    }
+
+    #[test]
+    fn gemm_peak_is_positive_and_finite() {
+        let g = gemm_peak_gflops(32, 16, 8, 0.01);
+        assert!(g.is_finite() && g > 0.0, "{g}");
+        assert_eq!(gemm_peak_gflops(0, 16, 8, 0.01), 0.0);
+        assert_eq!(gemm_flops(1024, 256, 256), 134_217_728.0);
+    }
+}

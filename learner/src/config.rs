@@ -1,0 +1,314 @@
+//! The training configuration: one TOML file, unknown keys refused, a `///`
+//! line on every field; missing sections and fields take the defaults below
+//! (presets live in `deploy/configs/`).
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use mastavn_model::avnav::AvNavConfig;
+use mastavn_model::mast::{MastConfig, Variant};
+use mastavn_ppo::PpoConfig;
+use mastavn_sim::{RewardConfig, SceneSet, Sounds, Split};
+
+/// Which policy to train.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelKind {
+    /// MAST with encoders and decoder.
+    Mast,
+    /// MAST without the encoders (paper's w/o EN).
+    MastNoEncoder,
+    /// MAST with an MLP instead of the decoder (paper's w/o DE).
+    MastNoDecoder,
+    /// The AV-Nav CNN + GRU baseline (agents do not interact).
+    AvNav,
+}
+
+/// The environments the actors run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvSection {
+    /// Scene set: "replica-like" or "mp3d-like".
+    pub set: SceneSet,
+    /// Split training episodes are drawn from.
+    pub split: Split,
+    /// Use only the first `scenes` scenes of the split (0 = all), for small
+    /// experiments.
+    pub scenes: usize,
+    /// Agents per environment (1..=8).
+    pub agents: usize,
+    /// Environments stepped together by the actor.
+    pub envs: usize,
+    /// Step limit per episode.
+    pub max_steps: u32,
+    /// Depth image side in pixels.
+    pub image_size: u32,
+    /// Reward shaping.
+    pub reward: RewardConfig,
+    /// Seed of the training episode stream.
+    pub episode_seed: u64,
+}
+
+impl Default for EnvSection {
+    fn default() -> Self {
+        EnvSection {
+            set: SceneSet::ReplicaLike,
+            split: Split::Train,
+            scenes: 0,
+            agents: 2,
+            envs: 8,
+            max_steps: 500,
+            image_size: 64,
+            reward: RewardConfig::default(),
+            episode_seed: 0,
+        }
+    }
+}
+
+/// Acoustics settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AudioSection {
+    /// Sample rate in Hz (0 = the set's: 44100 replica-like, 16000 mp3d-like).
+    pub sample_rate: u32,
+    /// RIR length in seconds.
+    pub rir_seconds: f32,
+    /// Image-source order.
+    pub image_order: u32,
+    /// Megabytes of RIRs cached per process.
+    pub rir_cache_mb: usize,
+    /// Megabytes of spectrograms cached per process.
+    pub spectrogram_cache_mb: usize,
+}
+
+impl Default for AudioSection {
+    fn default() -> Self {
+        AudioSection {
+            sample_rate: 0,
+            rir_seconds: 0.5,
+            image_order: 2,
+            rir_cache_mb: 256,
+            spectrogram_cache_mb: 512,
+        }
+    }
+}
+
+/// The policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ModelSection {
+    /// Which policy.
+    pub kind: ModelKind,
+    /// MAST hyper-parameters (`variant` is set from `kind`).
+    pub mast: MastConfig,
+    /// AV-Nav hyper-parameters.
+    pub avnav: AvNavConfig,
+}
+
+impl Default for ModelSection {
+    fn default() -> Self {
+        ModelSection { kind: ModelKind::Mast, mast: MastConfig::default(), avnav: AvNavConfig::default() }
+    }
+}
+
+impl ModelSection {
+    /// The MAST config with the variant `kind` asks for.
+    pub fn mast_config(&self) -> MastConfig {
+        let variant = match self.kind {
+            ModelKind::MastNoEncoder => Variant::NoEncoder,
+            ModelKind::MastNoDecoder => Variant::NoDecoder,
+            _ => Variant::Full,
+        };
+        MastConfig { variant, ..self.mast }
+    }
+}
+
+/// Evaluation at the end of training.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvalSection {
+    /// Episodes (0 skips the evaluation).
+    pub episodes: usize,
+    /// Split of the evaluation scenes.
+    pub split: Split,
+    /// Heard or unheard sounds.
+    pub sounds: Sounds,
+    /// Seed of the evaluation episode set.
+    pub seed: u64,
+}
+
+impl Default for EvalSection {
+    fn default() -> Self {
+        EvalSection { episodes: 50, split: Split::Train, sounds: Sounds::Heard, seed: 1 }
+    }
+}
+
+/// Everything a training run needs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Seed of action sampling and minibatch order.
+    pub seed: u64,
+    /// Stop after this many environment steps (steps × environments).
+    pub total_env_steps: u64,
+    /// Steps per rollout segment (BPTT length).
+    pub rollout_steps: usize,
+    /// Write a checkpoint every this many updates (0: only at the end).
+    pub checkpoint_every: u64,
+    /// Environments.
+    pub env: EnvSection,
+    /// Acoustics.
+    pub audio: AudioSection,
+    /// Policy.
+    pub model: ModelSection,
+    /// PPO.
+    pub ppo: PpoConfig,
+    /// Final evaluation.
+    pub eval: EvalSection,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            seed: 0,
+            total_env_steps: 20_000,
+            rollout_steps: 32,
+            checkpoint_every: 0,
+            env: EnvSection::default(),
+            audio: AudioSection::default(),
+            model: ModelSection::default(),
+            ppo: PpoConfig::default(),
+            eval: EvalSection::default(),
+        }
+    }
+}
+
+/// What is wrong with a config.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config {path}: {cause}")]
+    Read {
+        /// File.
+        path: String,
+        /// Cause.
+        cause: std::io::Error,
+    },
+    /// TOML syntax, an unknown key or a wrong type (the message names it).
+    #[error("config {path}: {message}")]
+    Parse {
+        /// File.
+        path: String,
+        /// toml's message, with the key and line.
+        message: String,
+    },
+    /// A value that cannot work.
+    #[error("config {path}: `{key}` = {value}: {reason}")]
+    Value {
+        /// File.
+        path: String,
+        /// Dotted key.
+        key: String,
+        /// The value.
+        value: String,
+        /// Why not.
+        reason: String,
+    },
+}
+
+/// The built-in presets, by name.
+pub const PRESETS: [(&str, &str); 6] = [
+    ("smoke", include_str!("../../deploy/configs/smoke.toml")),
+    ("replica", include_str!("../../deploy/configs/replica.toml")),
+    ("mp3d", include_str!("../../deploy/configs/mp3d.toml")),
+    ("ablation-no-encoder", include_str!("../../deploy/configs/ablation-no-encoder.toml")),
+    ("ablation-no-decoder", include_str!("../../deploy/configs/ablation-no-decoder.toml")),
+    ("avnav", include_str!("../../deploy/configs/avnav.toml")),
+];
+
+impl TrainConfig {
+    /// Parses TOML text (`origin` names it in errors) and validates it.
+    pub fn parse(text: &str, origin: &str) -> Result<TrainConfig, ConfigError> {
+        let cfg: TrainConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: origin.to_string(),
+            message: e.to_string().trim().to_string(),
+        })?;
+        cfg.validate(origin)?;
+        Ok(cfg)
+    }
+
+    /// A preset name (see [`PRESETS`]) or a path to a TOML file.
+    pub fn load(name_or_path: &str) -> Result<TrainConfig, ConfigError> {
+        if let Some((_, text)) = PRESETS.iter().find(|(n, _)| *n == name_or_path) {
+            return TrainConfig::parse(text, &format!("preset `{name_or_path}`"));
+        }
+        let text = std::fs::read_to_string(Path::new(name_or_path))
+            .map_err(|cause| ConfigError::Read { path: name_or_path.to_string(), cause })?;
+        TrainConfig::parse(&text, name_or_path)
+    }
+
+    /// Checks values serde cannot.
+    pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        let bad = |key: &str, value: String, reason: &str| {
+            Err(ConfigError::Value {
+                path: origin.to_string(),
+                key: key.to_string(),
+                value,
+                reason: reason.to_string(),
+            })
+        };
+        if !(1..=8).contains(&self.env.agents) {
+            return bad("env.agents", self.env.agents.to_string(), "must be in 1..=8");
+        }
+        if self.env.envs == 0 {
+            return bad("env.envs", "0".into(), "must be at least 1");
+        }
+        if self.env.max_steps == 0 {
+            return bad("env.max_steps", "0".into(), "must be at least 1");
+        }
+        if self.env.image_size == 0 || self.env.image_size > 1024 {
+            return bad("env.image_size", self.env.image_size.to_string(), "must be in 1..=1024");
+        }
+        if self.rollout_steps == 0 {
+            return bad("rollout_steps", "0".into(), "must be at least 1");
+        }
+        if self.total_env_steps == 0 {
+            return bad("total_env_steps", "0".into(), "must be at least 1");
+        }
+        if !(self.audio.rir_seconds > 0.0 && self.audio.rir_seconds <= 10.0) {
+            return bad("audio.rir_seconds", self.audio.rir_seconds.to_string(), "must be in (0, 10]");
+        }
+        if self.ppo.minibatches > self.env.envs {
+            return bad(
+                "ppo.minibatches",
+                self.ppo.minibatches.to_string(),
+                "must not exceed env.envs (minibatches split by environment)",
+            );
+        }
+        if let Err(e) = self.ppo.validate() {
+            return Err(ConfigError::Value {
+                path: origin.to_string(),
+                key: "ppo".into(),
+                value: String::new(),
+                reason: e.to_string(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Audio sample rate in use.
+    pub fn sample_rate(&self) -> u32 {
+        if self.audio.sample_rate == 0 {
+            self.env.set.sample_rate()
+        } else {
+            self.audio.sample_rate
+        }
+    }
+
+    /// Number of PPO updates the run makes.
+    pub fn updates(&self) -> u64 {
+        let per = (self.rollout_steps * self.env.envs) as u64;
+        self.total_env_steps.div_ceil(per)
+    }
+}
