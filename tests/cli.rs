@@ -376,6 +376,31 @@ fn train_inline_runs_end_to_end_on_a_tiny_config() {
         assert!(l["ppo"]["entropy"].as_f64().unwrap() > 0.0);
         assert!(l["ppo"]["optimizer_steps"].as_u64().unwrap() >= 1);
     }
+    // The checkpoint evaluates like any policy, deterministically.
+    let ckpt = format!("{out_dir}/checkpoint.safetensors");
+    let args = [
+        "eval",
+        "--policy",
+        &ckpt,
+        "--set",
+        "mp3d-like",
+        "--split",
+        "val",
+        "--sounds",
+        "unheard",
+        "--episodes",
+        "2",
+        "--json",
+    ];
+    let a = ok(&args);
+    let b = ok(&args);
+    assert_eq!(a, b);
+    let v: serde_json::Value = serde_json::from_str(a.trim()).unwrap();
+    assert_eq!(v["episodes"].as_u64(), Some(2));
+    let err = fails(&["eval", "--policy", &ckpt, "--set", "replica-like", "--episodes", "1"]);
+    assert!(err.contains("was trained for 2 agents on mp3d-like"), "{err}");
+    let err = fails(&["eval", "--policy", "nonsense.safetensors", "--episodes", "1"]);
+    assert!(err.contains("no such checkpoint file"), "{err}");
 }
 
 #[test]

@@ -325,22 +325,14 @@ pub struct EpisodesArgs {
     pub out: PathBuf,
 }
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum PolicyArg {
-    /// Uniformly random actions (STOP included).
-    Random,
-    /// Random moves and turns, STOP only on the target (the published
-    /// random baseline's convention).
-    RandomWalk,
-    /// Shortest path with the fewest turns (upper bound).
-    Oracle,
-}
-
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// Policy to evaluate.
+    /// Policy to evaluate: `random` (uniform, STOP included), `random-walk`
+    /// (random moves and turns, STOP only on the target: the published
+    /// random baseline's convention), `oracle` (shortest path with the
+    /// fewest turns), or a checkpoint file written by `mastavn train`.
     #[arg(long)]
-    pub policy: PolicyArg,
+    pub policy: String,
     /// Scene set.
     #[arg(long, default_value = "replica-like")]
     pub set: SetArg,

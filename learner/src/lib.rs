@@ -2,6 +2,7 @@
 //! step with single-process training, and evaluation of policies over
 //! episode sets.
 
+pub mod checkpoint;
 pub mod config;
 pub mod eval;
 pub mod train;

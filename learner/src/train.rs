@@ -8,6 +8,7 @@
 //! BPTT over the segment) → log. At the end: the final evaluation on the
 //! configured episode set, greedy actions.
 
+use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -26,8 +27,9 @@ use mastavn_nn::NnError;
 use mastavn_ppo::{update, PpoError, UpdateStats};
 use mastavn_sim::metrics::{EpisodeMetrics, Summary};
 use mastavn_sim::set::SceneStore;
-use mastavn_sim::{Camera, EnvConfig, EpisodeSet, EpisodeSpec, SimError, Sounds, World};
+use mastavn_sim::{Camera, EnvConfig, EpisodeSet, EpisodeSpec, SimError, Sounds, Split, World};
 
+use crate::checkpoint::{save_policy, PolicyCheckpointError};
 use crate::config::{ModelKind, TrainConfig};
 use crate::eval::{evaluate, NeuralPolicy};
 
@@ -46,6 +48,15 @@ pub enum TrainError {
     /// PPO.
     #[error(transparent)]
     Ppo(#[from] PpoError),
+    /// Writing a checkpoint.
+    #[error(transparent)]
+    Checkpoint(Box<PolicyCheckpointError>),
+}
+
+impl From<PolicyCheckpointError> for TrainError {
+    fn from(e: PolicyCheckpointError) -> Self {
+        TrainError::Checkpoint(Box::new(e))
+    }
 }
 
 /// One line of the training log.
@@ -81,17 +92,16 @@ pub struct TrainReport {
 }
 
 /// Builds the world every environment of the run shares: scenes, views and
-/// the acoustics engine with the sounds the episodes can use.
-pub fn build_world(cfg: &TrainConfig, extra_sounds: &[Sounds]) -> Result<Arc<World>, TrainError> {
+/// the acoustics engine with the sounds that training episodes and the
+/// `extra` (split, sounds) episode sets can use.
+pub fn build_world(cfg: &TrainConfig, extra: &[(Split, Sounds)]) -> Result<Arc<World>, TrainError> {
     let set = cfg.env.set;
     let fs = cfg.sample_rate();
     let lib = SoundLibrary::procedural();
     // Only sounds some episode can draw are generated; the rest are
     // one-sample silences that are never played.
     let mut wanted = vec![false; lib.len()];
-    for (split, sounds) in
-        [(cfg.env.split, Sounds::Heard)].into_iter().chain(extra_sounds.iter().map(|&s| (cfg.eval.split, s)))
-    {
+    for &(split, sounds) in [(cfg.env.split, Sounds::Heard)].iter().chain(extra) {
         for id in sounds.pool(split)? {
             wanted[id as usize] = true;
         }
@@ -135,13 +145,15 @@ fn as_nn(e: ModelError) -> NnError {
     }
 }
 
-/// Trains as configured, calling `on_update` after every update; returns
-/// the trained policy and the report.
+/// Trains as configured, calling `on_update` after every update; writes a
+/// checkpoint to `checkpoint` every `checkpoint_every` updates and at the
+/// end; returns the trained policy and the report.
 pub fn train_inline(
     cfg: &TrainConfig,
+    checkpoint: Option<&Path>,
     mut on_update: impl FnMut(&UpdateLog),
 ) -> Result<(Box<dyn Policy>, TrainReport), TrainError> {
-    let world = build_world(cfg, &[cfg.eval.sounds])?;
+    let world = build_world(cfg, &[(cfg.eval.split, cfg.eval.sounds)])?;
     let mut policy = build_policy(cfg, obs_spec(&world))?;
     let shard_cfg = ShardConfig {
         envs: cfg.env.envs,
@@ -204,6 +216,12 @@ pub fn train_inline(
         };
         on_update(&line);
         log.push(line);
+        let last = u + 1 == updates;
+        if let Some(path) = checkpoint {
+            if last || (cfg.checkpoint_every > 0 && (u + 1) % cfg.checkpoint_every == 0) {
+                save_policy(path, cfg, policy.as_ref(), Some(&adam), u + 1, env_steps)?;
+            }
+        }
     }
     let seconds = start.elapsed().as_secs_f64();
     let eval = if cfg.eval.episodes > 0 {

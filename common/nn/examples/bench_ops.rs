@@ -9,6 +9,8 @@
 //!   matmul fwd 1024x256x256      52–78 GFLOP/s (reference peak; NOTES.md says ≈100 idle)
 //!   matmul fwd+bwd               ≈ 100% of that peak
 //!   attention fused [64,64,128] h4: fwd ≈ 10, fwd+bwd ≈ 12–19 GFLOP/s (≈ 2x naive)
+//!     after the vectorised exp and AVX2 softmax rows (same machine, load ≈ 3, best of 3):
+//!     fwd 16.8 → 22.5, fwd+bwd 20.1 → 23.4 GFLOP/s
 //!   conv stack fwd+bwd           27–41 GFLOP/s
 //! Attention at head width 32 is bound by softmax and per-head GEMM overhead, not flops.
 

@@ -5,7 +5,7 @@
 //! inputs need gradients; [`Tape::backward`] applies the rules of `backprop`) → ops (methods
 //! on [`Tape`], one module per concept in [`ops`]) → [`ParamStore`] (named parameters, the
 //! checkpoint keys) → [`optim`] (Adam, gradient clipping) and [`init`] (orthogonal).
-//! [`checkpoint`] saves and loads stores and Adam state as safetensors files; [`bench`]
+//! [`checkpoint`] saves and loads stores and Adam state as safetensors files; [`bench`](mod@bench)
 //! measures the GEMM peak and times closures.
 //!
 //! ```

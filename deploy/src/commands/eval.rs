@@ -3,12 +3,14 @@
 use anyhow::{bail, Result};
 use serde_json::json;
 
-use mastavn_learner::eval::evaluate;
+use mastavn_learner::checkpoint::load_policy;
+use mastavn_learner::eval::{evaluate, NeuralPolicy};
+use mastavn_learner::train::build_world;
 use mastavn_sim::baseline::{OraclePolicy, Policy, RandomPolicy};
 use mastavn_sim::set::SceneStore;
 use mastavn_sim::{Camera, EnvConfig, EpisodeSet, EpisodeSpec, SceneSet, World};
 
-use crate::cli::{EvalArgs, PolicyArg};
+use crate::cli::EvalArgs;
 
 pub fn run(a: EvalArgs) -> Result<()> {
     let eps = match &a.episode_file {
@@ -29,13 +31,37 @@ pub fn run(a: EvalArgs) -> Result<()> {
             EpisodeSet::generate(&SceneStore::new(set), spec, a.episodes)?
         }
     };
-    let world = World::new(eps.spec.set, Camera::default())?;
-    let (name, mut policy): (&str, Box<dyn Policy>) = match a.policy {
-        PolicyArg::Random => ("random", Box::new(RandomPolicy::new(a.seed))),
-        PolicyArg::RandomWalk => ("random-walk", Box::new(RandomPolicy::walk(a.seed))),
-        PolicyArg::Oracle => ("oracle", Box::new(OraclePolicy)),
+    let report = match a.policy.as_str() {
+        "random" | "random-walk" | "oracle" => {
+            let world = World::new(eps.spec.set, Camera::default())?;
+            let mut policy: Box<dyn Policy> = match a.policy.as_str() {
+                "random" => Box::new(RandomPolicy::new(a.seed)),
+                "random-walk" => Box::new(RandomPolicy::walk(a.seed)),
+                _ => Box::new(OraclePolicy),
+            };
+            evaluate(&world, &eps, policy.as_mut(), EnvConfig::default())?
+        }
+        path => {
+            if !std::path::Path::new(path).exists() {
+                bail!("--policy `{path}`: not random, random-walk or oracle, and no such checkpoint file");
+            }
+            let (cfg, trained, _) = load_policy(std::path::Path::new(path))?;
+            if cfg.env.set != eps.spec.set || cfg.env.agents != eps.spec.agents {
+                bail!(
+                    "checkpoint {path} was trained for {} agents on {}; the episodes have {} agents on {}",
+                    cfg.env.agents,
+                    cfg.env.set,
+                    eps.spec.agents,
+                    eps.spec.set
+                );
+            }
+            let world = build_world(&cfg, &[(eps.spec.split, eps.spec.sounds)])?;
+            let env_cfg =
+                EnvConfig { agents: cfg.env.agents, max_steps: cfg.env.max_steps, reward: cfg.env.reward };
+            evaluate(&world, &eps, &mut NeuralPolicy::new(trained.as_ref()), env_cfg)?
+        }
     };
-    let report = evaluate(&world, &eps, policy.as_mut(), EnvConfig::default())?;
+    let name = a.policy.as_str();
     let s = &report.summary;
     let spec = &eps.spec;
     if a.json {

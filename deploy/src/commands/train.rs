@@ -30,7 +30,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
         "training"
     );
     let mut write_err = None;
-    let (_policy, report) = train_inline(&cfg, |line| {
+    let checkpoint = a.out.join("checkpoint.safetensors");
+    let (_policy, report) = train_inline(&cfg, Some(&checkpoint), |line| {
         tracing::info!(
             update = line.update,
             env_steps = line.env_steps,
@@ -59,6 +60,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         "env_steps": report.env_steps,
         "seconds": report.seconds,
         "env_steps_per_s": report.env_steps as f64 / report.seconds,
+        "checkpoint": checkpoint,
         "eval": report.eval.as_ref().map(|s| json!({
             "episodes": s.episodes, "sr": s.sr.mean, "spl": s.spl.mean, "sna": s.sna.mean,
             "sr_ci95": s.sr.ci95, "spl_ci95": s.spl.ci95, "sna_ci95": s.sna.ci95,
@@ -72,11 +74,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
         return Ok(());
     }
     println!(
-        "trained {} env steps in {:.1} s ({:.0} env steps/s); metrics in {}",
+        "trained {} env steps in {:.1} s ({:.0} env steps/s); metrics in {}, checkpoint {}",
         report.env_steps,
         report.seconds,
         report.env_steps as f64 / report.seconds,
-        metrics_path.display()
+        metrics_path.display(),
+        checkpoint.display()
     );
     if let Some(s) = &report.eval {
         println!(
