@@ -149,6 +149,22 @@ pub enum BenchCommand {
     /// Simulator throughput: warm (cached) full observations and cold
     /// (uncached RIR + convolution + spectrogram) ones, on one core.
     Sim(BenchSimArgs),
+    /// Model throughput on one core: the GEMM peak, MAST `act` and PPO
+    /// training, with achieved GFLOP/s.
+    Model(BenchModelArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct BenchModelArgs {
+    /// Seconds per measured case.
+    #[arg(long, default_value_t = 5.0)]
+    pub seconds: f64,
+    /// Environments per `act` batch (2 agents each).
+    #[arg(long, default_value_t = 64)]
+    pub envs: usize,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]

@@ -238,6 +238,31 @@ impl Mast {
         &self.cfg
     }
 
+    /// Floating-point operations of one forward step for `envs`
+    /// environments, counting 2 per multiply-add of every matrix product
+    /// (projections, attention scores and mixing, MLPs, GRU, heads);
+    /// elementwise work (norms, softmax, activations) is left out.
+    pub fn flops_per_step(&self, envs: usize) -> f64 {
+        let (n, d, h) = (self.agents as f64, self.cfg.d_model as f64, self.cfg.mlp_hidden as f64);
+        let (tv, ta) = (self.vgrid.count() as f64, self.agrid.count() as f64);
+        let block = |t: f64| 2.0 * (4.0 * t * d * d + 2.0 * t * t * d + 2.0 * t * d * h);
+        let layers = self.vis_enc.len() as f64;
+        let per_agent = 2.0 * (tv * self.vgrid.len as f64 * d + ta * self.agrid.len as f64 * d)
+            + layers * (block(tv) + block(ta))
+            + 2.0 * (6.0 * d * d)
+            + 2.0 * d * (ACTIONS as f64 + 1.0);
+        let tokens = n * (tv + ta);
+        let per_env = if self.joint_mlp.is_some() {
+            2.0 * 2.0 * (n * d) * (n * h)
+        } else {
+            let dec = 2.0 * (4.0 * n * d * d + 2.0 * n * n * d)
+                + 2.0 * (2.0 * n * d * d + 2.0 * tokens * d * d + 2.0 * n * tokens * d)
+                + 2.0 * 2.0 * n * d * h;
+            2.0 * n * d * d + self.decoder.len() as f64 * dec
+        };
+        envs as f64 * (n * per_agent + per_env)
+    }
+
     fn patches(&self, envs: usize, depth: &[f32], audio: &[f32]) -> Result<(Tensor, Tensor)> {
         let bn = envs * self.agents;
         check_len("depth", bn * self.spec.depth_len(), depth.len())?;
