@@ -10,7 +10,9 @@ use mastavn_nn::{Conv2dConfig, ParamId, ParamStore, Rng, Tape, Tensor, Var};
 use serde::{Deserialize, Serialize};
 
 use crate::layers::{Gru, Linear};
-use crate::{check_len, ActOut, ModelError, ObsSpec, Policy, Result, SeqObs, StepObs, ACTIONS};
+use crate::{
+    act_once, check_len, unroll, ActOut, ModelError, ObsSpec, Policy, Result, SeqObs, StepObs, ACTIONS,
+};
 
 /// AV-Nav hyper-parameters.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -202,49 +204,13 @@ impl Policy for AvNav {
     }
 
     fn act(&self, obs: &StepObs<'_>, state: &mut [f32], out: &mut ActOut) -> Result<()> {
-        let bn = obs.envs * self.agents;
-        check_len("state", bn * self.cfg.hidden, state.len())?;
-        let mut t = Tape::no_grad();
-        let h = t.constant(Tensor::from_vec(&[bn, self.cfg.hidden], state.to_vec())?);
-        let (logits, values, new_state) = self.step(&mut t, &self.store, obs, h)?;
-        out.logits.clear();
-        out.logits.extend_from_slice(t.value(logits).data());
-        out.values.clear();
-        out.values.extend_from_slice(t.value(values).data());
-        state.copy_from_slice(t.value(new_state).data());
-        Ok(())
+        act_once(state, obs.envs * self.agents, self.cfg.hidden, out, |t, h| {
+            let (logits, values, state) = self.step(t, &self.store, obs, h)?;
+            Ok((logits, values, state, ()))
+        })
     }
 
     fn evaluate<'a>(&self, t: &mut Tape<'a>, store: &'a ParamStore, seq: &SeqObs<'_>) -> Result<(Var, Var)> {
-        let (n, d) = (self.agents, self.cfg.hidden);
-        let bn = seq.envs * n;
-        check_len("state", bn * d, seq.state.len())?;
-        check_len("dones", seq.steps * seq.envs, seq.dones.len())?;
-        let (dl, al) = (bn * self.spec.depth_len(), bn * self.spec.audio_len());
-        let mut state = t.constant(Tensor::from_vec(&[bn, d], seq.state.to_vec())?);
-        let (mut logits, mut values) = (Vec::new(), Vec::new());
-        for step in 0..seq.steps {
-            let obs = StepObs {
-                envs: seq.envs,
-                depth: &seq.depth[step * dl..(step + 1) * dl],
-                audio: &seq.audio[step * al..(step + 1) * al],
-            };
-            let (lg, v, s) = self.step(t, store, &obs, state)?;
-            logits.push(lg);
-            values.push(v);
-            let dones = &seq.dones[step * seq.envs..(step + 1) * seq.envs];
-            state = if dones.iter().any(|&x| x != 0) {
-                let keep: Vec<f32> =
-                    (0..bn * d).map(|i| if dones[i / (n * d)] != 0 { 0.0 } else { 1.0 }).collect();
-                let keep = t.constant(Tensor::from_vec(&[bn, d], keep)?);
-                t.mul(s, keep)?
-            } else {
-                s
-            };
-        }
-        let logits = t.concat(&logits, 0)?;
-        let values = t.concat(&values, 0)?;
-        let values = t.reshape(values, &[seq.steps * bn])?;
-        Ok((logits, values))
+        unroll(t, seq, self.agents, self.cfg.hidden, self.spec, |t, obs, h| self.step(t, store, obs, h))
     }
 }

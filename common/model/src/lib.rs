@@ -15,7 +15,7 @@ pub mod layers;
 pub mod mast;
 pub mod patches;
 
-use mastavn_nn::{ParamStore, Tape, Var};
+use mastavn_nn::{ParamStore, Tape, Tensor, Var};
 
 /// Number of actions (STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT).
 pub const ACTIONS: usize = 4;
@@ -136,4 +136,71 @@ pub(crate) fn check_len(what: &'static str, expected: usize, got: usize) -> Resu
         return Err(ModelError::Size { what, expected, got });
     }
     Ok(())
+}
+
+/// Runs one recurrent `step` without gradients from `state` (`bn ×
+/// state_len`), writes logits and values into `out` and the new state back
+/// into `state`; returns whatever else the step produced.
+pub(crate) fn act_once<'a, X>(
+    state: &mut [f32],
+    bn: usize,
+    state_len: usize,
+    out: &mut ActOut,
+    step: impl FnOnce(&mut Tape<'a>, Var) -> Result<(Var, Var, Var, X)>,
+) -> Result<X> {
+    check_len("state", bn * state_len, state.len())?;
+    let mut t = Tape::no_grad();
+    let h = t.constant(Tensor::from_vec(&[bn, state_len], state.to_vec())?);
+    let (logits, values, new_state, extra) = step(&mut t, h)?;
+    out.logits.clear();
+    out.logits.extend_from_slice(t.value(logits).data());
+    out.values.clear();
+    out.values.extend_from_slice(t.value(values).data());
+    state.copy_from_slice(t.value(new_state).data());
+    Ok(extra)
+}
+
+/// Unrolls a recurrent `step` over `seq` for back-propagation through
+/// time: the state starts at `seq.state`, is zeroed for environments whose
+/// episode ended, and logits `[steps·bn, 4]` / values `[steps·bn]` are
+/// concatenated in `[step][env][agent]` order.
+pub(crate) fn unroll<'a>(
+    t: &mut Tape<'a>,
+    seq: &SeqObs<'_>,
+    agents: usize,
+    state_len: usize,
+    spec: ObsSpec,
+    mut step: impl FnMut(&mut Tape<'a>, &StepObs<'_>, Var) -> Result<(Var, Var, Var)>,
+) -> Result<(Var, Var)> {
+    let bn = seq.envs * agents;
+    check_len("state", bn * state_len, seq.state.len())?;
+    check_len("dones", seq.steps * seq.envs, seq.dones.len())?;
+    let (dl, al) = (bn * spec.depth_len(), bn * spec.audio_len());
+    let mut state = t.constant(Tensor::from_vec(&[bn, state_len], seq.state.to_vec())?);
+    let mut logits = Vec::with_capacity(seq.steps);
+    let mut values = Vec::with_capacity(seq.steps);
+    for k in 0..seq.steps {
+        let obs = StepObs {
+            envs: seq.envs,
+            depth: &seq.depth[k * dl..(k + 1) * dl],
+            audio: &seq.audio[k * al..(k + 1) * al],
+        };
+        let (lg, v, s) = step(t, &obs, state)?;
+        logits.push(lg);
+        values.push(v);
+        let dones = &seq.dones[k * seq.envs..(k + 1) * seq.envs];
+        state = if dones.iter().any(|&x| x != 0) {
+            // Zero the state of environments whose episode just ended.
+            let per_env = agents * state_len;
+            let keep: Vec<f32> =
+                (0..bn * state_len).map(|i| if dones[i / per_env] != 0 { 0.0 } else { 1.0 }).collect();
+            let keep = t.constant(Tensor::from_vec(&[bn, state_len], keep)?);
+            t.mul(s, keep)?
+        } else {
+            s
+        };
+    }
+    let logits = t.concat(&logits, 0)?;
+    let values = t.concat(&values, 0)?;
+    Ok((logits, t.reshape(values, &[seq.steps * bn])?))
 }

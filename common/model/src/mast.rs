@@ -26,7 +26,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::layers::{Attention, EncoderBlock, Gru, LayerNorm, Linear, Mlp};
 use crate::patches::{audio_grid, audio_patches, depth_grid, depth_patches, PatchGrid};
-use crate::{check_len, ActOut, ModelError, ObsSpec, Policy, Result, SeqObs, StepObs, ACTIONS};
+use crate::{
+    act_once, check_len, unroll, ActOut, ModelError, ObsSpec, Policy, Result, SeqObs, StepObs, ACTIONS,
+};
 
 /// Which MAST.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -375,17 +377,9 @@ impl Mast {
         state: &mut [f32],
         out: &mut ActOut,
     ) -> Result<Option<Tensor>> {
-        let bn = obs.envs * self.agents;
-        check_len("state", bn * self.cfg.d_model, state.len())?;
-        let mut t = Tape::no_grad();
-        let h = t.constant(Tensor::from_vec(&[bn, self.cfg.d_model], state.to_vec())?);
-        let (logits, values, new_state, w) = self.step(&mut t, &self.store, obs, h, true)?;
-        out.logits.clear();
-        out.logits.extend_from_slice(t.value(logits).data());
-        out.values.clear();
-        out.values.extend_from_slice(t.value(values).data());
-        state.copy_from_slice(t.value(new_state).data());
-        Ok(w)
+        act_once(state, obs.envs * self.agents, self.cfg.d_model, out, |t, h| {
+            self.step(t, &self.store, obs, h, true)
+        })
     }
 }
 
@@ -411,49 +405,16 @@ impl Policy for Mast {
     }
 
     fn act(&self, obs: &StepObs<'_>, state: &mut [f32], out: &mut ActOut) -> Result<()> {
-        let bn = obs.envs * self.agents;
-        check_len("state", bn * self.cfg.d_model, state.len())?;
-        let mut t = Tape::no_grad();
-        let h = t.constant(Tensor::from_vec(&[bn, self.cfg.d_model], state.to_vec())?);
-        let (logits, values, new_state, _) = self.step(&mut t, &self.store, obs, h, false)?;
-        out.logits.clear();
-        out.logits.extend_from_slice(t.value(logits).data());
-        out.values.clear();
-        out.values.extend_from_slice(t.value(values).data());
-        state.copy_from_slice(t.value(new_state).data());
-        Ok(())
+        act_once(state, obs.envs * self.agents, self.cfg.d_model, out, |t, h| {
+            self.step(t, &self.store, obs, h, false)
+        })
+        .map(|_| ())
     }
 
     fn evaluate<'a>(&self, t: &mut Tape<'a>, store: &'a ParamStore, seq: &SeqObs<'_>) -> Result<(Var, Var)> {
-        let (n, d) = (self.agents, self.cfg.d_model);
-        let bn = seq.envs * n;
-        check_len("state", bn * d, seq.state.len())?;
-        check_len("dones", seq.steps * seq.envs, seq.dones.len())?;
-        let (dl, al) = (bn * self.spec.depth_len(), bn * self.spec.audio_len());
-        let mut state = t.constant(Tensor::from_vec(&[bn, d], seq.state.to_vec())?);
-        let mut logits = Vec::with_capacity(seq.steps);
-        let mut values = Vec::with_capacity(seq.steps);
-        for step in 0..seq.steps {
-            let depth = &seq.depth[step * dl..(step + 1) * dl];
-            let audio = &seq.audio[step * al..(step + 1) * al];
-            let (lg, v, s, _) =
-                self.step(t, store, &StepObs { envs: seq.envs, depth, audio }, state, false)?;
-            logits.push(lg);
-            values.push(v);
-            let dones = &seq.dones[step * seq.envs..(step + 1) * seq.envs];
-            state = if dones.iter().any(|&x| x != 0) {
-                // Zero the state of environments whose episode just ended.
-                let keep: Vec<f32> =
-                    (0..bn * d).map(|i| if dones[i / (n * d)] != 0 { 0.0 } else { 1.0 }).collect();
-                let keep = t.constant(Tensor::from_vec(&[bn, d], keep)?);
-                t.mul(s, keep)?
-            } else {
-                s
-            };
-        }
-        let logits = t.concat(&logits, 0)?;
-        let values = t.concat(&values, 0)?;
-        let values = t.reshape(values, &[seq.steps * bn])?;
-        Ok((logits, values))
+        unroll(t, seq, self.agents, self.cfg.d_model, self.spec, |t, obs, h| {
+            let (logits, values, state, _) = self.step(t, store, obs, h, false)?;
+            Ok((logits, values, state))
+        })
     }
 }
