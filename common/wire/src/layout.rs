@@ -1,0 +1,212 @@
+//! The rollout sample: header and payload sections.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// First field of every header: "MASTAVN1" in ASCII.
+pub const MAGIC: u64 = u64::from_le_bytes(*b"MASTAVN1");
+
+/// Sizes that fix a rollout's layout.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct RolloutDims {
+    /// Steps T.
+    pub steps: u32,
+    /// Environments E.
+    pub envs: u32,
+    /// Agents per environment N.
+    pub agents: u32,
+    /// Floats of one depth image.
+    pub depth_len: u32,
+    /// Floats of one spectrogram.
+    pub audio_len: u32,
+    /// Floats of one agent's temporal state.
+    pub state_len: u32,
+}
+
+/// The header of a rollout sample.
+#[derive(Clone, Copy, Debug, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct RolloutHeader {
+    /// [`MAGIC`].
+    pub magic: u64,
+    /// [`crate::run_hash`] of the run id.
+    pub run: u64,
+    /// Sending actor.
+    pub actor: u32,
+    /// Padding (zero).
+    pub reserved: u32,
+    /// Per-actor sequence number, from 0.
+    pub seq: u64,
+    /// Weight version the behaviour policy had.
+    pub weight_version: u64,
+    /// Sizes of the sections.
+    pub dims: RolloutDims,
+    /// Floats in the payload (must equal the layout's total).
+    pub payload_len: u64,
+    /// Episodes finished in this segment.
+    pub episodes: u32,
+    /// Of which successful.
+    pub successes: u32,
+    /// Sum of their SPL.
+    pub spl_sum: f32,
+    /// Padding (zero).
+    pub reserved2: u32,
+}
+
+/// Offsets of the payload sections, in floats. Per-agent-step sections are
+/// laid out `[t][e][n]`, `dones` `[t][e]`, start state and bootstrap
+/// sections `[e][n]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RolloutLayout {
+    /// The sizes.
+    pub dims: RolloutDims,
+    /// Depth observations, `T·E·N·depth_len`.
+    pub depth: usize,
+    /// Spectrograms, `T·E·N·audio_len`.
+    pub audio: usize,
+    /// Temporal state at the segment start, `E·N·state_len`.
+    pub state: usize,
+    /// Actions (as floats), `T·E·N`.
+    pub actions: usize,
+    /// Behaviour log-probabilities, `T·E·N`.
+    pub log_probs: usize,
+    /// Behaviour values, `T·E·N`.
+    pub values: usize,
+    /// Rewards, `T·E·N`.
+    pub rewards: usize,
+    /// Active masks (0/1), `T·E·N`.
+    pub active: usize,
+    /// Episode ended after this step (0/1), `T·E`.
+    pub dones: usize,
+    /// Bootstrap values, `E·N`.
+    pub bootstrap_values: usize,
+    /// Bootstrap active masks, `E·N`.
+    pub bootstrap_active: usize,
+    /// Total floats.
+    pub len: usize,
+}
+
+impl RolloutLayout {
+    /// The layout of `dims`.
+    pub fn new(dims: RolloutDims) -> RolloutLayout {
+        let (t, e, n) = (dims.steps as usize, dims.envs as usize, dims.agents as usize);
+        let steps = t * e * n;
+        let mut at = 0;
+        let mut take = |len: usize| {
+            let start = at;
+            at += len;
+            start
+        };
+        let depth = take(steps * dims.depth_len as usize);
+        let audio = take(steps * dims.audio_len as usize);
+        let state = take(e * n * dims.state_len as usize);
+        let actions = take(steps);
+        let log_probs = take(steps);
+        let values = take(steps);
+        let rewards = take(steps);
+        let active = take(steps);
+        let dones = take(t * e);
+        let bootstrap_values = take(e * n);
+        let bootstrap_active = take(e * n);
+        RolloutLayout {
+            dims,
+            depth,
+            audio,
+            state,
+            actions,
+            log_probs,
+            values,
+            rewards,
+            active,
+            dones,
+            bootstrap_values,
+            bootstrap_active,
+            len: at,
+        }
+    }
+
+    /// Bytes of one payload.
+    pub fn bytes(&self) -> usize {
+        self.len * 4
+    }
+}
+
+/// Why a received rollout was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Reject {
+    /// Not a MASTAVN rollout.
+    Magic,
+    /// Another run's sample.
+    ForeignRun,
+    /// Sizes other than the learner expects.
+    Dims,
+    /// Payload length other than the layout's.
+    Length,
+    /// A NaN or infinity in the payload.
+    NonFinite,
+}
+
+/// Checks a received sample against the run and the expected sizes.
+pub fn validate(
+    header: &RolloutHeader,
+    payload: &[f32],
+    run: u64,
+    expect: &RolloutDims,
+) -> Result<(), Reject> {
+    if header.magic != MAGIC {
+        return Err(Reject::Magic);
+    }
+    if header.run != run {
+        return Err(Reject::ForeignRun);
+    }
+    if header.dims != *expect {
+        return Err(Reject::Dims);
+    }
+    let layout = RolloutLayout::new(*expect);
+    if header.payload_len as usize != layout.len || payload.len() != layout.len {
+        return Err(Reject::Length);
+    }
+    if !payload.iter().all(|v| v.is_finite()) {
+        return Err(Reject::NonFinite);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dims() -> RolloutDims {
+        RolloutDims { steps: 3, envs: 2, agents: 2, depth_len: 5, audio_len: 4, state_len: 3 }
+    }
+
+    #[test]
+    fn sections_tile_the_payload() {
+        let l = RolloutLayout::new(dims());
+        let steps = 12;
+        assert_eq!(l.depth, 0);
+        assert_eq!(l.audio, steps * 5);
+        assert_eq!(l.state, steps * 9);
+        assert_eq!(l.actions, steps * 9 + 4 * 3);
+        assert_eq!(l.dones, l.active + steps);
+        assert_eq!(l.len, l.bootstrap_active + 4);
+        assert_eq!(l.bytes(), 4 * l.len);
+    }
+
+    #[test]
+    fn validation_names_what_is_wrong() {
+        let d = dims();
+        let l = RolloutLayout::new(d);
+        let h =
+            RolloutHeader { magic: MAGIC, run: 5, dims: d, payload_len: l.len as u64, ..Default::default() };
+        let mut p = vec![0.5f32; l.len];
+        assert_eq!(validate(&h, &p, 5, &d), Ok(()));
+        assert_eq!(validate(&h, &p, 6, &d), Err(Reject::ForeignRun));
+        assert_eq!(validate(&RolloutHeader { magic: 1, ..h }, &p, 5, &d), Err(Reject::Magic));
+        assert_eq!(validate(&h, &p[1..], 5, &d), Err(Reject::Length));
+        let other = RolloutDims { steps: 4, ..d };
+        assert_eq!(validate(&h, &p, 5, &other), Err(Reject::Dims));
+        p[7] = f32::NAN;
+        assert_eq!(validate(&h, &p, 5, &d), Err(Reject::NonFinite));
+    }
+}

@@ -1,0 +1,30 @@
+//! The wire between actors and the learner.
+//!
+//! - **rollout sample**: one actor's segment (T steps × E envs × N agents)
+//!   in one shared-memory sample: a `#[repr(C)]` [`RolloutHeader`] and a
+//!   flat `f32` payload whose sections [`RolloutLayout`] places (observations,
+//!   start state, actions, behaviour log-probs, values, rewards, active
+//!   masks, dones, bootstrap values). The actor writes it straight into the
+//!   loaned sample; the learner validates it ([`validate`]) and reads it in
+//!   place. Nothing is serialised on this path.
+//! - **run id**: every service name starts with `mastavn/<run id>/`, so runs
+//!   on one machine do not see each other; the header repeats a hash of it.
+//!
+//! [`transport`] moves samples over iceoryx2 publish–subscribe, with an event
+//! service next to it so the learner sleeps until a sample is ready.
+
+pub mod layout;
+pub mod transport;
+
+pub use layout::{validate, Reject, RolloutDims, RolloutHeader, RolloutLayout, MAGIC};
+pub use transport::{RolloutReceiver, RolloutSender, SegmentStats, TransportError};
+
+/// A stable 64-bit hash of a run id (FNV-1a), carried in every header.
+pub fn run_hash(run_id: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in run_id.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01B3);
+    }
+    h
+}

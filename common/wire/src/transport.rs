@@ -1,0 +1,262 @@
+//! Rollouts over iceoryx2: one publish–subscribe service of `[f32]`
+//! samples with a [`RolloutHeader`] user header, and an event service the
+//! sender notifies after each sample, so the receiver blocks in a timed wait
+//! instead of polling.
+//!
+//! Service sizing: overflow is off (a rollout is never overwritten); when the
+//! learner's buffer is full the sender's `send` retries until delivered,
+//! which is what a synchronous learner wants. A sample lives in the sender's
+//! shared memory: a sender must stay alive until its samples are received.
+
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+use iceoryx2::node::Node;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+
+use crate::layout::{validate, Reject, RolloutDims, RolloutHeader, RolloutLayout, MAGIC};
+use crate::run_hash;
+
+/// Errors of the transport, naming the operation that failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    /// An iceoryx2 call failed.
+    #[error("iceoryx2: {op}: {detail}")]
+    Ipc {
+        /// What was being done.
+        op: &'static str,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// A run id that cannot be part of a service name.
+    #[error("run id `{0}` must be 1..=64 characters of [A-Za-z0-9_-]")]
+    RunId(String),
+}
+
+fn ipc<E: std::fmt::Debug>(op: &'static str) -> impl FnOnce(E) -> TransportError {
+    move |e| TransportError::Ipc { op, detail: format!("{e:?}") }
+}
+
+fn check_run_id(run_id: &str) -> Result<(), TransportError> {
+    let ok = !run_id.is_empty()
+        && run_id.len() <= 64
+        && run_id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    if ok {
+        Ok(())
+    } else {
+        Err(TransportError::RunId(run_id.to_string()))
+    }
+}
+
+/// Names of a run's rollout services.
+fn service_names(run_id: &str) -> Result<(ServiceName, ServiceName), TransportError> {
+    check_run_id(run_id)?;
+    let data = format!("mastavn/{run_id}/rollouts").as_str().try_into().map_err(ipc("service name"))?;
+    let event =
+        format!("mastavn/{run_id}/rollouts.ready").as_str().try_into().map_err(ipc("service name"))?;
+    Ok((data, event))
+}
+
+type RolloutPublisher = Publisher<ipc::Service, [f32], RolloutHeader>;
+type RolloutService =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [f32], RolloutHeader>;
+type EventService = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+type RolloutSubscriber = Subscriber<ipc::Service, [f32], RolloutHeader>;
+
+/// Builds both services (publish–subscribe and event) for a run.
+fn open_services(
+    node: &Node<ipc::Service>,
+    run_id: &str,
+    max_senders: usize,
+    buffer: usize,
+) -> Result<(RolloutService, EventService), TransportError> {
+    let (data, event) = service_names(run_id)?;
+    let pubsub = node
+        .service_builder(&data)
+        .publish_subscribe::<[f32]>()
+        .user_header::<RolloutHeader>()
+        .max_publishers(max_senders)
+        .max_subscribers(2)
+        .subscriber_max_buffer_size(buffer)
+        .history_size(0)
+        .enable_safe_overflow(false)
+        .open_or_create()
+        .map_err(ipc("open rollout service"))?;
+    let ev = node
+        .service_builder(&event)
+        .event()
+        .max_notifiers(max_senders)
+        .open_or_create()
+        .map_err(ipc("open rollout event service"))?;
+    Ok((pubsub, ev))
+}
+
+/// The actor's end.
+pub struct RolloutSender {
+    _node: Node<ipc::Service>,
+    publisher: RolloutPublisher,
+    notifier: Notifier<ipc::Service>,
+    run: u64,
+    actor: u32,
+    seq: u64,
+    layout: RolloutLayout,
+}
+
+/// Episode counts a sender reports with a rollout.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SegmentStats {
+    /// Episodes finished.
+    pub episodes: u32,
+    /// Of which successful.
+    pub successes: u32,
+    /// Sum of their SPL.
+    pub spl_sum: f32,
+}
+
+impl RolloutSender {
+    /// Joins run `run_id` as actor `actor` sending rollouts of `dims`;
+    /// `max_senders` and `buffer` must match the receiver's.
+    pub fn create(
+        run_id: &str,
+        actor: u32,
+        dims: RolloutDims,
+        max_senders: usize,
+        buffer: usize,
+    ) -> Result<Self, TransportError> {
+        let node = NodeBuilder::new().create::<ipc::Service>().map_err(ipc("create node"))?;
+        let (pubsub, ev) = open_services(&node, run_id, max_senders, buffer)?;
+        let layout = RolloutLayout::new(dims);
+        let publisher = pubsub
+            .publisher_builder()
+            .initial_max_slice_len(layout.len)
+            .max_loaned_samples(1)
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .create()
+            .map_err(ipc("create publisher"))?;
+        let notifier = ev.notifier_builder().create().map_err(ipc("create notifier"))?;
+        Ok(RolloutSender { _node: node, publisher, notifier, run: run_hash(run_id), actor, seq: 0, layout })
+    }
+
+    /// The payload layout.
+    pub fn layout(&self) -> &RolloutLayout {
+        &self.layout
+    }
+
+    /// Loans a sample, lets `fill` write the payload in place (every float,
+    /// laid out by [`RolloutSender::layout`]), sends it and wakes the
+    /// receiver. Returns the sequence number used.
+    pub fn send(
+        &mut self,
+        weight_version: u64,
+        stats: SegmentStats,
+        fill: impl FnOnce(&mut [f32]),
+    ) -> Result<u64, TransportError> {
+        self.send_with_header(fill, |h| {
+            h.weight_version = weight_version;
+            h.episodes = stats.episodes;
+            h.successes = stats.successes;
+            h.spl_sum = stats.spl_sum;
+        })
+    }
+
+    /// Like [`RolloutSender::send`] with full control of the header (tests
+    /// use it to forge malformed rollouts).
+    pub fn send_with_header(
+        &mut self,
+        fill: impl FnOnce(&mut [f32]),
+        edit: impl FnOnce(&mut RolloutHeader),
+    ) -> Result<u64, TransportError> {
+        let sample = self.publisher.loan_slice_uninit(self.layout.len).map_err(ipc("loan rollout sample"))?;
+        let mut sample = sample.write_from_fn(|_| 0.0);
+        fill(sample.payload_mut());
+        let seq = self.seq;
+        let header = sample.user_header_mut();
+        *header = RolloutHeader {
+            magic: MAGIC,
+            run: self.run,
+            actor: self.actor,
+            seq,
+            dims: self.layout.dims,
+            payload_len: self.layout.len as u64,
+            ..RolloutHeader::default()
+        };
+        edit(header);
+        sample.send().map_err(ipc("send rollout"))?;
+        self.notifier.notify().map_err(ipc("notify"))?;
+        self.seq += 1;
+        Ok(seq)
+    }
+}
+
+/// The learner's end.
+pub struct RolloutReceiver {
+    _node: Node<ipc::Service>,
+    subscriber: RolloutSubscriber,
+    listener: Listener<ipc::Service>,
+    run: u64,
+    dims: RolloutDims,
+    rejected: HashMap<Reject, u64>,
+}
+
+impl RolloutReceiver {
+    /// Listens for run `run_id`'s rollouts of `dims`, from up to
+    /// `max_senders` actors, holding up to `buffer` unread samples.
+    pub fn create(
+        run_id: &str,
+        dims: RolloutDims,
+        max_senders: usize,
+        buffer: usize,
+    ) -> Result<Self, TransportError> {
+        let node = NodeBuilder::new().create::<ipc::Service>().map_err(ipc("create node"))?;
+        let (pubsub, ev) = open_services(&node, run_id, max_senders, buffer)?;
+        let subscriber = pubsub.subscriber_builder().create().map_err(ipc("create subscriber"))?;
+        let listener = ev.listener_builder().create().map_err(ipc("create listener"))?;
+        Ok(RolloutReceiver {
+            _node: node,
+            subscriber,
+            listener,
+            run: run_hash(run_id),
+            dims,
+            rejected: HashMap::new(),
+        })
+    }
+
+    /// Waits up to `timeout` for the next valid rollout and hands its header
+    /// and payload, in shared memory, to `read`; returns its header, or
+    /// `None` on timeout. Invalid samples are counted ([`Self::rejected`])
+    /// and dropped unread.
+    pub fn receive(
+        &mut self,
+        timeout: Duration,
+        mut read: impl FnMut(&RolloutHeader, &[f32]),
+    ) -> Result<Option<RolloutHeader>, TransportError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            while let Some(sample) = self.subscriber.receive().map_err(ipc("receive rollout"))? {
+                let header = *sample.user_header();
+                match validate(&header, sample.payload(), self.run, &self.dims) {
+                    Ok(()) => {
+                        read(&header, sample.payload());
+                        return Ok(Some(header));
+                    }
+                    Err(why) => *self.rejected.entry(why).or_insert(0) += 1,
+                }
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(None);
+            }
+            // Sleep until a sender notifies (draining the notifications).
+            self.listener.timed_wait(|_| {}, deadline - now).map_err(ipc("wait for rollouts"))?;
+        }
+    }
+
+    /// Rejected samples by reason.
+    pub fn rejected(&self) -> &HashMap<Reject, u64> {
+        &self.rejected
+    }
+}
