@@ -152,6 +152,20 @@ pub enum BenchCommand {
     /// Model throughput on one core: the GEMM peak, MAST `act` and PPO
     /// training, with achieved GFLOP/s.
     Model(BenchModelArgs),
+    /// Rollout transport over iceoryx2: publish→receive latency and
+    /// throughput for 1 MB and 16 MB rollouts (sender and receiver on two
+    /// threads, each with its own node).
+    Ipc(BenchIpcArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct BenchIpcArgs {
+    /// Rollouts sent per payload size.
+    #[arg(long, default_value_t = 2000)]
+    pub samples: usize,
+    /// Print one JSON object per case.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug)]

@@ -51,6 +51,9 @@ pub struct RolloutHeader {
     pub spl_sum: f32,
     /// Padding (zero).
     pub reserved2: u32,
+    /// Wall-clock send time, nanoseconds since the Unix epoch (latency and
+    /// staleness measurements across processes).
+    pub sent_ns: u64,
 }
 
 /// Offsets of the payload sections, in floats. Per-agent-step sections are

@@ -17,7 +17,7 @@ pub mod layout;
 pub mod transport;
 
 pub use layout::{validate, Reject, RolloutDims, RolloutHeader, RolloutLayout, MAGIC};
-pub use transport::{RolloutReceiver, RolloutSender, SegmentStats, TransportError};
+pub use transport::{now_ns, RolloutReceiver, RolloutSender, SegmentStats, TransportError};
 
 /// A stable 64-bit hash of a run id (FNV-1a), carried in every header.
 pub fn run_hash(run_id: &str) -> u64 {

@@ -95,6 +95,11 @@ fn open_services(
     Ok((pubsub, ev))
 }
 
+/// Nanoseconds since the Unix epoch.
+pub fn now_ns() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}
+
 /// The actor's end.
 pub struct RolloutSender {
     _node: Node<ipc::Service>,
@@ -185,6 +190,7 @@ impl RolloutSender {
             ..RolloutHeader::default()
         };
         edit(header);
+        header.sent_ns = now_ns();
         sample.send().map_err(ipc("send rollout"))?;
         self.notifier.notify().map_err(ipc("notify"))?;
         self.seq += 1;

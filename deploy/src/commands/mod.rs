@@ -6,6 +6,7 @@ use anyhow::Result;
 use crate::cli::{BenchCommand, Cli, Command, ScenesCommand, SoundsCommand};
 
 mod audio;
+mod bench_ipc;
 mod bench_model;
 mod bench_sim;
 mod episodes;
@@ -28,6 +29,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Sounds(SoundsCommand::Export(a)) => audio::sounds_export(a),
         Command::Bench(BenchCommand::Sim(a)) => bench_sim::run(a),
         Command::Bench(BenchCommand::Model(a)) => bench_model::run(a),
+        Command::Bench(BenchCommand::Ipc(a)) => bench_ipc::run(a),
         Command::Train(a) => train::run(a),
     }
 }
