@@ -5,12 +5,15 @@
 //! buffers: the PPO [`Rollout`] plus the observations the learner
 //! re-evaluates. The temporal state at the segment start is kept for BPTT.
 
-use mastavn_model::{ActOut, Policy, SeqObs, StepObs, ACTIONS};
+use mastavn_model::{ActOut, Policy, StepObs, ACTIONS};
 use mastavn_ppo::{AgentStep, Rollout};
+use mastavn_wire::RolloutDims;
 use mastavn_sim::metrics::EpisodeMetrics;
 use mastavn_sim::rng::Rng;
 use mastavn_sim::{Action, SimError};
 
+pub use crate::segment::SeqBuffers;
+use crate::segment::Segment;
 use crate::shards::Shards;
 
 /// Errors of the actor loop.
@@ -47,14 +50,12 @@ pub fn greedy(logits: &[f32]) -> usize {
     (0..logits.len()).max_by(|&a, &b| logits[a].total_cmp(&logits[b]).then(b.cmp(&a))).unwrap_or(0)
 }
 
-/// One actor: shards, their rollout buffers and the policy's temporal state.
+/// One actor: shards, the segment being collected and the policy's temporal
+/// state.
 pub struct Collector {
     shards: Shards,
-    rollout: Rollout,
-    depth: Vec<f32>,
-    audio: Vec<f32>,
+    segment: Segment,
     state: Vec<f32>,
-    state_start: Vec<f32>,
     out: ActOut,
     actions: Vec<Action>,
     indices: Vec<usize>,
@@ -64,43 +65,23 @@ pub struct Collector {
     state_len: usize,
 }
 
-/// Observations and state of some environments over a segment, owned.
-pub struct SeqBuffers {
-    steps: usize,
-    envs: usize,
-    depth: Vec<f32>,
-    audio: Vec<f32>,
-    state: Vec<f32>,
-    dones: Vec<u8>,
-}
-
-impl SeqBuffers {
-    /// As the policy reads it.
-    pub fn view(&self) -> SeqObs<'_> {
-        SeqObs {
-            steps: self.steps,
-            envs: self.envs,
-            depth: &self.depth,
-            audio: &self.audio,
-            state: &self.state,
-            dones: &self.dones,
-        }
-    }
-}
-
 impl Collector {
     /// A collector of `steps`-step segments over `shards` for a policy with
     /// `state_len` floats of temporal state per agent.
     pub fn new(shards: Shards, steps: usize, state_len: usize, seed: u64) -> Collector {
         let (e, n) = (shards.config().envs, shards.config().env.agents);
         let b = shards.batch();
-        let (dl, al) = (b.depth.len(), b.audio.len());
+        let dims = RolloutDims {
+            steps: steps as u32,
+            envs: e as u32,
+            agents: n as u32,
+            depth_len: (b.depth.len() / (e * n)) as u32,
+            audio_len: (b.audio.len() / (e * n)) as u32,
+            state_len: state_len as u32,
+        };
         Collector {
-            rollout: Rollout::new(steps, e, n),
-            depth: vec![0.0; steps * dl],
-            audio: vec![0.0; steps * al],
+            segment: Segment::new(dims),
             state: vec![0.0; e * n * state_len],
-            state_start: vec![0.0; e * n * state_len],
             out: ActOut::default(),
             actions: vec![Action::Stop; e * n],
             indices: vec![0; e * n],
@@ -115,14 +96,14 @@ impl Collector {
     /// Runs one segment with `policy` (sampling actions).
     pub fn collect(&mut self, policy: &dyn Policy) -> Result<(), CollectError> {
         let (e, n) = (self.shards.config().envs, self.shards.config().env.agents);
-        let steps = self.rollout.steps();
-        self.state_start.copy_from_slice(&self.state);
+        let steps = self.segment.rollout.steps();
+        self.segment.state_start.copy_from_slice(&self.state);
         self.finished.clear();
-        let (dl, al) = (self.depth.len() / steps, self.audio.len() / steps);
         for t in 0..steps {
             let b = self.shards.batch();
-            self.depth[t * dl..(t + 1) * dl].copy_from_slice(&b.depth);
-            self.audio[t * al..(t + 1) * al].copy_from_slice(&b.audio);
+            let (depth, audio) = self.segment.step_obs_mut(t);
+            depth.copy_from_slice(&b.depth);
+            audio.copy_from_slice(&b.audio);
             let obs = StepObs { envs: e, depth: &b.depth, audio: &b.audio };
             policy.act(&obs, &mut self.state, &mut self.out)?;
             for i in 0..e * n {
@@ -132,10 +113,11 @@ impl Collector {
                 self.actions[i] = Action::from_index(a);
             }
             let b = self.shards.step(&self.actions)?;
+            let rollout = &mut self.segment.rollout;
             for env in 0..e {
                 for agent in 0..n {
                     let i = env * n + agent;
-                    self.rollout.record(
+                    rollout.record(
                         t,
                         env,
                         agent,
@@ -149,7 +131,7 @@ impl Collector {
                     );
                 }
                 let done = b.dones[env] != 0;
-                self.rollout.set_done(t, env, done);
+                rollout.set_done(t, env, done);
                 if done {
                     self.state[env * n * self.state_len..(env + 1) * n * self.state_len].fill(0.0);
                 }
@@ -163,15 +145,20 @@ impl Collector {
         policy.act(&StepObs { envs: e, depth: &b.depth, audio: &b.audio }, &mut probe, &mut self.out)?;
         for (env, shard) in self.shards.envs().iter().enumerate() {
             for (agent, a) in shard.agents().iter().enumerate() {
-                self.rollout.set_bootstrap(env, agent, self.out.values[env * n + agent], !a.frozen);
+                self.segment.rollout.set_bootstrap(env, agent, self.out.values[env * n + agent], !a.frozen);
             }
         }
         Ok(())
     }
 
+    /// The last segment.
+    pub fn segment(&self) -> &Segment {
+        &self.segment
+    }
+
     /// The PPO buffers of the last segment.
     pub fn rollout(&self) -> &Rollout {
-        &self.rollout
+        &self.segment.rollout
     }
 
     /// Episodes that ended during the last segment.
@@ -182,30 +169,7 @@ impl Collector {
     /// The observations, start state and dones of environments `envs`
     /// (in that order) over the last segment.
     pub fn seq(&self, envs: &[usize]) -> SeqBuffers {
-        let (e, n) = (self.shards.config().envs, self.shards.config().env.agents);
-        let steps = self.rollout.steps();
-        let (dl, al) = (self.depth.len() / steps / e, self.audio.len() / steps / e);
-        let s = n * self.state_len;
-        let mut out = SeqBuffers {
-            steps,
-            envs: envs.len(),
-            depth: Vec::with_capacity(steps * envs.len() * dl),
-            audio: Vec::with_capacity(steps * envs.len() * al),
-            state: Vec::with_capacity(envs.len() * s),
-            dones: Vec::with_capacity(steps * envs.len()),
-        };
-        for t in 0..steps {
-            for &env in envs {
-                let k = t * e + env;
-                out.depth.extend_from_slice(&self.depth[k * dl..(k + 1) * dl]);
-                out.audio.extend_from_slice(&self.audio[k * al..(k + 1) * al]);
-                out.dones.push(u8::from(self.rollout.done(t, env)));
-            }
-        }
-        for &env in envs {
-            out.state.extend_from_slice(&self.state_start[env * s..(env + 1) * s]);
-        }
-        out
+        self.segment.seq(envs)
     }
 
     /// The shards.

@@ -1,6 +1,9 @@
-//! The actor side of MASTAVN. For now: [`shards::Shards`], a batch of
-//! environments stepped in lock-step into flat buffers, which the actor
-//! daemon and single-process training run their policy over.
+//! The actor side of MASTAVN: [`shards::Shards`], a batch of environments
+//! stepped in lock-step into flat buffers; [`collect::Collector`], the actor
+//! loop that runs the policy over them into a [`segment::Segment`]; and the
+//! segment's rollout-sample form, which the actor daemon sends to the
+//! learner and single-process training hands to PPO directly.
 
 pub mod collect;
+pub mod segment;
 pub mod shards;

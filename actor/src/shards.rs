@@ -33,6 +33,8 @@ pub struct ShardConfig {
     /// Draw episodes from the first this-many scenes of the split only
     /// (0 = all).
     pub scene_limit: usize,
+    /// Repeat the first this-many episodes of the stream (0 = never repeat).
+    pub episode_limit: usize,
 }
 
 /// Flat per-step outputs of the batch.
@@ -71,7 +73,8 @@ impl Shards {
     /// Creates the environments and resets each to its first episode.
     pub fn new(world: Arc<World>, cfg: ShardConfig) -> Result<Shards, SimError> {
         let n = cfg.env.agents;
-        let stream = EpisodeStream::limited(EpisodeSpec { agents: n, ..cfg.episodes }, cfg.scene_limit)?;
+        let stream = EpisodeStream::limited(EpisodeSpec { agents: n, ..cfg.episodes }, cfg.scene_limit)?
+            .cycling(cfg.episode_limit);
         let envs = (0..cfg.envs).map(|_| Env::new(world.clone(), cfg.env)).collect::<Result<_, _>>()?;
         let px = world.camera().pixels();
         let batch = Batch {
@@ -178,6 +181,7 @@ mod tests {
             },
             rgb: false,
             scene_limit: 0,
+            episode_limit: 0,
         }
     }
 

@@ -36,15 +36,55 @@ pub enum Command {
     /// Benchmarks (one JSON line per case with --json).
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// The learner daemon of a run (started by `mastavn train`; reads the
+    /// run spec from stdin).
+    #[command(hide = true)]
+    Learner,
+    /// An actor daemon of a run (started by `mastavn train`; reads the run
+    /// spec from stdin).
+    #[command(hide = true)]
+    Actor(ActorArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ActorArgs {
+    /// This actor's index in 0..actors.
+    #[arg(long)]
+    pub index: usize,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum ModeArg {
+    /// One rollout per actor per weight version (on-policy, reproducible).
+    Sync,
+    /// Actors never wait; rollouts older than max_policy_lag are dropped.
+    Async,
 }
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// Run environments and learner in this one process (no IPC). The
-    /// distributed actor-learner runtime is not available yet, so this is
-    /// also what a plain `mastavn train` does.
+    /// Run environments and learner in this one process (no IPC, no child
+    /// processes).
     #[arg(long)]
     pub inline: bool,
+    /// Actor processes (overrides `runtime.actors`).
+    #[arg(long, conflicts_with = "actors_per_core")]
+    pub actors: Option<usize>,
+    /// Actor processes per CPU core (rounded, at least 1).
+    #[arg(long)]
+    pub actors_per_core: Option<f64>,
+    /// Sync or async (overrides `runtime.mode`).
+    #[arg(long, value_enum)]
+    pub mode: Option<ModeArg>,
+    /// Continue the run in --out from its checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Run id (prefix of every shared-memory service; default: a fresh one).
+    #[arg(long)]
+    pub run_id: Option<String>,
+    /// Pin the learner and actors to cores (overrides `runtime.pin`).
+    #[arg(long)]
+    pub pin: bool,
     /// A preset (smoke, replica, mp3d, ablation-no-encoder,
     /// ablation-no-decoder, avnav) or a TOML file.
     #[arg(long, default_value = "smoke")]

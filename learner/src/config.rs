@@ -36,6 +36,9 @@ pub struct EnvSection {
     /// Use only the first `scenes` scenes of the split (0 = all), for small
     /// experiments.
     pub scenes: usize,
+    /// Repeat the first `episodes` episodes of the training stream (0 =
+    /// fresh episodes forever): a small fixed training set.
+    pub episodes: usize,
     /// Agents per environment (1..=8).
     pub agents: usize,
     /// Environments stepped together by the actor.
@@ -56,6 +59,7 @@ impl Default for EnvSection {
             set: SceneSet::ReplicaLike,
             split: Split::Train,
             scenes: 0,
+            episodes: 0,
             agents: 2,
             envs: 8,
             max_steps: 500,
@@ -104,11 +108,22 @@ pub struct ModelSection {
     pub mast: MastConfig,
     /// AV-Nav hyper-parameters.
     pub avnav: AvNavConfig,
+    /// Initial bias of the STOP logit (`head.actor.b[0]`); 0 starts from the
+    /// uniform policy. Negative values make early STOPs rare, so agents move
+    /// and meet the distance reward before a wrong STOP freezes them (with
+    /// a uniform start a quarter of all actions are STOPs and the team is
+    /// frozen within a few steps).
+    pub stop_bias: f32,
 }
 
 impl Default for ModelSection {
     fn default() -> Self {
-        ModelSection { kind: ModelKind::Mast, mast: MastConfig::default(), avnav: AvNavConfig::default() }
+        ModelSection {
+            kind: ModelKind::Mast,
+            mast: MastConfig::default(),
+            avnav: AvNavConfig::default(),
+            stop_bias: 0.0,
+        }
     }
 }
 
@@ -136,11 +151,68 @@ pub struct EvalSection {
     pub sounds: Sounds,
     /// Seed of the evaluation episode set.
     pub seed: u64,
+    /// Evaluate on the run's own training episodes (the first `episodes`
+    /// of the training stream: same scenes, seed and sounds) instead of a
+    /// fresh set drawn from `split`, `sounds` and `seed`.
+    pub training_episodes: bool,
+    /// Greedy actions (true) or actions sampled from the policy (false,
+    /// seeded by `seed`).
+    pub greedy: bool,
 }
 
 impl Default for EvalSection {
     fn default() -> Self {
-        EvalSection { episodes: 50, split: Split::Train, sounds: Sounds::Heard, seed: 1 }
+        EvalSection {
+            episodes: 50,
+            split: Split::Train,
+            sounds: Sounds::Heard,
+            seed: 1,
+            training_episodes: false,
+            greedy: true,
+        }
+    }
+}
+
+/// How the actors' rollouts meet the learner's weight versions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    /// Every actor sends one rollout per weight version and waits for the
+    /// next: on-policy, bit-reproducible for a seed.
+    Sync,
+    /// Actors never wait; the learner trains on whatever arrives, dropping
+    /// (and counting) rollouts more than `max_policy_lag` versions old.
+    Async,
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Mode::Sync => "sync",
+            Mode::Async => "async",
+        })
+    }
+}
+
+/// The distributed runtime (ignored by `train --inline`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RuntimeSection {
+    /// Actor processes; each runs `env.envs` environments, so one update
+    /// trains on `actors × env.envs` environments' segments.
+    pub actors: usize,
+    /// "sync" or "async".
+    pub mode: Mode,
+    /// Async mode: oldest behaviour weight version accepted, in versions
+    /// behind the learner's.
+    pub max_policy_lag: u64,
+    /// Pin the learner to core 0 and actor i to core (i + 1) mod cores.
+    pub pin: bool,
+}
+
+impl Default for RuntimeSection {
+    fn default() -> Self {
+        RuntimeSection { actors: 2, mode: Mode::Sync, max_policy_lag: 2, pin: false }
     }
 }
 
@@ -166,6 +238,8 @@ pub struct TrainConfig {
     pub ppo: PpoConfig,
     /// Final evaluation.
     pub eval: EvalSection,
+    /// Actor and learner processes.
+    pub runtime: RuntimeSection,
 }
 
 impl Default for TrainConfig {
@@ -180,6 +254,7 @@ impl Default for TrainConfig {
             model: ModelSection::default(),
             ppo: PpoConfig::default(),
             eval: EvalSection::default(),
+            runtime: RuntimeSection::default(),
         }
     }
 }
@@ -270,6 +345,12 @@ impl TrainConfig {
         if self.env.image_size == 0 || self.env.image_size > 1024 {
             return bad("env.image_size", self.env.image_size.to_string(), "must be in 1..=1024");
         }
+        if !self.model.stop_bias.is_finite() || self.model.stop_bias.abs() > 20.0 {
+            return bad("model.stop_bias", self.model.stop_bias.to_string(), "must be in [-20, 20]");
+        }
+        if !(1..=64).contains(&self.runtime.actors) {
+            return bad("runtime.actors", self.runtime.actors.to_string(), "must be in 1..=64");
+        }
         if self.rollout_steps == 0 {
             return bad("rollout_steps", "0".into(), "must be at least 1");
         }
@@ -306,9 +387,10 @@ impl TrainConfig {
         }
     }
 
-    /// Number of PPO updates the run makes.
-    pub fn updates(&self) -> u64 {
-        let per = (self.rollout_steps * self.env.envs) as u64;
+    /// Number of PPO updates a run with `actors` actors makes (each update
+    /// trains on one segment of every actor's `env.envs` environments).
+    pub fn updates_for(&self, actors: usize) -> u64 {
+        let per = (self.rollout_steps * self.env.envs * actors.max(1)) as u64;
         self.total_env_steps.div_ceil(per)
     }
 }

@@ -55,6 +55,8 @@ pub struct NeuralPolicy<'p> {
     policy: &'p dyn mastavn_model::Policy,
     state: Vec<f32>,
     out: mastavn_model::ActOut,
+    /// `None`: greedy; else actions are sampled with this generator.
+    rng: Option<mastavn_sim::rng::Rng>,
 }
 
 impl<'p> NeuralPolicy<'p> {
@@ -64,7 +66,14 @@ impl<'p> NeuralPolicy<'p> {
             policy,
             state: vec![0.0; policy.agents() * policy.state_len()],
             out: Default::default(),
+            rng: None,
         }
+    }
+
+    /// Samples actions from the policy's distribution instead of taking the
+    /// most likely one (deterministic for a `seed`).
+    pub fn sampling(policy: &'p dyn mastavn_model::Policy, seed: u64) -> Self {
+        NeuralPolicy { rng: Some(mastavn_sim::rng::Rng::new(seed)), ..NeuralPolicy::new(policy) }
     }
 }
 
@@ -82,7 +91,11 @@ impl Policy for NeuralPolicy<'_> {
         self.policy.act(&step, &mut self.state, &mut self.out).expect("observation sizes match the policy");
         for (i, a) in actions.iter_mut().enumerate() {
             let row = &self.out.logits[i * mastavn_model::ACTIONS..(i + 1) * mastavn_model::ACTIONS];
-            *a = Action::from_index(mastavn_actor::collect::greedy(row));
+            let pick = match &mut self.rng {
+                None => mastavn_actor::collect::greedy(row),
+                Some(rng) => mastavn_actor::collect::sample(row, rng).0,
+            };
+            *a = Action::from_index(pick);
         }
     }
 }

@@ -17,6 +17,7 @@ use serde::Serialize;
 use mastavn_acoustics::hearing::{Acoustics, CacheConfig};
 use mastavn_acoustics::RirConfig;
 use mastavn_actor::collect::{CollectError, Collector};
+use mastavn_actor::segment::Segment;
 use mastavn_actor::shards::{ShardConfig, Shards};
 use mastavn_audio::SoundLibrary;
 use mastavn_model::avnav::AvNav;
@@ -26,8 +27,9 @@ use mastavn_nn::optim::Adam;
 use mastavn_nn::NnError;
 use mastavn_ppo::{update, PpoError, UpdateStats};
 use mastavn_sim::metrics::{EpisodeMetrics, Summary};
+use mastavn_sim::episode::EpisodeStream;
 use mastavn_sim::set::SceneStore;
-use mastavn_sim::{Camera, EnvConfig, EpisodeSet, EpisodeSpec, SimError, Sounds, Split, World};
+use mastavn_sim::{Action, Camera, EnvConfig, EpisodeSet, EpisodeSpec, SimError, Sounds, Split, World};
 
 use crate::checkpoint::{save_policy, PolicyCheckpointError};
 use crate::config::{ModelKind, TrainConfig};
@@ -132,16 +134,163 @@ pub fn obs_spec(world: &World) -> ObsSpec {
 
 /// A freshly initialised policy as configured.
 pub fn build_policy(cfg: &TrainConfig, spec: ObsSpec) -> Result<Box<dyn Policy>, TrainError> {
-    Ok(match cfg.model.kind {
+    let mut policy: Box<dyn Policy> = match cfg.model.kind {
         ModelKind::AvNav => Box::new(AvNav::new(cfg.model.avnav, spec, cfg.env.agents)?),
         _ => Box::new(Mast::new(cfg.model.mast_config(), spec, cfg.env.agents)?),
-    })
+    };
+    let store = policy.params_mut();
+    let bias = store.id("head.actor.b").map_err(ModelError::Nn)?;
+    store.value_mut(bias).data_mut()[Action::Stop as usize] = cfg.model.stop_bias;
+    Ok(policy)
 }
 
 fn as_nn(e: ModelError) -> NnError {
     match e {
         ModelError::Nn(e) => e,
         other => NnError::Invalid { op: "policy.evaluate", msg: other.to_string() },
+    }
+}
+
+/// The training episode stream of `cfg` (every actor's environments draw
+/// from it by global environment index).
+pub fn training_stream(cfg: &TrainConfig) -> Result<EpisodeStream, TrainError> {
+    Ok(EpisodeStream::limited(training_spec(cfg), cfg.env.scenes)?.cycling(cfg.env.episodes))
+}
+
+fn training_spec(cfg: &TrainConfig) -> EpisodeSpec {
+    EpisodeSpec {
+        set: cfg.env.set,
+        split: cfg.env.split,
+        sounds: Sounds::Heard,
+        seed: cfg.env.episode_seed,
+        agents: cfg.env.agents,
+    }
+}
+
+/// The episodes of the final evaluation: the run's training episodes, or a
+/// fresh set as the `[eval]` section says.
+pub fn eval_episodes(cfg: &TrainConfig, world: &World) -> Result<EpisodeSet, TrainError> {
+    if cfg.eval.training_episodes {
+        return Ok(training_stream(cfg)?.set(world.store(), cfg.eval.episodes)?);
+    }
+    let spec = EpisodeSpec {
+        set: cfg.env.set,
+        split: cfg.eval.split,
+        sounds: cfg.eval.sounds,
+        seed: cfg.eval.seed,
+        agents: cfg.env.agents,
+    };
+    Ok(EpisodeSet::generate(world.store(), spec, cfg.eval.episodes)?)
+}
+
+/// The seed of actor `index`'s action sampling (actor 0 uses the run's seed,
+/// so single-process training and a one-actor run draw the same actions).
+pub fn actor_seed(seed: u64, index: usize) -> u64 {
+    seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+}
+
+/// The collector of actor `index` of `actors`: `env.envs` environments with
+/// global indices `index · envs ..`, drawing training episodes by global
+/// index so that the run's episodes do not depend on how they are spread
+/// over actors.
+pub fn actor_collector(
+    cfg: &TrainConfig,
+    world: &Arc<World>,
+    index: usize,
+    actors: usize,
+    state_len: usize,
+) -> Result<Collector, TrainError> {
+    let shard_cfg = ShardConfig {
+        envs: cfg.env.envs,
+        first_env: index * cfg.env.envs,
+        total_envs: actors * cfg.env.envs,
+        env: EnvConfig { agents: cfg.env.agents, max_steps: cfg.env.max_steps, reward: cfg.env.reward },
+        episodes: training_spec(cfg),
+        rgb: false,
+        scene_limit: cfg.env.scenes,
+        episode_limit: cfg.env.episodes,
+    };
+    let shards = Shards::new(world.clone(), shard_cfg)?;
+    Ok(Collector::new(shards, cfg.rollout_steps, state_len, actor_seed(cfg.seed, index)))
+}
+
+/// One PPO update `u` of `updates` on `segment` (a batch of any number of
+/// environments), with the learning rate of that update.
+pub fn learn(
+    cfg: &TrainConfig,
+    policy: &mut dyn Policy,
+    adam: &mut Adam,
+    segment: &Segment,
+    u: u64,
+    updates: u64,
+) -> Result<UpdateStats, TrainError> {
+    adam.config.lr = cfg.ppo.lr_at(u, updates);
+    let mut store = std::mem::take(policy.params_mut());
+    let result = {
+        let p: &dyn Policy = policy;
+        update(&cfg.ppo, &mut store, adam, &segment.rollout, cfg.seed ^ u.wrapping_mul(0x9E37_79B9), |t, s, envs| {
+            let seq = segment.seq(envs);
+            p.evaluate(t, s, &seq.view()).map_err(as_nn)
+        })
+    };
+    *policy.params_mut() = store;
+    Ok(result?)
+}
+
+/// The final evaluation `[eval]` asks for (greedy or sampled actions), or
+/// `None` when it asks for none.
+pub fn final_eval(cfg: &TrainConfig, world: &Arc<World>, policy: &dyn Policy) -> Result<Option<Summary>, TrainError> {
+    if cfg.eval.episodes == 0 {
+        return Ok(None);
+    }
+    let eps = eval_episodes(cfg, world)?;
+    let env_cfg = EnvConfig { agents: cfg.env.agents, max_steps: cfg.env.max_steps, reward: cfg.env.reward };
+    let mut neural =
+        if cfg.eval.greedy { NeuralPolicy::new(policy) } else { NeuralPolicy::sampling(policy, cfg.eval.seed) };
+    Ok(Some(evaluate(world, &eps, &mut neural, env_cfg)?.summary))
+}
+
+/// Success rate and SPL over the most recent finished episodes: the
+/// newest segments that together hold at least [`RecentEpisodes::SPAN`].
+#[derive(Clone, Debug, Default)]
+pub struct RecentEpisodes {
+    /// (episodes, successes, SPL sum) of recent segments, oldest first.
+    window: std::collections::VecDeque<(u32, u32, f64)>,
+}
+
+impl RecentEpisodes {
+    /// Episodes the window aims to cover.
+    pub const SPAN: u32 = 100;
+
+    /// Adds one segment's finished episodes.
+    pub fn push(&mut self, episodes: u32, successes: u32, spl_sum: f64) {
+        if episodes == 0 {
+            return;
+        }
+        self.window.push_back((episodes, successes, spl_sum));
+        while self.window.len() > 1
+            && self.window.iter().skip(1).map(|w| w.0).sum::<u32>() >= Self::SPAN
+        {
+            self.window.pop_front();
+        }
+    }
+
+    /// Adds finished episodes' metrics.
+    pub fn extend(&mut self, finished: &[EpisodeMetrics]) {
+        let successes = finished.iter().filter(|m| m.success).count() as u32;
+        let spl: f64 = finished.iter().map(|m| m.spl).sum();
+        self.push(finished.len() as u32, successes, spl);
+    }
+
+    /// (SR %, SPL %) over the window (0 before any episode ended).
+    pub fn rates(&self) -> (f64, f64) {
+        let n: u32 = self.window.iter().map(|w| w.0).sum();
+        if n == 0 {
+            return (0.0, 0.0);
+        }
+        let s: u32 = self.window.iter().map(|w| w.1).sum();
+        let spl: f64 = self.window.iter().map(|w| w.2).sum();
+        (100.0 * f64::from(s) / f64::from(n), 100.0 * spl / f64::from(n))
     }
 }
 
@@ -155,63 +304,26 @@ pub fn train_inline(
 ) -> Result<(Box<dyn Policy>, TrainReport), TrainError> {
     let world = build_world(cfg, &[(cfg.eval.split, cfg.eval.sounds)])?;
     let mut policy = build_policy(cfg, obs_spec(&world))?;
-    let shard_cfg = ShardConfig {
-        envs: cfg.env.envs,
-        first_env: 0,
-        total_envs: cfg.env.envs,
-        env: EnvConfig { agents: cfg.env.agents, max_steps: cfg.env.max_steps, reward: cfg.env.reward },
-        episodes: EpisodeSpec {
-            set: cfg.env.set,
-            split: cfg.env.split,
-            sounds: Sounds::Heard,
-            seed: cfg.env.episode_seed,
-            agents: cfg.env.agents,
-        },
-        rgb: false,
-        scene_limit: cfg.env.scenes,
-    };
-    let shards = Shards::new(world.clone(), shard_cfg)?;
-    let mut collector = Collector::new(shards, cfg.rollout_steps, policy.state_len(), cfg.seed);
+    let mut collector = actor_collector(cfg, &world, 0, 1, policy.state_len())?;
     let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
-    let updates = cfg.updates();
+    let updates = cfg.updates_for(1);
     let start = Instant::now();
-    let mut recent: Vec<EpisodeMetrics> = Vec::new();
+    let mut recent = RecentEpisodes::default();
     let mut log = Vec::new();
     let mut env_steps = 0u64;
     for u in 0..updates {
         collector.collect(policy.as_ref())?;
         env_steps += (cfg.rollout_steps * cfg.env.envs) as u64;
-        adam.config.lr = cfg.ppo.lr_at(u, updates);
-        let mut store = std::mem::take(policy.params_mut());
-        let result = {
-            let p: &dyn Policy = policy.as_ref();
-            let c = &collector;
-            update(
-                &cfg.ppo,
-                &mut store,
-                &mut adam,
-                c.rollout(),
-                cfg.seed ^ u.wrapping_mul(0x9E37_79B9),
-                |t, s, envs| {
-                    let seq = c.seq(envs);
-                    p.evaluate(t, s, &seq.view()).map_err(as_nn)
-                },
-            )
-        };
-        *policy.params_mut() = store;
-        let stats = result?;
-        recent.extend(collector.finished().iter().cloned());
-        if recent.len() > 100 {
-            recent.drain(..recent.len() - 100);
-        }
-        let summary = Summary::of(&recent);
+        let stats = learn(cfg, policy.as_mut(), &mut adam, collector.segment(), u, updates)?;
+        recent.extend(collector.finished());
+        let (sr, spl) = recent.rates();
         let line = UpdateLog {
             update: u + 1,
             env_steps,
             env_steps_per_s: env_steps as f64 / start.elapsed().as_secs_f64(),
             episodes: collector.finished().len(),
-            sr: summary.sr.mean,
-            spl: summary.spl.mean,
+            sr,
+            spl,
             ppo: stats,
         };
         on_update(&line);
@@ -224,21 +336,6 @@ pub fn train_inline(
         }
     }
     let seconds = start.elapsed().as_secs_f64();
-    let eval = if cfg.eval.episodes > 0 {
-        let spec = EpisodeSpec {
-            set: cfg.env.set,
-            split: cfg.eval.split,
-            sounds: cfg.eval.sounds,
-            seed: cfg.eval.seed,
-            agents: cfg.env.agents,
-        };
-        let eps = EpisodeSet::generate(world.store(), spec, cfg.eval.episodes)?;
-        let env_cfg =
-            EnvConfig { agents: cfg.env.agents, max_steps: cfg.env.max_steps, reward: cfg.env.reward };
-        let mut neural = NeuralPolicy::new(policy.as_ref());
-        Some(evaluate(&world, &eps, &mut neural, env_cfg)?.summary)
-    } else {
-        None
-    };
+    let eval = final_eval(cfg, &world, policy.as_ref())?;
     Ok((policy, TrainReport { log, seconds, env_steps, eval }))
 }

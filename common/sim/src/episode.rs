@@ -181,6 +181,7 @@ pub struct EpisodeStream {
     scenes: Vec<usize>,
     pool: std::ops::Range<u32>,
     field: GoalField,
+    cycle: u32,
 }
 
 impl EpisodeStream {
@@ -198,7 +199,23 @@ impl EpisodeStream {
         if scenes > 0 {
             list.truncate(scenes);
         }
-        Ok(EpisodeStream { spec, scenes: list, pool, field: GoalField::default() })
+        Ok(EpisodeStream { spec, scenes: list, pool, field: GoalField::default(), cycle: 0 })
+    }
+
+    /// Makes the stream repeat its first `episodes` episodes (0 = never
+    /// repeat): id `i` is episode `i mod episodes`. Small fixed training sets
+    /// (the smoke run learns a handful of episodes by heart).
+    pub fn cycling(mut self, episodes: usize) -> Self {
+        self.cycle = u32::try_from(episodes).unwrap_or(u32::MAX);
+        self
+    }
+
+    /// The first `count` distinct episodes of the stream as a set (the
+    /// training episodes of a run, for evaluating on them).
+    pub fn set(&mut self, store: &SceneStore, count: usize) -> Result<EpisodeSet, SimError> {
+        let count = if self.cycle > 0 { count.min(self.cycle as usize) } else { count };
+        let episodes = (0..count as u32).map(|id| self.episode(store, id)).collect::<Result<_, _>>()?;
+        Ok(EpisodeSet { spec: self.spec, episodes })
     }
 
     /// The spec.
@@ -209,6 +226,7 @@ impl EpisodeStream {
     /// Episode `id`.
     pub fn episode(&mut self, store: &SceneStore, id: u32) -> Result<Episode, SimError> {
         assert_eq!(store.set(), self.spec.set, "scene store of another set");
+        let id = if self.cycle > 0 { id % self.cycle } else { id };
         draw_episode(store, &self.spec, &self.scenes, self.pool.clone(), id, &mut self.field)
     }
 }
@@ -302,6 +320,29 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A cycling stream repeats its first k episodes; its set is those k
+    /// (the training episodes a smoke run is evaluated on), and a scene
+    /// limit keeps every episode in the first scenes of the split.
+    #[test]
+    fn cycling_streams_repeat_their_first_episodes() {
+        let store = SceneStore::new(SceneSet::ReplicaLike);
+        let spec =
+            EpisodeSpec { set: SceneSet::ReplicaLike, split: Split::Train, sounds: Sounds::Heard, seed: 4, agents: 2 };
+        let mut plain = EpisodeStream::limited(spec, 2).unwrap();
+        let mut cyc = EpisodeStream::limited(spec, 2).unwrap().cycling(5);
+        let first: Vec<Episode> = (0..5).map(|id| plain.episode(&store, id).unwrap()).collect();
+        for id in 0..17u32 {
+            assert_eq!(cyc.episode(&store, id).unwrap(), first[id as usize % 5], "id {id}");
+        }
+        assert_ne!(plain.episode(&store, 5).unwrap(), first[0]);
+        let set = cyc.set(&store, 50).unwrap();
+        assert_eq!(set.episodes, first);
+        let allowed = &SceneSet::ReplicaLike.scenes_in(Split::Train)[..2];
+        assert!((0..40).all(|id| allowed.contains(&plain.episode(&store, id).unwrap().scene_index)));
+        let open = EpisodeStream::limited(spec, 2).unwrap().set(&store, 7).unwrap();
+        assert_eq!(open.episodes.len(), 7);
     }
 
     #[test]

@@ -57,6 +57,7 @@ pub fn run(a: BenchSimArgs) -> Result<()> {
         episodes: EpisodeSpec { set, split: Split::Train, sounds: Sounds::Heard, seed: 0, agents: a.agents },
         rgb: false,
         scene_limit: 0,
+        episode_limit: 0,
     };
 
     let mut cases = Vec::new();

@@ -9,6 +9,7 @@ mod audio;
 mod bench_ipc;
 mod bench_model;
 mod bench_sim;
+mod daemon;
 mod episodes;
 mod eval;
 mod render;
@@ -31,5 +32,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(BenchCommand::Model(a)) => bench_model::run(a),
         Command::Bench(BenchCommand::Ipc(a)) => bench_ipc::run(a),
         Command::Train(a) => train::run(a),
+        Command::Learner => daemon::learner(),
+        Command::Actor(a) => daemon::actor(a),
     }
 }

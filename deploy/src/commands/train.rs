@@ -5,16 +5,164 @@ use std::io::Write;
 use anyhow::{Context, Result};
 use serde_json::json;
 
-use mastavn_learner::config::TrainConfig;
-use mastavn_learner::train::train_inline;
+use mastavn_learner::config::{Mode, TrainConfig};
+use mastavn_learner::train::{train_inline, UpdateLog};
+use mastavn_runtime::launcher::{launch, LaunchOptions};
+use mastavn_runtime::spec::new_run_id;
+use mastavn_runtime::RunSpec;
+use mastavn_sim::metrics::Summary;
 
-use crate::cli::TrainArgs;
+use crate::cli::{ModeArg, TrainArgs};
+
+/// The config with the command line's overrides, validated again.
+fn configure(a: &TrainArgs) -> Result<TrainConfig> {
+    let mut cfg = TrainConfig::load(&a.config)?;
+    if let Some(k) = a.actors {
+        anyhow::ensure!(k >= 1, "--actors {k}: must be at least 1");
+        cfg.runtime.actors = k;
+    }
+    if let Some(f) = a.actors_per_core {
+        anyhow::ensure!(f.is_finite() && f > 0.0, "--actors-per-core {f}: must be positive");
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        cfg.runtime.actors = ((f * cores as f64).round() as usize).max(1);
+    }
+    if let Some(m) = a.mode {
+        cfg.runtime.mode = match m {
+            ModeArg::Sync => Mode::Sync,
+            ModeArg::Async => Mode::Async,
+        };
+    }
+    cfg.runtime.pin |= a.pin;
+    cfg.validate(&a.config)?;
+    Ok(cfg)
+}
+
+/// Logs one update.
+pub fn log_update(line: &UpdateLog) {
+    tracing::info!(
+        update = line.update,
+        env_steps = line.env_steps,
+        steps_per_s = format!("{:.0}", line.env_steps_per_s),
+        sr = format!("{:.1}", line.sr),
+        spl = format!("{:.1}", line.spl),
+        entropy = format!("{:.3}", line.ppo.entropy),
+        value_loss = format!("{:.4}", line.ppo.value_loss),
+        approx_kl = format!("{:.4}", line.ppo.approx_kl),
+        clip_frac = format!("{:.3}", line.ppo.clip_fraction),
+        explained_var = format!("{:.3}", line.ppo.explained_variance),
+        "update"
+    );
+}
 
 pub fn run(a: TrainArgs) -> Result<()> {
-    let cfg = TrainConfig::load(&a.config)?;
-    if !a.inline {
-        tracing::info!("the distributed runtime is not available yet; training in one process (--inline)");
+    let cfg = configure(&a)?;
+    if a.inline {
+        anyhow::ensure!(!a.resume, "--resume needs the distributed runtime (drop --inline)");
+        return run_inline(&a, cfg);
     }
+    run_distributed(&a, cfg)
+}
+
+fn run_distributed(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create output directory {}", a.out.display()))?;
+    if a.resume {
+        let ckpt = a.out.join("checkpoint.safetensors");
+        anyhow::ensure!(ckpt.exists(), "--resume: no checkpoint at {}", ckpt.display());
+    }
+    std::fs::write(a.out.join("config.toml"), toml_of(&cfg)).context("cannot write config.toml")?;
+    let run_id = a.run_id.clone().unwrap_or_else(new_run_id);
+    tracing::info!(
+        config = %a.config,
+        run_id = %run_id,
+        actors = cfg.runtime.actors,
+        mode = %cfg.runtime.mode,
+        updates = cfg.updates_for(cfg.runtime.actors),
+        env_steps = cfg.total_env_steps,
+        "training"
+    );
+    let spec = RunSpec { run_id, config: cfg.clone(), out: a.out.clone(), resume: a.resume };
+    let opts = LaunchOptions::current()?;
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().context("tokio runtime")?;
+    let started = std::time::Instant::now();
+    let launched = runtime.block_on(launch(&spec, &opts))?;
+    let seconds = started.elapsed().as_secs_f64();
+    let learner_path = a.out.join("learner.json");
+    let learner: serde_json::Value = std::fs::read_to_string(&learner_path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .with_context(|| format!("the learner wrote no report at {}", learner_path.display()))?;
+    let env_steps = learner["env_steps"].as_u64().unwrap_or(0);
+    let eval: Option<Summary> = serde_json::from_value(learner["eval"].clone()).ok().flatten();
+    let checkpoint = a.out.join("checkpoint.safetensors");
+    let out = json!({
+        "config": a.config,
+        "run_id": spec.run_id,
+        "actors": cfg.runtime.actors,
+        "mode": cfg.runtime.mode.to_string(),
+        "env_steps": env_steps,
+        "seconds": seconds,
+        "env_steps_per_s": env_steps as f64 / seconds,
+        "checkpoint": checkpoint,
+        "signal": launched.signal,
+        "restarts": launched.restarts,
+        "leftover_services": launched.leftover_services,
+        "learner": learner,
+        "eval": eval.as_ref().map(|s| eval_json(&cfg, s)),
+    });
+    std::fs::write(a.out.join("report.json"), serde_json::to_string_pretty(&out)?)
+        .context("cannot write report.json")?;
+    if a.json {
+        println!("{out}");
+        return Ok(());
+    }
+    println!(
+        "trained {env_steps} env steps in {seconds:.1} s ({:.0} env steps/s) with {} actors ({}); metrics in {}, checkpoint {}",
+        env_steps as f64 / seconds,
+        cfg.runtime.actors,
+        cfg.runtime.mode,
+        a.out.join("metrics.jsonl").display(),
+        checkpoint.display()
+    );
+    if let Some(sig) = launched.signal {
+        println!("stopped by signal {sig}; resume with --resume --out {}", a.out.display());
+    }
+    if let Some(s) = &eval {
+        print_eval(&cfg, s);
+    }
+    Ok(())
+}
+
+fn eval_json(cfg: &TrainConfig, s: &Summary) -> serde_json::Value {
+    json!({
+        "episodes": s.episodes, "sr": s.sr.mean, "spl": s.spl.mean, "sna": s.sna.mean,
+        "sr_ci95": s.sr.ci95, "spl_ci95": s.spl.ci95, "sna_ci95": s.sna.ci95,
+        "split": cfg.eval.split, "sounds": cfg.eval.sounds,
+        "training_episodes": cfg.eval.training_episodes, "greedy": cfg.eval.greedy,
+    })
+}
+
+fn print_eval(cfg: &TrainConfig, s: &Summary) {
+    println!(
+        "{:<8} {:>6} {:<13} {:<5} {:<8} {:>8}  {:>13} {:>13} {:>13}",
+        "policy", "agents", "set", "split", "sounds", "episodes", "SR (%)", "SPL (%)", "SNA (%)"
+    );
+    let pm = |e: mastavn_sim::metrics::Estimate| format!("{:.1} ± {:.1}", e.mean, e.ci95);
+    println!(
+        "{:<8} {:>6} {:<13} {:<5} {:<8} {:>8}  {:>13} {:>13} {:>13}",
+        "trained",
+        cfg.env.agents,
+        cfg.env.set.name(),
+        cfg.eval.split.name(),
+        cfg.eval.sounds.name(),
+        s.episodes,
+        pm(s.sr),
+        pm(s.spl),
+        pm(s.sna)
+    );
+}
+
+fn run_inline(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create output directory {}", a.out.display()))?;
     let metrics_path = a.out.join("metrics.jsonl");
@@ -23,7 +171,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     std::fs::write(a.out.join("config.toml"), toml_of(&cfg)).context("cannot write config.toml")?;
     tracing::info!(
         config = %a.config,
-        updates = cfg.updates(),
+        updates = cfg.updates_for(1),
         env_steps = cfg.total_env_steps,
         envs = cfg.env.envs,
         agents = cfg.env.agents,
@@ -32,19 +180,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let mut write_err = None;
     let checkpoint = a.out.join("checkpoint.safetensors");
     let (_policy, report) = train_inline(&cfg, Some(&checkpoint), |line| {
-        tracing::info!(
-            update = line.update,
-            env_steps = line.env_steps,
-            steps_per_s = format!("{:.0}", line.env_steps_per_s),
-            sr = format!("{:.1}", line.sr),
-            spl = format!("{:.1}", line.spl),
-            entropy = format!("{:.3}", line.ppo.entropy),
-            value_loss = format!("{:.4}", line.ppo.value_loss),
-            approx_kl = format!("{:.4}", line.ppo.approx_kl),
-            clip_frac = format!("{:.3}", line.ppo.clip_fraction),
-            explained_var = format!("{:.3}", line.ppo.explained_variance),
-            "update"
-        );
+        log_update(line);
         if let Err(e) = serde_json::to_writer(&mut metrics, line)
             .map_err(std::io::Error::other)
             .and_then(|_| metrics.write_all(b"\n"))
@@ -61,11 +197,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         "seconds": report.seconds,
         "env_steps_per_s": report.env_steps as f64 / report.seconds,
         "checkpoint": checkpoint,
-        "eval": report.eval.as_ref().map(|s| json!({
-            "episodes": s.episodes, "sr": s.sr.mean, "spl": s.spl.mean, "sna": s.sna.mean,
-            "sr_ci95": s.sr.ci95, "spl_ci95": s.spl.ci95, "sna_ci95": s.sna.ci95,
-            "split": cfg.eval.split, "sounds": cfg.eval.sounds,
-        })),
+        "eval": report.eval.as_ref().map(|s| eval_json(&cfg, s)),
     });
     std::fs::write(a.out.join("report.json"), serde_json::to_string_pretty(&out)?)
         .context("cannot write report.json")?;
@@ -82,23 +214,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         checkpoint.display()
     );
     if let Some(s) = &report.eval {
-        println!(
-            "{:<8} {:>6} {:<13} {:<5} {:<8} {:>8}  {:>13} {:>13} {:>13}",
-            "policy", "agents", "set", "split", "sounds", "episodes", "SR (%)", "SPL (%)", "SNA (%)"
-        );
-        let pm = |e: mastavn_sim::metrics::Estimate| format!("{:.1} ± {:.1}", e.mean, e.ci95);
-        println!(
-            "{:<8} {:>6} {:<13} {:<5} {:<8} {:>8}  {:>13} {:>13} {:>13}",
-            "trained",
-            cfg.env.agents,
-            cfg.env.set.name(),
-            cfg.eval.split.name(),
-            cfg.eval.sounds.name(),
-            s.episodes,
-            pm(s.sr),
-            pm(s.spl),
-            pm(s.sna)
-        );
+        print_eval(&cfg, s);
     }
     Ok(())
 }

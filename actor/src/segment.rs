@@ -1,0 +1,295 @@
+//! A segment: everything the learner needs about T steps of E environments
+//! × N agents — the PPO [`Rollout`] buffers, the observations the learner
+//! re-evaluates (`[t][e][n]` depth and spectrograms) and each agent's
+//! temporal state at the segment start (for BPTT).
+//!
+//! The actor fills one segment per rollout; the learner's training batch is
+//! a segment with the environments of every actor side by side. Between the
+//! two the segment travels as a rollout sample ([`RolloutLayout`]):
+//! [`Segment::write_payload`] lays it out in a loaned sample,
+//! [`Segment::read_payload`] copies a received sample into environment
+//! slots of the batch — the one copy on the learner side.
+
+use mastavn_model::SeqObs;
+use mastavn_ppo::Rollout;
+use mastavn_wire::{RolloutDims, RolloutLayout};
+
+/// Observations and state of some environments over a segment, owned (what
+/// the policy's `evaluate` reads for one PPO minibatch).
+pub struct SeqBuffers {
+    steps: usize,
+    envs: usize,
+    depth: Vec<f32>,
+    audio: Vec<f32>,
+    state: Vec<f32>,
+    dones: Vec<u8>,
+}
+
+impl SeqBuffers {
+    /// As the policy reads it.
+    pub fn view(&self) -> SeqObs<'_> {
+        SeqObs {
+            steps: self.steps,
+            envs: self.envs,
+            depth: &self.depth,
+            audio: &self.audio,
+            state: &self.state,
+            dones: &self.dones,
+        }
+    }
+}
+
+/// The buffers of one segment; lengths fixed at creation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Segment {
+    dims: RolloutDims,
+    /// PPO buffers.
+    pub rollout: Rollout,
+    /// Depth, `[t][e][n][depth_len]`.
+    pub depth: Vec<f32>,
+    /// Spectrograms, `[t][e][n][audio_len]`.
+    pub audio: Vec<f32>,
+    /// Temporal state at the segment start, `[e][n][state_len]`.
+    pub state_start: Vec<f32>,
+}
+
+impl Segment {
+    /// Zeroed buffers for `dims`.
+    pub fn new(dims: RolloutDims) -> Segment {
+        let (t, e, n) = (dims.steps as usize, dims.envs as usize, dims.agents as usize);
+        Segment {
+            dims,
+            rollout: Rollout::new(t, e, n),
+            depth: vec![0.0; t * e * n * dims.depth_len as usize],
+            audio: vec![0.0; t * e * n * dims.audio_len as usize],
+            state_start: vec![0.0; e * n * dims.state_len as usize],
+        }
+    }
+
+    /// The sizes.
+    pub fn dims(&self) -> RolloutDims {
+        self.dims
+    }
+
+    /// Observations of step `t` (all environments) to write into:
+    /// `(depth, audio)`.
+    pub fn step_obs_mut(&mut self, t: usize) -> (&mut [f32], &mut [f32]) {
+        let per = (self.dims.envs * self.dims.agents) as usize;
+        let (dl, al) = (per * self.dims.depth_len as usize, per * self.dims.audio_len as usize);
+        (&mut self.depth[t * dl..(t + 1) * dl], &mut self.audio[t * al..(t + 1) * al])
+    }
+
+    /// The observations, start state and dones of environments `envs` (in
+    /// that order) over the segment.
+    pub fn seq(&self, envs: &[usize]) -> SeqBuffers {
+        let d = self.dims;
+        let (steps, e) = (d.steps as usize, d.envs as usize);
+        let n = d.agents as usize;
+        let (dl, al) = (n * d.depth_len as usize, n * d.audio_len as usize);
+        let s = n * d.state_len as usize;
+        let mut out = SeqBuffers {
+            steps,
+            envs: envs.len(),
+            depth: Vec::with_capacity(steps * envs.len() * dl),
+            audio: Vec::with_capacity(steps * envs.len() * al),
+            state: Vec::with_capacity(envs.len() * s),
+            dones: Vec::with_capacity(steps * envs.len()),
+        };
+        for t in 0..steps {
+            for &env in envs {
+                let k = t * e + env;
+                out.depth.extend_from_slice(&self.depth[k * dl..(k + 1) * dl]);
+                out.audio.extend_from_slice(&self.audio[k * al..(k + 1) * al]);
+                out.dones.push(u8::from(self.rollout.done(t, env)));
+            }
+        }
+        for &env in envs {
+            out.state.extend_from_slice(&self.state_start[env * s..(env + 1) * s]);
+        }
+        out
+    }
+
+    /// Lays the whole segment out as a rollout payload (`layout` must be
+    /// that of [`Segment::dims`]).
+    pub fn write_payload(&self, layout: &RolloutLayout, out: &mut [f32]) {
+        assert_eq!(layout.dims, self.dims, "layout of another segment shape");
+        assert_eq!(out.len(), layout.len, "payload length");
+        let r = &self.rollout;
+        let steps = r.len();
+        out[layout.depth..layout.depth + self.depth.len()].copy_from_slice(&self.depth);
+        out[layout.audio..layout.audio + self.audio.len()].copy_from_slice(&self.audio);
+        out[layout.state..layout.state + self.state_start.len()].copy_from_slice(&self.state_start);
+        let sections = [
+            (layout.log_probs, r.log_probs()),
+            (layout.values, r.values()),
+            (layout.rewards, r.rewards()),
+            (layout.bootstrap_values, r.bootstrap_values()),
+        ];
+        for (at, src) in sections {
+            out[at..at + src.len()].copy_from_slice(src);
+        }
+        let flags = [
+            (layout.active, r.active()),
+            (layout.dones, r.dones()),
+            (layout.bootstrap_active, r.bootstrap_active()),
+        ];
+        for (at, src) in flags {
+            for (o, &b) in out[at..at + src.len()].iter_mut().zip(src) {
+                *o = f32::from(u8::from(b));
+            }
+        }
+        for (o, &a) in out[layout.actions..layout.actions + steps].iter_mut().zip(r.actions()) {
+            *o = a as f32;
+        }
+    }
+
+    /// Copies a received payload of `layout` (a segment of `k` environments,
+    /// same steps and agents) into environments `first..first + k` of this
+    /// segment.
+    pub fn read_payload(&mut self, layout: &RolloutLayout, payload: &[f32], first: usize) {
+        let (d, src) = (self.dims, layout.dims);
+        assert!(
+            src.steps == d.steps
+                && src.agents == d.agents
+                && src.depth_len == d.depth_len
+                && src.audio_len == d.audio_len
+                && src.state_len == d.state_len,
+            "payload of another shape"
+        );
+        assert_eq!(payload.len(), layout.len, "payload length");
+        let (steps, e, k, n) = (d.steps as usize, d.envs as usize, src.envs as usize, d.agents as usize);
+        assert!(first + k <= e, "environments {first}..{} of {e}", first + k);
+        // Per-step blocks of `per` floats for each of `k` envs land at env
+        // `first` of the `e` envs of each step.
+        let block = |dst: &mut [f32], src: &[f32], per: usize| {
+            for t in 0..steps {
+                let from = &src[t * k * per..(t + 1) * k * per];
+                dst[(t * e + first) * per..(t * e + first + k) * per].copy_from_slice(from);
+            }
+        };
+        block(&mut self.depth, &payload[layout.depth..], n * d.depth_len as usize);
+        block(&mut self.audio, &payload[layout.audio..], n * d.audio_len as usize);
+        let s = n * d.state_len as usize;
+        self.state_start[first * s..(first + k) * s]
+            .copy_from_slice(&payload[layout.state..layout.state + k * s]);
+        let r = &mut self.rollout;
+        let per_step = |dst: &mut [f32], at: usize| block(dst, &payload[at..], n);
+        per_step(r.log_probs_mut(), layout.log_probs);
+        per_step(r.values_mut(), layout.values);
+        per_step(r.rewards_mut(), layout.rewards);
+        for t in 0..steps {
+            for j in 0..k * n {
+                let (i, from) = ((t * e + first) * n + j, t * k * n + j);
+                r.actions_mut()[i] = payload[layout.actions + from] as usize;
+                r.active_mut()[i] = payload[layout.active + from] != 0.0;
+            }
+            for j in 0..k {
+                r.dones_mut()[t * e + first + j] = payload[layout.dones + t * k + j] != 0.0;
+            }
+        }
+        for j in 0..k * n {
+            r.bootstrap_values_mut()[first * n + j] = payload[layout.bootstrap_values + j];
+            r.bootstrap_active_mut()[first * n + j] = payload[layout.bootstrap_active + j] != 0.0;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mastavn_ppo::AgentStep;
+
+    fn filled(dims: RolloutDims, salt: f32) -> Segment {
+        let mut s = Segment::new(dims);
+        let (t, e, n) = (dims.steps as usize, dims.envs as usize, dims.agents as usize);
+        for (i, v) in s.depth.iter_mut().enumerate() {
+            *v = salt + i as f32 * 0.5;
+        }
+        for (i, v) in s.audio.iter_mut().enumerate() {
+            *v = salt - i as f32;
+        }
+        for (i, v) in s.state_start.iter_mut().enumerate() {
+            *v = salt * 2.0 + i as f32;
+        }
+        for step in 0..t {
+            for env in 0..e {
+                for a in 0..n {
+                    let k = ((step * e + env) * n + a) as f32;
+                    s.rollout.record(
+                        step,
+                        env,
+                        a,
+                        AgentStep {
+                            action: (step + env + a) % 4,
+                            log_prob: -k - salt,
+                            value: k * 0.25 + salt,
+                            reward: k - 3.0,
+                            active: (step + a) % 3 != 0,
+                        },
+                    );
+                }
+                s.rollout.set_done(step, env, (step * 7 + env) % 4 == 1);
+            }
+        }
+        for env in 0..e {
+            for a in 0..n {
+                s.rollout.set_bootstrap(env, a, salt + (env * n + a) as f32, a == 0);
+            }
+        }
+        s
+    }
+
+    /// A segment written as a payload and read back into slots of a wider
+    /// batch is the same data: two actors' segments side by side equal a
+    /// segment of all their environments.
+    #[test]
+    fn payload_round_trip_into_batch_slots() {
+        let one = RolloutDims { steps: 3, envs: 2, agents: 2, depth_len: 5, audio_len: 4, state_len: 3 };
+        let both = RolloutDims { envs: 4, ..one };
+        let (a, b) = (filled(one, 1.0), filled(one, 100.0));
+        let layout = RolloutLayout::new(one);
+        let mut batch = Segment::new(both);
+        for (seg, first) in [(&b, 2), (&a, 0)] {
+            let mut payload = vec![f32::NAN; layout.len];
+            seg.write_payload(&layout, &mut payload);
+            assert!(payload.iter().all(|v| v.is_finite()), "every float of the payload is written");
+            batch.read_payload(&layout, &payload, first);
+        }
+        for (half, seg) in [([0usize, 1], &a), ([2, 3], &b)] {
+            let got = batch.seq(&half);
+            let want = seg.seq(&[0, 1]);
+            assert_eq!(got.view().depth, want.view().depth);
+            assert_eq!(got.view().audio, want.view().audio);
+            assert_eq!(got.view().state, want.view().state);
+            assert_eq!(got.view().dones, want.view().dones);
+            for t in 0..3 {
+                for (k, &env) in half.iter().enumerate() {
+                    assert_eq!(batch.rollout.done(t, env), seg.rollout.done(t, k));
+                    for n in 0..2 {
+                        let (i, j) = (batch.rollout.idx(t, env, n), seg.rollout.idx(t, k, n));
+                        let r = &batch.rollout;
+                        assert_eq!(r.actions()[i], seg.rollout.actions()[j]);
+                        assert_eq!(r.log_probs()[i], seg.rollout.log_probs()[j]);
+                        assert_eq!(r.values()[i], seg.rollout.values()[j]);
+                        assert_eq!(r.rewards()[i], seg.rollout.rewards()[j]);
+                        assert_eq!(r.active()[i], seg.rollout.active()[j]);
+                    }
+                }
+            }
+            for (k, &env) in half.iter().enumerate() {
+                for n in 0..2 {
+                    let (i, j) = (batch.rollout.agent_idx(env, n), seg.rollout.agent_idx(k, n));
+                    assert_eq!(batch.rollout.bootstrap_values()[i], seg.rollout.bootstrap_values()[j]);
+                    assert_eq!(batch.rollout.bootstrap_active()[i], seg.rollout.bootstrap_active()[j]);
+                }
+            }
+        }
+        // One actor's segment read at slot 0 of a batch of its own width is
+        // the segment itself.
+        let mut same = Segment::new(one);
+        let mut payload = vec![0.0; layout.len];
+        a.write_payload(&layout, &mut payload);
+        same.read_payload(&layout, &payload, 0);
+        assert_eq!(same, a);
+    }
+}

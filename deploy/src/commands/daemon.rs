@@ -1,0 +1,69 @@
+//! `mastavn learner` and `mastavn actor --index I`: the daemons the
+//! launcher starts. Each reads the run spec from stdin, turns SIGTERM and
+//! SIGINT into a stop flag, optionally pins itself to a core, and runs the
+//! library loop.
+
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+
+use mastavn_runtime::actor::run_actor;
+use mastavn_runtime::learner::run_learner;
+use mastavn_runtime::RunSpec;
+
+use crate::cli::ActorArgs;
+
+fn stop_flag() -> Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, flag.clone()).context("cannot install a signal handler")?;
+    }
+    Ok(flag)
+}
+
+/// Pins this process to `core` mod the number of cores.
+fn pin(core: usize) {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(core % cores, &mut set);
+        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+            tracing::warn!(core, "could not pin to the core: {}", std::io::Error::last_os_error());
+        }
+    }
+}
+
+pub fn learner() -> Result<()> {
+    let stop = stop_flag()?;
+    let spec = RunSpec::read_from(std::io::stdin().lock())?;
+    if spec.config.runtime.pin {
+        pin(0);
+    }
+    let report = run_learner(&spec, &stop, super::train::log_update)?;
+    tracing::info!(
+        updates = report.updates,
+        env_steps = report.env_steps,
+        interrupted = report.interrupted,
+        "learner done"
+    );
+    Ok(())
+}
+
+pub fn actor(a: ActorArgs) -> Result<()> {
+    let stop = stop_flag()?;
+    let spec = RunSpec::read_from(std::io::stdin().lock())?;
+    anyhow::ensure!(
+        a.index < spec.config.runtime.actors,
+        "--index {}: the run has {} actors",
+        a.index,
+        spec.config.runtime.actors
+    );
+    if spec.config.runtime.pin {
+        pin(a.index + 1);
+    }
+    let report = run_actor(&spec, a.index, &stop)?;
+    tracing::info!(actor = a.index, sent = report.sent, version = report.weight_version, "actor done");
+    Ok(())
+}

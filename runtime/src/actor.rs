@@ -1,0 +1,116 @@
+//! The actor daemon: environments in, rollout samples out.
+//!
+//! Actor `i` of K runs `env.envs` environments (global indices `i·E ..`),
+//! waits for the learner's first weight version, then loops: collect one
+//! segment with the current weights, lay it out straight into a loaned
+//! rollout sample and send it; take the newest weight version — in `sync`
+//! mode it waits for the version after the one it acted with, in `async`
+//! mode it takes whatever is newest without waiting. It stops when `stop`
+//! is set (SIGTERM from the launcher) and reports what it sent.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use serde::Serialize;
+
+use mastavn_learner::checkpoint::obs_spec_for;
+use mastavn_learner::config::Mode;
+use mastavn_learner::train::{actor_collector, build_policy, build_world};
+use mastavn_wire::weights::WeightsSubscriber;
+use mastavn_wire::{RolloutSender, SegmentStats};
+
+use crate::flat::{flat_len, read_flat};
+use crate::learner::{actor_dims, write_json};
+use crate::spec::{RunSpec, RuntimeError};
+
+/// What an actor did, written to `actor-<i>.json` when it stops.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ActorReport {
+    /// Actor index.
+    pub actor: usize,
+    /// Rollouts sent.
+    pub sent: u64,
+    /// The newest weight version it loaded.
+    pub weight_version: u64,
+    /// Seconds spent collecting (acting and stepping environments).
+    pub collect_seconds: f64,
+    /// Seconds spent writing and sending rollout samples.
+    pub send_seconds: f64,
+    /// Seconds spent waiting for and loading weights.
+    pub weights_seconds: f64,
+}
+
+const WAIT_SLICE: Duration = Duration::from_millis(100);
+
+/// Runs actor `index` of `spec` until `stop` is set.
+pub fn run_actor(spec: &RunSpec, index: usize, stop: &AtomicBool) -> Result<ActorReport, RuntimeError> {
+    let cfg = &spec.config;
+    let k = cfg.runtime.actors;
+    let world = build_world(cfg, &[])?;
+    let mut policy = build_policy(cfg, obs_spec_for(cfg))?;
+    let mut collector = actor_collector(cfg, &world, index, k, policy.state_len())?;
+    let dims = actor_dims(spec, policy.state_len());
+    let mut sender = RolloutSender::create(&spec.run_id, index as u32, dims, k, 2 * k)?;
+    let mut subscriber = WeightsSubscriber::create(&spec.run_id, flat_len(policy.params()))?;
+    let mut flat = vec![0.0f32; flat_len(policy.params())];
+    let mut report = ActorReport { actor: index, ..ActorReport::default() };
+    let path = spec.out.join(format!("actor-{index}.json"));
+
+    // The first weights: whatever version the learner has published.
+    let mut version = loop {
+        if stop.load(Ordering::Relaxed) {
+            write_json(&path, &report)?;
+            return Ok(report);
+        }
+        if let Some(w) = subscriber.wait_newer_than(0, WAIT_SLICE, &mut flat)? {
+            break w.version;
+        }
+    };
+    read_flat(policy.params_mut(), &flat);
+    report.weight_version = version;
+    tracing::info!(actor = index, version, "first weights");
+
+    while !stop.load(Ordering::Relaxed) {
+        let t0 = std::time::Instant::now();
+        collector.collect(policy.as_ref())?;
+        let t1 = std::time::Instant::now();
+        let finished = collector.finished();
+        let stats = SegmentStats {
+            episodes: finished.len() as u32,
+            successes: finished.iter().filter(|m| m.success).count() as u32,
+            spl_sum: finished.iter().map(|m| m.spl).sum::<f64>() as f32,
+        };
+        let segment = collector.segment();
+        let layout = *sender.layout();
+        sender.send(version, stats, |payload| segment.write_payload(&layout, payload))?;
+        report.sent += 1;
+        let t2 = std::time::Instant::now();
+        match cfg.runtime.mode {
+            Mode::Sync => loop {
+                if stop.load(Ordering::Relaxed) {
+                    break;
+                }
+                if let Some(w) = subscriber.wait_newer_than(version, WAIT_SLICE, &mut flat)? {
+                    version = w.version;
+                    read_flat(policy.params_mut(), &flat);
+                    break;
+                }
+            },
+            Mode::Async => {
+                if let Some(w) = subscriber.latest(&mut flat)? {
+                    if w.version > version {
+                        version = w.version;
+                        read_flat(policy.params_mut(), &flat);
+                    }
+                }
+            }
+        }
+        report.weight_version = version;
+        let t3 = std::time::Instant::now();
+        report.collect_seconds += (t1 - t0).as_secs_f64();
+        report.send_seconds += (t2 - t1).as_secs_f64();
+        report.weights_seconds += (t3 - t2).as_secs_f64();
+    }
+    write_json(&path, &report)?;
+    Ok(report)
+}

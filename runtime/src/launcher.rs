@@ -1,0 +1,257 @@
+//! The launcher: one learner and K actor processes of the `mastavn` binary
+//! (`mastavn learner`, `mastavn actor --index i`), each handed the run spec
+//! as bincode on stdin, supervised on a single-threaded tokio runtime.
+//!
+//! - Stale iceoryx2 resources of dead processes are removed at start.
+//! - A crashed actor is restarted with exponential back-off (0.25 s
+//!   doubling to 8 s), at most `max_restarts` times per actor.
+//! - When the learner finishes, actors get SIGTERM; SIGINT/SIGTERM to the
+//!   launcher go to every child (the learner checkpoints on it). Whatever is
+//!   still alive after the grace period gets SIGKILL; every child is reaped.
+//! - Children die with the launcher (`PR_SET_PDEATHSIG`), so no orphan
+//!   outlives it even if it is killed itself.
+//! - At the end, dead nodes are cleaned again and the run's services are
+//!   listed: a clean run leaves none.
+
+use std::path::PathBuf;
+use std::process::{ExitStatus, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use serde::Serialize;
+use tokio::io::AsyncWriteExt;
+use tokio::process::{Child, Command};
+use tokio::signal::unix::{signal, SignalKind};
+use tokio::sync::{mpsc, watch};
+
+use mastavn_wire::admin::{cleanup_dead_nodes, run_services};
+
+use crate::spec::{RunSpec, RuntimeError};
+
+/// How the launcher runs.
+#[derive(Clone, Debug)]
+pub struct LaunchOptions {
+    /// The `mastavn` binary the daemons are run from.
+    pub exe: PathBuf,
+    /// Restarts allowed per actor before the run is given up.
+    pub max_restarts: u32,
+    /// Time children get between SIGTERM and SIGKILL.
+    pub grace: Duration,
+}
+
+impl LaunchOptions {
+    /// This binary, 10 restarts, 4 s grace (so that everything is gone
+    /// within 5 s of a signal).
+    pub fn current() -> Result<LaunchOptions, RuntimeError> {
+        let exe = std::env::current_exe()
+            .map_err(|cause| RuntimeError::Process { what: "cannot find the mastavn binary".into(), cause })?;
+        Ok(LaunchOptions { exe, max_restarts: 10, grace: Duration::from_secs(4) })
+    }
+}
+
+/// How a run ended.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct LaunchReport {
+    /// The run.
+    pub run_id: String,
+    /// Dead iceoryx2 nodes cleaned at start.
+    pub stale_nodes_cleaned: u64,
+    /// Restarts per actor.
+    pub restarts: Vec<u32>,
+    /// The signal that stopped the run, if one did.
+    pub signal: Option<i32>,
+    /// The learner's exit code (None: killed by a signal).
+    pub learner_exit: Option<i32>,
+    /// Services of the run still present after the end (should be none).
+    pub leftover_services: Vec<String>,
+}
+
+fn spawn_daemon(
+    opts: &LaunchOptions,
+    args: &[String],
+    spec_bytes: &[u8],
+) -> Result<(Child, u32), RuntimeError> {
+    let mut cmd = Command::new(&opts.exe);
+    cmd.args(args).stdin(Stdio::piped()).kill_on_drop(true);
+    // SAFETY: prctl is async-signal-safe; it only sets this child's parent
+    // death signal.
+    unsafe {
+        cmd.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let what = format!("cannot start `{} {}`", opts.exe.display(), args.join(" "));
+    let mut child = cmd.spawn().map_err(|cause| RuntimeError::Process { what: what.clone(), cause })?;
+    let pid = child.id().unwrap_or(0);
+    let mut stdin = child.stdin.take().expect("stdin is piped");
+    let bytes = spec_bytes.to_vec();
+    tokio::spawn(async move {
+        // A child that died before reading its spec shows up as its exit.
+        let _ = stdin.write_all(&bytes).await;
+        let _ = stdin.shutdown().await;
+    });
+    Ok((child, pid))
+}
+
+fn send_signal(pid: u32, sig: libc::c_int) {
+    if pid > 0 {
+        // SAFETY: kill(2) on a pid this launcher started and has not reaped
+        // (reaping happens in the task that owns the child, after which the
+        // pid slot is cleared).
+        unsafe {
+            libc::kill(pid as libc::pid_t, sig);
+        }
+    }
+}
+
+/// Live child pids: learner first, then actors (0 = none running).
+type Pids = Arc<Mutex<Vec<u32>>>;
+
+/// Supervises actor `i`: runs it, restarts it with back-off when it exits
+/// while the run goes on.
+async fn supervise_actor(
+    i: usize,
+    opts: LaunchOptions,
+    spec_bytes: Arc<Vec<u8>>,
+    pids: Pids,
+    mut stopping: watch::Receiver<bool>,
+    failed: mpsc::UnboundedSender<String>,
+) -> u32 {
+    let args = vec!["actor".to_string(), "--index".to_string(), i.to_string()];
+    let mut restarts = 0u32;
+    let mut backoff = Duration::from_millis(250);
+    loop {
+        let (mut child, pid) = match spawn_daemon(&opts, &args, &spec_bytes) {
+            Ok(c) => c,
+            Err(e) => {
+                let _ = failed.send(e.to_string());
+                return restarts;
+            }
+        };
+        pids.lock().expect("pid table")[1 + i] = pid;
+        let status = child.wait().await;
+        pids.lock().expect("pid table")[1 + i] = 0;
+        if *stopping.borrow() {
+            return restarts;
+        }
+        let how = match &status {
+            Ok(s) => describe(s),
+            Err(e) => e.to_string(),
+        };
+        if restarts >= opts.max_restarts {
+            let _ = failed.send(format!("actor {i} exited ({how}) {restarts} times; giving up"));
+            return restarts;
+        }
+        tracing::warn!(actor = i, status = %how, backoff_ms = backoff.as_millis() as u64, "actor exited; restarting");
+        tokio::select! {
+            _ = tokio::time::sleep(backoff) => {}
+            _ = stopping.changed() => return restarts,
+        }
+        restarts += 1;
+        backoff = (backoff * 2).min(Duration::from_secs(8));
+    }
+}
+
+fn describe(s: &ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (s.code(), s.signal()) {
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(sig)) => format!("killed by signal {sig}"),
+        _ => "unknown status".into(),
+    }
+}
+
+/// Runs `spec` to the end: the learner's budget, a signal, or a failure.
+pub async fn launch(spec: &RunSpec, opts: &LaunchOptions) -> Result<LaunchReport, RuntimeError> {
+    let k = spec.config.runtime.actors;
+    let mut report = LaunchReport { run_id: spec.run_id.clone(), ..LaunchReport::default() };
+    report.stale_nodes_cleaned = cleanup_dead_nodes()?.removed;
+    if report.stale_nodes_cleaned > 0 {
+        tracing::info!(nodes = report.stale_nodes_cleaned, "removed stale iceoryx2 resources of dead processes");
+    }
+    let spec_bytes = Arc::new(spec.encode());
+    let pids: Pids = Arc::new(Mutex::new(vec![0; 1 + k]));
+    let mut sigint =
+        signal(SignalKind::interrupt()).map_err(|cause| RuntimeError::Process { what: "SIGINT handler".into(), cause })?;
+    let mut sigterm =
+        signal(SignalKind::terminate()).map_err(|cause| RuntimeError::Process { what: "SIGTERM handler".into(), cause })?;
+
+    let (mut learner, learner_pid) = spawn_daemon(opts, &["learner".to_string()], &spec_bytes)?;
+    pids.lock().expect("pid table")[0] = learner_pid;
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let (fail_tx, mut fail_rx) = mpsc::unbounded_channel();
+    let actors: Vec<_> = (0..k)
+        .map(|i| {
+            tokio::spawn(supervise_actor(
+                i,
+                opts.clone(),
+                spec_bytes.clone(),
+                pids.clone(),
+                stop_rx.clone(),
+                fail_tx.clone(),
+            ))
+        })
+        .collect();
+    drop(fail_tx);
+
+    let mut failure = None;
+    let learner_status = tokio::select! {
+        s = learner.wait() => Some(s),
+        _ = sigint.recv() => { report.signal = Some(libc::SIGINT); None }
+        _ = sigterm.recv() => { report.signal = Some(libc::SIGTERM); None }
+        Some(msg) = fail_rx.recv() => { failure = Some(msg); None }
+    };
+    // Shut down: actors stop being restarted; everyone gets SIGTERM.
+    let _ = stop_tx.send(true);
+    let learner_status = match learner_status {
+        Some(s) => Some(s),
+        None => {
+            send_signal(learner_pid, libc::SIGTERM);
+            match tokio::time::timeout(opts.grace, learner.wait()).await {
+                Ok(s) => Some(s),
+                Err(_) => {
+                    tracing::warn!("learner did not stop within {:?}; killing it", opts.grace);
+                    send_signal(learner_pid, libc::SIGKILL);
+                    Some(learner.wait().await)
+                }
+            }
+        }
+    };
+    pids.lock().expect("pid table")[0] = 0;
+    for &pid in &pids.lock().expect("pid table")[1..] {
+        send_signal(pid, libc::SIGTERM);
+    }
+    let deadline = tokio::time::Instant::now() + opts.grace;
+    for handle in actors {
+        let abort = handle.abort_handle();
+        match tokio::time::timeout_at(deadline, handle).await {
+            Ok(Ok(r)) => report.restarts.push(r),
+            _ => {
+                for &pid in &pids.lock().expect("pid table")[1..] {
+                    send_signal(pid, libc::SIGKILL);
+                }
+                abort.abort();
+                report.restarts.push(0);
+            }
+        }
+    }
+    // Children killed with SIGKILL leave their nodes behind.
+    cleanup_dead_nodes()?;
+    report.leftover_services = run_services(&spec.run_id)?;
+    report.learner_exit = match &learner_status {
+        Some(Ok(s)) => s.code(),
+        _ => None,
+    };
+    if let Some(msg) = failure {
+        return Err(RuntimeError::Failed(msg));
+    }
+    match learner_status {
+        Some(Ok(s)) if s.success() || report.signal.is_some() => Ok(report),
+        Some(Ok(s)) => Err(RuntimeError::Failed(format!("the learner failed ({})", describe(&s)))),
+        Some(Err(cause)) => Err(RuntimeError::Process { what: "waiting for the learner".into(), cause }),
+        None => Ok(report),
+    }
+}

@@ -1,0 +1,260 @@
+//! The learner daemon: rollouts in, PPO, weight versions out.
+//!
+//! Weight versions count from 1 (the initial weights): version `u + 1` is
+//! the policy after `u` updates. Per update `u` (actors act with version
+//! `u + 1`):
+//! gather one rollout per actor — in `sync` mode exactly one from each actor
+//! made with version `u`, in `async` mode the first K rollouts whose
+//! version is at most `max_policy_lag` behind (older ones are dropped and
+//! counted) — copying each sample once into its environment slots of the
+//! batch; PPO on the batch; publish version `u + 1`. Invalid samples (wrong
+//! run, sizes, length, NaN) are rejected by the receiver and counted, never
+//! trained on. Exactly-once is checked per actor by sequence numbers: a
+//! sequence number at or below the last one consumed from that actor
+//! (without a restart, which starts again at 0) is counted as a duplicate.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+use mastavn_actor::segment::Segment;
+use mastavn_learner::checkpoint::{obs_spec_for, save_policy};
+use mastavn_learner::config::Mode;
+use mastavn_learner::train::{build_policy, build_world, final_eval, learn, RecentEpisodes, UpdateLog};
+use mastavn_nn::optim::Adam;
+use mastavn_sim::metrics::Summary;
+use mastavn_wire::weights::{WeightsCounters, WeightsPublisher};
+use mastavn_wire::{RolloutDims, RolloutLayout, RolloutReceiver};
+
+use crate::flat::{flat_len, weights_hash, write_flat};
+use crate::spec::{RunSpec, RuntimeError};
+
+/// What the learner did, written to `learner.json` at the end.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct LearnerReport {
+    /// The run.
+    pub run_id: String,
+    /// "sync" or "async".
+    pub mode: String,
+    /// Actors the run was configured with.
+    pub actors: usize,
+    /// Updates made (including those before a resume).
+    pub updates: u64,
+    /// Environment steps trained on (including those before a resume).
+    pub env_steps: u64,
+    /// The last weight version published (1 + updates).
+    pub weight_version: u64,
+    /// Rollouts trained on, per actor.
+    pub consumed: Vec<u64>,
+    /// Sequence numbers trained on, per actor, in order.
+    pub consumed_seqs: Vec<Vec<u64>>,
+    /// Rollouts dropped for being too old (async) or of another version
+    /// (sync).
+    pub stale_dropped: u64,
+    /// Rollouts whose sequence number repeated one already consumed.
+    pub duplicates: u64,
+    /// Largest policy lag among the rollouts trained on.
+    pub max_lag: u64,
+    /// Samples the receiver rejected, by reason.
+    pub rejected: BTreeMap<String, u64>,
+    /// [`crate::flat::weights_hash`] of the final weights.
+    pub weights_hash: u64,
+    /// Wall time of the training loop, seconds.
+    pub seconds: f64,
+    /// Stopped by a signal before the budget was reached.
+    pub interrupted: bool,
+    /// The final evaluation, if configured and not interrupted.
+    pub eval: Option<Summary>,
+}
+
+/// The rollout sizes of one actor of `spec`.
+pub fn actor_dims(spec: &RunSpec, state_len: usize) -> RolloutDims {
+    let cfg = &spec.config;
+    let obs = obs_spec_for(cfg);
+    RolloutDims {
+        steps: cfg.rollout_steps as u32,
+        envs: cfg.env.envs as u32,
+        agents: cfg.env.agents as u32,
+        depth_len: obs.depth_len() as u32,
+        audio_len: obs.audio_len() as u32,
+        state_len: state_len as u32,
+    }
+}
+
+fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> RuntimeError + '_ {
+    move |cause| RuntimeError::Write { path: path.to_path_buf(), cause }
+}
+
+/// Writes `value` as pretty JSON to `path` atomically (temp file + rename).
+pub fn write_json(path: &Path, value: &impl Serialize) -> Result<(), RuntimeError> {
+    let tmp = path.with_extension("json.tmp");
+    let text = serde_json::to_string_pretty(value).expect("reports serialise");
+    std::fs::write(&tmp, text).map_err(write_err(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(write_err(path))
+}
+
+/// Runs the learner of `spec` until the env-step budget is trained on or
+/// `stop` is set (then it checkpoints and returns early); `on_update` sees
+/// every update's log line. Writes `metrics.jsonl`, the checkpoint and
+/// `learner.json` into `spec.out`.
+pub fn run_learner(
+    spec: &RunSpec,
+    stop: &AtomicBool,
+    mut on_update: impl FnMut(&UpdateLog),
+) -> Result<LearnerReport, RuntimeError> {
+    let cfg = &spec.config;
+    let k = cfg.runtime.actors;
+    let e = cfg.env.envs;
+    std::fs::create_dir_all(&spec.out).map_err(write_err(&spec.out))?;
+    let mut policy = build_policy(cfg, obs_spec_for(cfg))?;
+    let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
+    let ckpt = spec.checkpoint();
+    let (mut done_updates, mut env_steps) = (0u64, 0u64);
+    if spec.resume {
+        let info = mastavn_nn::checkpoint::load(&ckpt, policy.params_mut(), Some(&mut adam))
+            .map_err(|e| RuntimeError::Train(mastavn_learner::checkpoint::PolicyCheckpointError::from(e).into()))?;
+        let counter = |key: &str| info.metadata.get(key).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
+        done_updates = counter(mastavn_learner::checkpoint::UPDATES_KEY);
+        env_steps = counter(mastavn_learner::checkpoint::ENV_STEPS_KEY);
+        tracing::info!(updates = done_updates, env_steps, "resumed from {}", ckpt.display());
+    }
+    let dims = actor_dims(spec, policy.state_len());
+    let layout = RolloutLayout::new(dims);
+    let mut batch = Segment::new(RolloutDims { envs: (k * e) as u32, ..dims });
+    let mut receiver = RolloutReceiver::create(&spec.run_id, dims, k, 2 * k)?;
+    let params = flat_len(policy.params());
+    let mut weights = WeightsPublisher::create(&spec.run_id, params, k + 2)?;
+    let metrics_path = spec.out.join("metrics.jsonl");
+    let mut metrics = std::fs::OpenOptions::new()
+        .create(true)
+        .append(spec.resume)
+        .write(true)
+        .truncate(!spec.resume)
+        .open(&metrics_path)
+        .map_err(write_err(&metrics_path))?;
+
+    let updates = cfg.updates_for(k);
+    let mut version = done_updates + 1;
+    let counters = |u: u64, steps: u64| WeightsCounters { updates: u, env_steps: steps };
+    weights.publish(version, counters(done_updates, env_steps), |out| write_flat(policy.params(), out))?;
+    tracing::info!(version, params, actors = k, mode = %cfg.runtime.mode, "published initial weights");
+
+    let mut report = LearnerReport {
+        run_id: spec.run_id.clone(),
+        mode: cfg.runtime.mode.to_string(),
+        actors: k,
+        consumed: vec![0; k],
+        consumed_seqs: vec![Vec::new(); k],
+        ..LearnerReport::default()
+    };
+    let mut last_seq: Vec<Option<u64>> = vec![None; k];
+    let mut recent = RecentEpisodes::default();
+    let start = Instant::now();
+    let steps_per_update = (cfg.rollout_steps * e * k) as u64;
+    'updates: for u in done_updates..updates {
+        // Gather K rollouts.
+        let mut filled = vec![false; k];
+        let mut count = 0;
+        let (mut episodes, mut successes, mut spl_sum) = (0u32, 0u32, 0f64);
+        while count < k {
+            if stop.load(Ordering::Relaxed) {
+                report.interrupted = true;
+                break 'updates;
+            }
+            weights.serve_new_subscribers()?;
+            let mut took = None;
+            let got = receiver.receive(Duration::from_millis(100), |h, payload| {
+                let actor = h.actor as usize;
+                if actor >= k {
+                    return;
+                }
+                let lag = version.saturating_sub(h.weight_version);
+                let fresh = match cfg.runtime.mode {
+                    Mode::Sync => h.weight_version == version && !filled[actor],
+                    Mode::Async => lag <= cfg.runtime.max_policy_lag && h.weight_version <= version,
+                };
+                if !fresh {
+                    took = Some(false);
+                    return;
+                }
+                let slot = match cfg.runtime.mode {
+                    Mode::Sync => actor,
+                    Mode::Async => count,
+                };
+                batch.read_payload(&layout, payload, slot * e);
+                took = Some(true);
+            })?;
+            let Some(h) = got else { continue };
+            let actor = h.actor as usize;
+            if actor >= k {
+                report.stale_dropped += 1;
+                continue;
+            }
+            match took {
+                Some(true) => {}
+                _ => {
+                    report.stale_dropped += 1;
+                    continue;
+                }
+            }
+            if let Some(prev) = last_seq[actor] {
+                if h.seq <= prev && h.seq != 0 {
+                    report.duplicates += 1;
+                }
+            }
+            last_seq[actor] = Some(h.seq);
+            report.consumed[actor] += 1;
+            report.consumed_seqs[actor].push(h.seq);
+            report.max_lag = report.max_lag.max(version - h.weight_version);
+            filled[actor] = true;
+            count += 1;
+            episodes += h.episodes;
+            successes += h.successes;
+            spl_sum += f64::from(h.spl_sum);
+        }
+        let stats = learn(cfg, policy.as_mut(), &mut adam, &batch, u, updates)?;
+        env_steps += steps_per_update;
+        report.updates = u + 1;
+        version = u + 2;
+        weights.publish(version, counters(u + 1, env_steps), |out| write_flat(policy.params(), out))?;
+        recent.push(episodes, successes, spl_sum);
+        let (sr, spl) = recent.rates();
+        let line = UpdateLog {
+            update: u + 1,
+            env_steps,
+            env_steps_per_s: (env_steps - done_updates * steps_per_update) as f64
+                / start.elapsed().as_secs_f64(),
+            episodes: episodes as usize,
+            sr,
+            spl,
+            ppo: stats,
+        };
+        serde_json::to_writer(&mut metrics, &line)
+            .map_err(std::io::Error::other)
+            .and_then(|_| metrics.write_all(b"\n"))
+            .map_err(write_err(&metrics_path))?;
+        on_update(&line);
+        if cfg.checkpoint_every > 0 && (u + 1) % cfg.checkpoint_every == 0 {
+            save_policy(&ckpt, cfg, policy.as_ref(), Some(&adam), u + 1, env_steps)
+                .map_err(mastavn_learner::train::TrainError::from)?;
+        }
+    }
+    report.seconds = start.elapsed().as_secs_f64();
+    report.updates = report.updates.max(done_updates);
+    report.env_steps = env_steps;
+    report.weight_version = version;
+    report.weights_hash = weights_hash(policy.params());
+    report.rejected = receiver.rejected().iter().map(|(why, n)| (format!("{why:?}"), *n)).collect();
+    save_policy(&ckpt, cfg, policy.as_ref(), Some(&adam), report.updates, env_steps)
+        .map_err(mastavn_learner::train::TrainError::from)?;
+    if !report.interrupted {
+        let world = build_world(cfg, &[(cfg.eval.split, cfg.eval.sounds)])?;
+        report.eval = final_eval(cfg, &world, policy.as_ref())?;
+    }
+    write_json(&spec.out.join("learner.json"), &report)?;
+    Ok(report)
+}

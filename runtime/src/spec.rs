@@ -1,0 +1,104 @@
+//! What the launcher hands each daemon: the run spec (bincode on the
+//! child's stdin), and the runtime's error type.
+
+use std::io::Read;
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use mastavn_learner::config::TrainConfig;
+
+/// Errors of the runtime, each naming what failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    /// Training pieces (simulator, policy, PPO, checkpoint).
+    #[error(transparent)]
+    Train(#[from] mastavn_learner::train::TrainError),
+    /// The iceoryx2 transport.
+    #[error(transparent)]
+    Transport(#[from] mastavn_wire::TransportError),
+    /// The weights service.
+    #[error(transparent)]
+    Weights(#[from] mastavn_wire::weights::WeightsError),
+    /// The actor loop.
+    #[error(transparent)]
+    Collect(#[from] mastavn_actor::collect::CollectError),
+    /// Writing an output file.
+    #[error("cannot write {path}: {cause}")]
+    Write {
+        /// File.
+        path: PathBuf,
+        /// Cause.
+        cause: std::io::Error,
+    },
+    /// The run spec could not be read.
+    #[error("cannot read the run spec from stdin: {0}")]
+    Spec(String),
+    /// Starting or supervising a process failed.
+    #[error("{what}: {cause}")]
+    Process {
+        /// What was being done.
+        what: String,
+        /// Cause.
+        cause: std::io::Error,
+    },
+    /// A daemon ended in failure.
+    #[error("{0}")]
+    Failed(String),
+}
+
+/// One run as every process of it sees it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunSpec {
+    /// Prefix of every service name of the run.
+    pub run_id: String,
+    /// The training config (CLI overrides applied).
+    pub config: TrainConfig,
+    /// Directory of metrics, checkpoints and reports.
+    pub out: PathBuf,
+    /// Continue from `out/checkpoint.safetensors`.
+    pub resume: bool,
+}
+
+impl RunSpec {
+    /// bincode bytes.
+    pub fn encode(&self) -> Vec<u8> {
+        bincode::serialize(self).expect("a run spec serialises")
+    }
+
+    /// Reads a spec written by [`RunSpec::encode`] (to the end of `r`).
+    pub fn read_from(mut r: impl Read) -> Result<RunSpec, RuntimeError> {
+        let mut bytes = Vec::new();
+        r.read_to_end(&mut bytes).map_err(|e| RuntimeError::Spec(e.to_string()))?;
+        bincode::deserialize(&bytes).map_err(|e| RuntimeError::Spec(e.to_string()))
+    }
+
+    /// Path of the run's checkpoint.
+    pub fn checkpoint(&self) -> PathBuf {
+        self.out.join("checkpoint.safetensors")
+    }
+}
+
+/// A fresh run id: `r` + seconds since the epoch and the process id, in hex
+/// (unique on one machine, short enough for iceoryx2 service names).
+pub fn new_run_id() -> String {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    format!("r{secs:x}-{:x}", std::process::id())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spec_round_trips_through_bincode() {
+        let mut config = TrainConfig::load("smoke").unwrap();
+        config.runtime.actors = 3;
+        config.env.reward.time_penalty = 0.25;
+        let spec = RunSpec { run_id: new_run_id(), config, out: "runs/x".into(), resume: true };
+        let back = RunSpec::read_from(&spec.encode()[..]).unwrap();
+        assert_eq!(back, spec);
+        let err = RunSpec::read_from(&spec.encode()[..10]).unwrap_err();
+        assert!(err.to_string().contains("run spec"), "{err}");
+    }
+}
