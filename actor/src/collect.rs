@@ -7,13 +7,13 @@
 
 use mastavn_model::{ActOut, Policy, StepObs, ACTIONS};
 use mastavn_ppo::{AgentStep, Rollout};
-use mastavn_wire::RolloutDims;
 use mastavn_sim::metrics::EpisodeMetrics;
 use mastavn_sim::rng::Rng;
 use mastavn_sim::{Action, SimError};
+use mastavn_wire::RolloutDims;
 
-pub use crate::segment::SeqBuffers;
 use crate::segment::Segment;
+pub use crate::segment::SeqBuffers;
 use crate::shards::Shards;
 
 /// Errors of the actor loop.

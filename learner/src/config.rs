@@ -152,8 +152,9 @@ pub struct EvalSection {
     /// Seed of the evaluation episode set.
     pub seed: u64,
     /// Evaluate on the run's own training episodes (the first `episodes`
-    /// of the training stream: same scenes, seed and sounds) instead of a
-    /// fresh set drawn from `split`, `sounds` and `seed`.
+    /// of the training stream: same scenes, seed and sounds; with
+    /// `env.episodes = k` each of the k is played `episodes / k` times)
+    /// instead of a fresh set drawn from `split`, `sounds` and `seed`.
     pub training_episodes: bool,
     /// Greedy actions (true) or actions sampled from the policy (false,
     /// seeded by `seed`).

@@ -26,8 +26,8 @@ use mastavn_model::{ModelError, ObsSpec, Policy};
 use mastavn_nn::optim::Adam;
 use mastavn_nn::NnError;
 use mastavn_ppo::{update, PpoError, UpdateStats};
-use mastavn_sim::metrics::{EpisodeMetrics, Summary};
 use mastavn_sim::episode::EpisodeStream;
+use mastavn_sim::metrics::{EpisodeMetrics, Summary};
 use mastavn_sim::set::SceneStore;
 use mastavn_sim::{Action, Camera, EnvConfig, EpisodeSet, EpisodeSpec, SimError, Sounds, Split, World};
 
@@ -228,10 +228,17 @@ pub fn learn(
     let mut store = std::mem::take(policy.params_mut());
     let result = {
         let p: &dyn Policy = policy;
-        update(&cfg.ppo, &mut store, adam, &segment.rollout, cfg.seed ^ u.wrapping_mul(0x9E37_79B9), |t, s, envs| {
-            let seq = segment.seq(envs);
-            p.evaluate(t, s, &seq.view()).map_err(as_nn)
-        })
+        update(
+            &cfg.ppo,
+            &mut store,
+            adam,
+            &segment.rollout,
+            cfg.seed ^ u.wrapping_mul(0x9E37_79B9),
+            |t, s, envs| {
+                let seq = segment.seq(envs);
+                p.evaluate(t, s, &seq.view()).map_err(as_nn)
+            },
+        )
     };
     *policy.params_mut() = store;
     Ok(result?)
@@ -239,14 +246,21 @@ pub fn learn(
 
 /// The final evaluation `[eval]` asks for (greedy or sampled actions), or
 /// `None` when it asks for none.
-pub fn final_eval(cfg: &TrainConfig, world: &Arc<World>, policy: &dyn Policy) -> Result<Option<Summary>, TrainError> {
+pub fn final_eval(
+    cfg: &TrainConfig,
+    world: &Arc<World>,
+    policy: &dyn Policy,
+) -> Result<Option<Summary>, TrainError> {
     if cfg.eval.episodes == 0 {
         return Ok(None);
     }
     let eps = eval_episodes(cfg, world)?;
     let env_cfg = EnvConfig { agents: cfg.env.agents, max_steps: cfg.env.max_steps, reward: cfg.env.reward };
-    let mut neural =
-        if cfg.eval.greedy { NeuralPolicy::new(policy) } else { NeuralPolicy::sampling(policy, cfg.eval.seed) };
+    let mut neural = if cfg.eval.greedy {
+        NeuralPolicy::new(policy)
+    } else {
+        NeuralPolicy::sampling(policy, cfg.eval.seed)
+    };
     Ok(Some(evaluate(world, &eps, &mut neural, env_cfg)?.summary))
 }
 
@@ -268,9 +282,7 @@ impl RecentEpisodes {
             return;
         }
         self.window.push_back((episodes, successes, spl_sum));
-        while self.window.len() > 1
-            && self.window.iter().skip(1).map(|w| w.0).sum::<u32>() >= Self::SPAN
-        {
+        while self.window.len() > 1 && self.window.iter().skip(1).map(|w| w.0).sum::<u32>() >= Self::SPAN {
             self.window.pop_front();
         }
     }

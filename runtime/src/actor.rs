@@ -20,7 +20,7 @@ use mastavn_wire::weights::WeightsSubscriber;
 use mastavn_wire::{RolloutSender, SegmentStats};
 
 use crate::flat::{flat_len, read_flat};
-use crate::learner::{actor_dims, write_json};
+use crate::learner::{actor_dims, port_limits, write_json};
 use crate::spec::{RunSpec, RuntimeError};
 
 /// What an actor did, written to `actor-<i>.json` when it stops.
@@ -50,7 +50,9 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &AtomicBool) -> Result<Acto
     let mut policy = build_policy(cfg, obs_spec_for(cfg))?;
     let mut collector = actor_collector(cfg, &world, index, k, policy.state_len())?;
     let dims = actor_dims(spec, policy.state_len());
-    let mut sender = RolloutSender::create(&spec.run_id, index as u32, dims, k, 2 * k)?;
+    // A predecessor killed with SIGKILL leaves its ports registered.
+    mastavn_wire::admin::cleanup_dead_nodes()?;
+    let mut sender = RolloutSender::create(&spec.run_id, index as u32, dims, port_limits(k).0, 2 * k)?;
     let mut subscriber = WeightsSubscriber::create(&spec.run_id, flat_len(policy.params()))?;
     let mut flat = vec![0.0f32; flat_len(policy.params())];
     let mut report = ActorReport { actor: index, ..ActorReport::default() };

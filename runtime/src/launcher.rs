@@ -43,8 +43,10 @@ impl LaunchOptions {
     /// This binary, 10 restarts, 4 s grace (so that everything is gone
     /// within 5 s of a signal).
     pub fn current() -> Result<LaunchOptions, RuntimeError> {
-        let exe = std::env::current_exe()
-            .map_err(|cause| RuntimeError::Process { what: "cannot find the mastavn binary".into(), cause })?;
+        let exe = std::env::current_exe().map_err(|cause| RuntimeError::Process {
+            what: "cannot find the mastavn binary".into(),
+            cause,
+        })?;
         Ok(LaunchOptions { exe, max_restarts: 10, grace: Duration::from_secs(4) })
     }
 }
@@ -170,14 +172,17 @@ pub async fn launch(spec: &RunSpec, opts: &LaunchOptions) -> Result<LaunchReport
     let mut report = LaunchReport { run_id: spec.run_id.clone(), ..LaunchReport::default() };
     report.stale_nodes_cleaned = cleanup_dead_nodes()?.removed;
     if report.stale_nodes_cleaned > 0 {
-        tracing::info!(nodes = report.stale_nodes_cleaned, "removed stale iceoryx2 resources of dead processes");
+        tracing::info!(
+            nodes = report.stale_nodes_cleaned,
+            "removed stale iceoryx2 resources of dead processes"
+        );
     }
     let spec_bytes = Arc::new(spec.encode());
     let pids: Pids = Arc::new(Mutex::new(vec![0; 1 + k]));
-    let mut sigint =
-        signal(SignalKind::interrupt()).map_err(|cause| RuntimeError::Process { what: "SIGINT handler".into(), cause })?;
-    let mut sigterm =
-        signal(SignalKind::terminate()).map_err(|cause| RuntimeError::Process { what: "SIGTERM handler".into(), cause })?;
+    let mut sigint = signal(SignalKind::interrupt())
+        .map_err(|cause| RuntimeError::Process { what: "SIGINT handler".into(), cause })?;
+    let mut sigterm = signal(SignalKind::terminate())
+        .map_err(|cause| RuntimeError::Process { what: "SIGTERM handler".into(), cause })?;
 
     let (mut learner, learner_pid) = spawn_daemon(opts, &["learner".to_string()], &spec_bytes)?;
     pids.lock().expect("pid table")[0] = learner_pid;

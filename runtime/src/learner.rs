@@ -89,6 +89,13 @@ fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> RuntimeError + '_ {
     move |cause| RuntimeError::Write { path: path.to_path_buf(), cause }
 }
 
+/// (rollout senders, weight subscribers) a run of `k` actors allows: room
+/// for a restarted actor while its killed predecessor's ports are still
+/// registered, and for one more (a test injecting rollouts, a monitor).
+pub fn port_limits(k: usize) -> (usize, usize) {
+    (2 * k + 1, 2 * k + 1)
+}
+
 /// Writes `value` as pretty JSON to `path` atomically (temp file + rename).
 pub fn write_json(path: &Path, value: &impl Serialize) -> Result<(), RuntimeError> {
     let tmp = path.with_extension("json.tmp");
@@ -115,8 +122,10 @@ pub fn run_learner(
     let ckpt = spec.checkpoint();
     let (mut done_updates, mut env_steps) = (0u64, 0u64);
     if spec.resume {
-        let info = mastavn_nn::checkpoint::load(&ckpt, policy.params_mut(), Some(&mut adam))
-            .map_err(|e| RuntimeError::Train(mastavn_learner::checkpoint::PolicyCheckpointError::from(e).into()))?;
+        let info =
+            mastavn_nn::checkpoint::load(&ckpt, policy.params_mut(), Some(&mut adam)).map_err(|e| {
+                RuntimeError::Train(mastavn_learner::checkpoint::PolicyCheckpointError::from(e).into())
+            })?;
         let counter = |key: &str| info.metadata.get(key).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
         done_updates = counter(mastavn_learner::checkpoint::UPDATES_KEY);
         env_steps = counter(mastavn_learner::checkpoint::ENV_STEPS_KEY);
@@ -125,9 +134,10 @@ pub fn run_learner(
     let dims = actor_dims(spec, policy.state_len());
     let layout = RolloutLayout::new(dims);
     let mut batch = Segment::new(RolloutDims { envs: (k * e) as u32, ..dims });
-    let mut receiver = RolloutReceiver::create(&spec.run_id, dims, k, 2 * k)?;
+    let (senders, subscribers) = port_limits(k);
+    let mut receiver = RolloutReceiver::create(&spec.run_id, dims, senders, 2 * k)?;
     let params = flat_len(policy.params());
-    let mut weights = WeightsPublisher::create(&spec.run_id, params, k + 2)?;
+    let mut weights = WeightsPublisher::create(&spec.run_id, params, subscribers)?;
     let metrics_path = spec.out.join("metrics.jsonl");
     let mut metrics = std::fs::OpenOptions::new()
         .create(true)
@@ -233,10 +243,10 @@ pub fn run_learner(
             spl,
             ppo: stats,
         };
-        serde_json::to_writer(&mut metrics, &line)
-            .map_err(std::io::Error::other)
-            .and_then(|_| metrics.write_all(b"\n"))
-            .map_err(write_err(&metrics_path))?;
+        // One write per line, so a killed learner leaves whole lines.
+        let mut text = serde_json::to_string(&line).expect("log lines serialise");
+        text.push('\n');
+        metrics.write_all(text.as_bytes()).map_err(write_err(&metrics_path))?;
         on_update(&line);
         if cfg.checkpoint_every > 0 && (u + 1) % cfg.checkpoint_every == 0 {
             save_policy(&ckpt, cfg, policy.as_ref(), Some(&adam), u + 1, env_steps)

@@ -210,10 +210,10 @@ impl EpisodeStream {
         self
     }
 
-    /// The first `count` distinct episodes of the stream as a set (the
-    /// training episodes of a run, for evaluating on them).
+    /// The first `count` episodes of the stream as a set (the training
+    /// episodes of a run, for evaluating on them); a cycling stream repeats
+    /// its episodes, so each is evaluated `count / k` times.
     pub fn set(&mut self, store: &SceneStore, count: usize) -> Result<EpisodeSet, SimError> {
-        let count = if self.cycle > 0 { count.min(self.cycle as usize) } else { count };
         let episodes = (0..count as u32).map(|id| self.episode(store, id)).collect::<Result<_, _>>()?;
         Ok(EpisodeSet { spec: self.spec, episodes })
     }
@@ -328,8 +328,13 @@ mod tests {
     #[test]
     fn cycling_streams_repeat_their_first_episodes() {
         let store = SceneStore::new(SceneSet::ReplicaLike);
-        let spec =
-            EpisodeSpec { set: SceneSet::ReplicaLike, split: Split::Train, sounds: Sounds::Heard, seed: 4, agents: 2 };
+        let spec = EpisodeSpec {
+            set: SceneSet::ReplicaLike,
+            split: Split::Train,
+            sounds: Sounds::Heard,
+            seed: 4,
+            agents: 2,
+        };
         let mut plain = EpisodeStream::limited(spec, 2).unwrap();
         let mut cyc = EpisodeStream::limited(spec, 2).unwrap().cycling(5);
         let first: Vec<Episode> = (0..5).map(|id| plain.episode(&store, id).unwrap()).collect();
@@ -337,8 +342,9 @@ mod tests {
             assert_eq!(cyc.episode(&store, id).unwrap(), first[id as usize % 5], "id {id}");
         }
         assert_ne!(plain.episode(&store, 5).unwrap(), first[0]);
-        let set = cyc.set(&store, 50).unwrap();
-        assert_eq!(set.episodes, first);
+        let set = cyc.set(&store, 12).unwrap();
+        assert_eq!(set.episodes.len(), 12);
+        assert!(set.episodes.iter().enumerate().all(|(i, ep)| *ep == first[i % 5]));
         let allowed = &SceneSet::ReplicaLike.scenes_in(Split::Train)[..2];
         assert!((0..40).all(|id| allowed.contains(&plain.episode(&store, id).unwrap().scene_index)));
         let open = EpisodeStream::limited(spec, 2).unwrap().set(&store, 7).unwrap();

@@ -83,7 +83,8 @@ fn run_distributed(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
     );
     let spec = RunSpec { run_id, config: cfg.clone(), out: a.out.clone(), resume: a.resume };
     let opts = LaunchOptions::current()?;
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().context("tokio runtime")?;
+    let runtime =
+        tokio::runtime::Builder::new_current_thread().enable_all().build().context("tokio runtime")?;
     let started = std::time::Instant::now();
     let launched = runtime.block_on(launch(&spec, &opts))?;
     let seconds = started.elapsed().as_secs_f64();
@@ -179,7 +180,7 @@ fn run_inline(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
     );
     let mut write_err = None;
     let checkpoint = a.out.join("checkpoint.safetensors");
-    let (_policy, report) = train_inline(&cfg, Some(&checkpoint), |line| {
+    let (policy, report) = train_inline(&cfg, Some(&checkpoint), |line| {
         log_update(line);
         if let Err(e) = serde_json::to_writer(&mut metrics, line)
             .map_err(std::io::Error::other)
@@ -197,6 +198,7 @@ fn run_inline(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
         "seconds": report.seconds,
         "env_steps_per_s": report.env_steps as f64 / report.seconds,
         "checkpoint": checkpoint,
+        "weights_hash": mastavn_runtime::flat::weights_hash(policy.params()),
         "eval": report.eval.as_ref().map(|s| eval_json(&cfg, s)),
     });
     std::fs::write(a.out.join("report.json"), serde_json::to_string_pretty(&out)?)

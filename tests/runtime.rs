@@ -1,0 +1,429 @@
+//! The distributed runtime as users run it: `mastavn train` starting a real
+//! learner and real actor processes that meet over real iceoryx2 shared
+//! memory. Every wait is bounded by a watchdog that kills the run (its
+//! children die with it); no test asserts how long anything took.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+/// A tiny config: 16 kHz scenes, 32 px depth, a 16-wide MAST, 2 envs × 8
+/// steps per actor, so each update is quick.
+fn tiny(extra: &str) -> String {
+    format!(
+        r#"
+seed = 5
+total_env_steps = 96
+rollout_steps = 8
+
+[env]
+set = "mp3d-like"
+scenes = 1
+agents = 2
+envs = 2
+image_size = 32
+max_steps = 40
+
+[model.mast]
+d_model = 16
+heads = 2
+mlp_hidden = 16
+depth_patch = 8
+
+[ppo]
+epochs = 1
+
+[eval]
+episodes = 0
+{extra}"#
+    )
+}
+
+struct TempDir(PathBuf, String);
+
+impl TempDir {
+    fn new(tag: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("mastavn-rt-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).unwrap();
+        TempDir(p, tag.to_string())
+    }
+    fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A `mastavn train` launcher process.
+struct Run {
+    child: Child,
+    out: PathBuf,
+    run_id: String,
+}
+
+const WATCHDOG: Duration = Duration::from_secs(240);
+
+impl Run {
+    fn start(dir: &TempDir, name: &str, config: &str, args: &[&str]) -> Run {
+        let cfg = dir.path(&format!("{name}.toml"));
+        std::fs::write(&cfg, config).unwrap();
+        let out = dir.path(name);
+        // Unique per test and run: tests run side by side.
+        let run_id = format!("t{}-{}-{name}", std::process::id(), dir.1);
+        let log = std::fs::File::create(dir.path(&format!("{name}.log"))).unwrap();
+        let child = Command::new(env!("CARGO_BIN_EXE_mastavn"))
+            .args(["train", "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()])
+            .args(["--run-id", &run_id, "--json"])
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(log)
+            .spawn()
+            .expect("mastavn starts");
+        Run { child, out, run_id }
+    }
+
+    /// Waits for the launcher (killing it at the watchdog) and returns its
+    /// status and stdout.
+    fn finish(mut self) -> (ExitStatus, String, PathBuf) {
+        let deadline = Instant::now() + WATCHDOG;
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                let mut stdout = String::new();
+                use std::io::Read;
+                self.child.stdout.take().unwrap().read_to_string(&mut stdout).unwrap();
+                return (status, stdout, self.out.clone());
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                panic!("watchdog: run {} did not end within {WATCHDOG:?}", self.run_id);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Waits until `metrics.jsonl` has at least `n` lines.
+    fn wait_updates(&mut self, n: usize) {
+        let deadline = Instant::now() + WATCHDOG;
+        let path = self.out.join("metrics.jsonl");
+        loop {
+            let lines = std::fs::read_to_string(&path).map(|t| t.lines().count()).unwrap_or(0);
+            if lines >= n {
+                return;
+            }
+            if let Some(status) = self.child.try_wait().unwrap() {
+                panic!("run {} ended ({status}) before {n} updates", self.run_id);
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                panic!("watchdog: run {} made no {n} updates within {WATCHDOG:?}", self.run_id);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    fn pid(&self) -> u32 {
+        self.child.id()
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn json_file(path: &Path) -> Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap()
+}
+
+fn succeeded(run: Run) -> Value {
+    let (status, stdout, _) = run.finish();
+    assert!(status.success(), "launcher failed: {status}\n{stdout}");
+    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"))
+}
+
+/// (pid, command line) of the live children of `parent`.
+fn children(parent: u32) -> Vec<(u32, String)> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { continue };
+        // The fields after the command name, which is in parentheses.
+        let rest = &stat[stat.rfind(')').map_or(0, |i| i + 2)..];
+        let fields: Vec<&str> = rest.split_whitespace().collect();
+        if fields.len() > 2 && fields[1].parse::<u32>() == Ok(parent) && fields[0] != "Z" {
+            let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+            let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+            out.push((pid, cmd));
+        }
+    }
+    out
+}
+
+fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| {
+            let rest = &s[s.rfind(')').map_or(0, |i| i + 2)..];
+            !rest.starts_with('Z')
+        })
+        .unwrap_or(false)
+}
+
+fn signal(pid: u32, sig: i32) {
+    let status = Command::new("kill").arg(format!("-{sig}")).arg(pid.to_string()).status().unwrap();
+    assert!(status.success(), "kill -{sig} {pid}");
+}
+
+fn seqs(learner: &Value, actor: usize) -> Vec<u64> {
+    learner["consumed_seqs"][actor].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect()
+}
+
+/// Sync mode, two runs side by side with the same seed and different run
+/// ids: every rollout of both actors is trained on exactly once, in
+/// sequence, both actors end on the final weight version, nothing is left in
+/// shared memory, and the two runs end with bit-identical weights.
+#[test]
+fn sync_runs_consume_every_rollout_once_and_reproduce() {
+    let dir = TempDir::new("sync");
+    let a = Run::start(&dir, "a", &tiny(""), &["--actors", "2", "--mode", "sync"]);
+    let b = Run::start(&dir, "b", &tiny(""), &["--actors", "2", "--mode", "sync"]);
+    let (ra, rb) = (succeeded(a), succeeded(b));
+    for r in [&ra, &rb] {
+        let l = &r["learner"];
+        // 96 env steps / (8 steps × 2 envs × 2 actors) = 3 updates.
+        assert_eq!(l["updates"].as_u64(), Some(3), "{r}");
+        assert_eq!(l["weight_version"].as_u64(), Some(4));
+        assert_eq!(seqs(l, 0), [0, 1, 2]);
+        assert_eq!(seqs(l, 1), [0, 1, 2]);
+        assert_eq!((l["duplicates"].as_u64(), l["stale_dropped"].as_u64()), (Some(0), Some(0)));
+        assert_eq!(l["rejected"], serde_json::json!({}));
+        assert_eq!(r["leftover_services"], serde_json::json!([]));
+        assert_eq!(r["restarts"], serde_json::json!([0, 0]));
+        let out = PathBuf::from(r["checkpoint"].as_str().unwrap()).parent().unwrap().to_path_buf();
+        for i in 0..2 {
+            let actor = json_file(&out.join(format!("actor-{i}.json")));
+            assert_eq!(actor["weight_version"], l["weight_version"], "actor {i} on the final version");
+            assert!(actor["sent"].as_u64().unwrap() >= 3);
+        }
+    }
+    assert_ne!(ra["run_id"], rb["run_id"]);
+    assert_eq!(ra["learner"]["weights_hash"], rb["learner"]["weights_hash"]);
+}
+
+/// One actor in sync mode is the single-process training loop split in two
+/// processes: same episodes, same actions, same updates, same weights.
+#[test]
+fn one_sync_actor_trains_exactly_like_inline() {
+    let dir = TempDir::new("inline");
+    let run = Run::start(&dir, "dist", &tiny(""), &["--actors", "1"]);
+    let dist = succeeded(run);
+    let cfg = dir.path("inline.toml");
+    std::fs::write(&cfg, tiny("")).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_mastavn"))
+        .args(["train", "--inline", "--config", cfg.to_str().unwrap()])
+        .args(["--out", dir.path("inline").to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let inline: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(dist["learner"]["updates"].as_u64(), Some(6));
+    assert_eq!(inline["env_steps"], dist["env_steps"]);
+    assert_eq!(inline["weights_hash"], dist["learner"]["weights_hash"]);
+}
+
+/// Async mode: actors never wait; every rollout trained on is within the
+/// lag bound, and what was sent is accounted for.
+#[test]
+fn async_mode_bounds_the_policy_lag() {
+    let dir = TempDir::new("async");
+    let cfg =
+        tiny("[runtime]\nmax_policy_lag = 1\n").replace("total_env_steps = 96", "total_env_steps = 192");
+    let run = Run::start(&dir, "run", &cfg, &["--actors", "2", "--mode", "async"]);
+    let r = succeeded(run);
+    let l = &r["learner"];
+    assert_eq!(l["mode"], "async");
+    assert_eq!(l["updates"].as_u64(), Some(6));
+    assert!(l["max_lag"].as_u64().unwrap() <= 1, "{l}");
+    let consumed: u64 = l["consumed"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).sum();
+    assert_eq!(consumed, 12, "two rollouts per update");
+    let out = PathBuf::from(r["checkpoint"].as_str().unwrap()).parent().unwrap().to_path_buf();
+    let sent: u64 =
+        (0..2).map(|i| json_file(&out.join(format!("actor-{i}.json")))["sent"].as_u64().unwrap()).sum();
+    let dropped = l["stale_dropped"].as_u64().unwrap();
+    assert!(consumed + dropped <= sent, "consumed {consumed} + dropped {dropped} > sent {sent}");
+    assert_eq!(r["leftover_services"], serde_json::json!([]));
+}
+
+/// An actor killed with SIGKILL mid-run is restarted; the learner trains to
+/// the end and never sees a partial or invalid rollout.
+#[test]
+fn killed_actor_is_restarted_and_training_completes() {
+    let dir = TempDir::new("kill");
+    let cfg = tiny("").replace("total_env_steps = 96", "total_env_steps = 320");
+    let mut run = Run::start(&dir, "run", &cfg, &["--actors", "2"]);
+    run.wait_updates(2);
+    let victim = children(run.pid())
+        .into_iter()
+        .find(|(_, cmd)| cmd.contains("actor --index 0"))
+        .expect("actor 0 is a child of the launcher");
+    signal(victim.0, 9);
+    let r = succeeded(run);
+    let l = &r["learner"];
+    assert_eq!(l["updates"].as_u64(), Some(10));
+    assert!(r["restarts"][0].as_u64().unwrap() >= 1, "{r}");
+    assert_eq!(l["rejected"], serde_json::json!({}));
+    assert_eq!(l["duplicates"].as_u64(), Some(0));
+    assert_eq!(r["leftover_services"], serde_json::json!([]));
+}
+
+/// SIGTERM to the launcher: the learner checkpoints, every process of the
+/// run exits, nothing is left in shared memory.
+#[test]
+fn sigterm_checkpoints_and_leaves_nothing_behind() {
+    let dir = TempDir::new("term");
+    let cfg = tiny("").replace("total_env_steps = 96", "total_env_steps = 100000");
+    let mut run = Run::start(&dir, "run", &cfg, &["--actors", "2"]);
+    run.wait_updates(2);
+    let kids: Vec<u32> = children(run.pid()).into_iter().map(|(pid, _)| pid).collect();
+    assert_eq!(kids.len(), 3, "learner and two actors");
+    signal(run.pid(), 15);
+    let r = succeeded(run);
+    assert_eq!(r["signal"].as_i64(), Some(15));
+    assert!(kids.iter().all(|&pid| !alive(pid)), "a child outlived the launcher");
+    assert_eq!(r["leftover_services"], serde_json::json!([]));
+    let l = &r["learner"];
+    assert_eq!(l["interrupted"], true);
+    let updates = l["updates"].as_u64().unwrap();
+    assert!(updates >= 2);
+    // The checkpoint holds the counters of the last update.
+    let ckpt = std::fs::read(r["checkpoint"].as_str().unwrap()).unwrap();
+    let header_len = u64::from_le_bytes(ckpt[..8].try_into().unwrap()) as usize;
+    let header: Value = serde_json::from_slice(&ckpt[8..8 + header_len]).unwrap();
+    assert_eq!(header["__metadata__"]["mastavn.updates"].as_str(), Some(updates.to_string().as_str()));
+}
+
+/// A launcher killed with SIGKILL takes its children with it and leaves
+/// stale shared memory; the next start cleans it, and `--resume` continues
+/// from the last checkpoint (losing at most one checkpoint interval) to the
+/// configured budget.
+#[test]
+fn sigkilled_run_resumes_and_its_stale_resources_are_cleaned() {
+    let dir = TempDir::new("resume");
+    let cfg = tiny("").replace("total_env_steps = 96", "total_env_steps = 320\ncheckpoint_every = 1");
+    let mut run = Run::start(&dir, "run", &cfg, &["--actors", "2"]);
+    run.wait_updates(3);
+    let killed_id = run.run_id.clone();
+    let kids: Vec<u32> = children(run.pid()).into_iter().map(|(pid, _)| pid).collect();
+    signal(run.pid(), 9);
+    let (_, _, out) = run.finish();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while kids.iter().any(|&pid| alive(pid)) {
+        assert!(Instant::now() < deadline, "children outlived a SIGKILLed launcher");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let trained = std::fs::read_to_string(out.join("metrics.jsonl")).unwrap().lines().count() as u64;
+    // Resume in the same directory under a new run id.
+    let cfg_path = dir.path("run.toml");
+    let resumed = Command::new(env!("CARGO_BIN_EXE_mastavn"))
+        .args(["train", "--config", cfg_path.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .args(["--resume", "--json", "--run-id", &format!("t{}-resume-again", std::process::id())])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let run2 = Run { child: resumed, out: out.clone(), run_id: "resumed".into() };
+    let r = succeeded(run2);
+    assert_eq!(r["learner"]["updates"].as_u64(), Some(10), "{r}");
+    // Whoever started first since the kill (this launcher or another test's)
+    // removed the dead run's shared memory.
+    assert_eq!(mastavn_wire::admin::run_services(&killed_id).unwrap(), Vec::<String>::new());
+    let lines: Vec<Value> = std::fs::read_to_string(out.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let numbers: Vec<u64> = lines.iter().map(|l| l["update"].as_u64().unwrap()).collect();
+    let (before, after) = numbers.split_at(trained as usize);
+    assert_eq!(before, (1..=trained).collect::<Vec<_>>(), "{numbers:?}");
+    // The resumed run starts after its checkpoint (written after every
+    // update, so at most the last update before the kill is redone) and
+    // runs on to the budget with the same counters.
+    assert!(after[0] + 1 >= trained && after[0] <= trained + 1, "{numbers:?}");
+    assert_eq!(after, (after[0]..=10).collect::<Vec<_>>());
+    // 8 steps × 2 envs × 2 actors per update.
+    assert_eq!(lines[trained as usize]["env_steps"].as_u64(), Some(after[0] * 32));
+}
+
+/// Malformed rollouts injected by a test publisher into a live run (NaN,
+/// foreign run id, wrong length, wrong sizes) are rejected and counted, and
+/// training goes on with the real ones only.
+#[test]
+fn malformed_rollouts_are_rejected_and_counted() {
+    use mastavn_learner::checkpoint::obs_spec_for;
+    use mastavn_learner::config::TrainConfig;
+    use mastavn_learner::train::build_policy;
+    use mastavn_runtime::learner::{actor_dims, port_limits};
+    use mastavn_wire::{RolloutDims, RolloutSender, SegmentStats};
+
+    let dir = TempDir::new("inject");
+    let text = tiny("").replace("total_env_steps = 96", "total_env_steps = 320");
+    let mut run = Run::start(&dir, "run", &text, &["--actors", "2"]);
+    let config = TrainConfig::parse(&text, "test").unwrap();
+    let spec = mastavn_runtime::RunSpec {
+        run_id: run.run_id.clone(),
+        config: config.clone(),
+        out: run.out.clone(),
+        resume: false,
+    };
+    let state_len = build_policy(&config, obs_spec_for(&config)).unwrap().state_len();
+    let dims = actor_dims(&spec, state_len);
+    run.wait_updates(1);
+    let (senders, _) = port_limits(2);
+    let mut forger = RolloutSender::create(&run.run_id, 0, dims, senders, 4).unwrap();
+    let stats = SegmentStats::default();
+    forger.send(1, stats, |p| p.fill(f32::NAN)).unwrap();
+    forger.send_with_header(|p| p.fill(0.0), |h| h.run ^= 1).unwrap();
+    forger.send_with_header(|p| p.fill(0.0), |h| h.payload_len -= 1).unwrap();
+    let mut other =
+        RolloutSender::create(&run.run_id, 1, RolloutDims { steps: 3, ..dims }, senders, 4).unwrap();
+    other.send(1, stats, |p| p.fill(0.0)).unwrap();
+    let r = succeeded(run);
+    let l = &r["learner"];
+    assert_eq!(l["updates"].as_u64(), Some(10));
+    for why in ["NonFinite", "ForeignRun", "Length", "Dims"] {
+        assert_eq!(l["rejected"][why].as_u64(), Some(1), "{why}: {l}");
+    }
+    // Only the two real actors' rollouts were trained on: 10 each, in order.
+    assert_eq!(seqs(l, 0), (0..10).collect::<Vec<u64>>());
+    assert_eq!(seqs(l, 1), (0..10).collect::<Vec<u64>>());
+    drop((forger, other));
+}
+
+/// Bad configs and flags are refused before anything starts.
+#[test]
+fn bad_runtime_settings_name_the_key_and_start_nothing() {
+    let dir = TempDir::new("bad");
+    for (name, cfg, args, key) in [
+        ("zero", tiny("[runtime]\nactors = 0\n"), vec![], "runtime.actors"),
+        ("flag", tiny(""), vec!["--actors", "0"], "--actors"),
+        ("mode", tiny("[runtime]\nmode = \"eventually\"\n"), vec![], "mode"),
+        ("lr", tiny("").replace("epochs = 1", "epochs = 1\nlr = -1.0"), vec![], "lr"),
+    ] {
+        let run = Run::start(&dir, name, &cfg, &args);
+        let out = run.out.clone();
+        let (status, _, _) = run.finish();
+        assert!(!status.success(), "{name}");
+        let log = std::fs::read_to_string(dir.path(&format!("{name}.log"))).unwrap();
+        assert!(log.contains(key), "{name}: {log}");
+        assert!(!out.exists(), "{name}: nothing started");
+    }
+}
