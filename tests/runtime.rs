@@ -387,14 +387,14 @@ fn malformed_rollouts_are_rejected_and_counted() {
     let state_len = build_policy(&config, obs_spec_for(&config)).unwrap().state_len();
     let dims = actor_dims(&spec, state_len);
     run.wait_updates(1);
-    let (senders, _) = port_limits(2);
-    let mut forger = RolloutSender::create(&run.run_id, 0, dims, senders, 4).unwrap();
+    let (senders, _, queue) = port_limits(2);
+    let mut forger = RolloutSender::create(&run.run_id, 0, dims, senders, queue).unwrap();
     let stats = SegmentStats::default();
     forger.send(1, stats, |p| p.fill(f32::NAN)).unwrap();
     forger.send_with_header(|p| p.fill(0.0), |h| h.run ^= 1).unwrap();
     forger.send_with_header(|p| p.fill(0.0), |h| h.payload_len -= 1).unwrap();
     let mut other =
-        RolloutSender::create(&run.run_id, 1, RolloutDims { steps: 3, ..dims }, senders, 4).unwrap();
+        RolloutSender::create(&run.run_id, 1, RolloutDims { steps: 3, ..dims }, senders, queue).unwrap();
     other.send(1, stats, |p| p.fill(0.0)).unwrap();
     let r = succeeded(run);
     let l = &r["learner"];

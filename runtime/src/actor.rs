@@ -52,7 +52,8 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &AtomicBool) -> Result<Acto
     let dims = actor_dims(spec, policy.state_len());
     // A predecessor killed with SIGKILL leaves its ports registered.
     mastavn_wire::admin::cleanup_dead_nodes()?;
-    let mut sender = RolloutSender::create(&spec.run_id, index as u32, dims, port_limits(k).0, 2 * k)?;
+    let (senders, _, queue) = port_limits(k);
+    let mut sender = RolloutSender::create(&spec.run_id, index as u32, dims, senders, queue)?;
     let mut subscriber = WeightsSubscriber::create(&spec.run_id, flat_len(policy.params()))?;
     let mut flat = vec![0.0f32; flat_len(policy.params())];
     let mut report = ActorReport { actor: index, ..ActorReport::default() };

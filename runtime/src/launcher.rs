@@ -24,8 +24,13 @@ use tokio::process::{Child, Command};
 use tokio::signal::unix::{signal, SignalKind};
 use tokio::sync::{mpsc, watch};
 
+use mastavn_learner::checkpoint::obs_spec_for;
+use mastavn_learner::train::build_policy;
 use mastavn_wire::admin::{cleanup_dead_nodes, run_services};
+use mastavn_wire::RolloutLayout;
 
+use crate::flat::flat_len;
+use crate::learner::{actor_dims, port_limits};
 use crate::spec::{RunSpec, RuntimeError};
 
 /// How the launcher runs.
@@ -56,6 +61,8 @@ impl LaunchOptions {
 pub struct LaunchReport {
     /// The run.
     pub run_id: String,
+    /// Shared memory the run's pools take, bytes ([`shm_footprint`]).
+    pub shm_bytes: u64,
     /// Dead iceoryx2 nodes cleaned at start.
     pub stale_nodes_cleaned: u64,
     /// Restarts per actor.
@@ -166,10 +173,72 @@ fn describe(s: &ExitStatus) -> String {
     }
 }
 
+/// Shared memory a run needs, bytes: each actor's rollout segment and the
+/// learner's weights segment, sized as iceoryx2 0.10 sizes them (measured:
+/// a publisher's data segment holds subscribers × (queue + borrowed) +
+/// history + loaned samples: 1 × (2 + 1) + 0 + 1 rollouts per actor, and
+/// (2K + 1) × (1 + 1) + 1 + 1 weight vectors).
+pub fn shm_footprint(spec: &RunSpec) -> Result<u64, RuntimeError> {
+    let cfg = &spec.config;
+    let policy = build_policy(cfg, obs_spec_for(cfg))?;
+    let k = cfg.runtime.actors as u64;
+    let rollout = RolloutLayout::new(actor_dims(spec, policy.state_len())).bytes() as u64;
+    let weights = 4 * flat_len(policy.params()) as u64;
+    let (_, subscribers, queue) = port_limits(cfg.runtime.actors);
+    Ok(k * (queue as u64 + 2) * rollout + (2 * subscribers as u64 + 2) * weights)
+}
+
+/// Bytes free in the file system holding `path`.
+fn free_bytes(path: &str) -> Option<u64> {
+    let c = std::ffi::CString::new(path).ok()?;
+    // SAFETY: statvfs fills the zeroed struct for a NUL-terminated path.
+    unsafe {
+        let mut st: libc::statvfs = std::mem::zeroed();
+        if libc::statvfs(c.as_ptr(), &mut st) != 0 {
+            return None;
+        }
+        Some(st.f_bavail as u64 * st.f_frsize as u64)
+    }
+}
+
+/// The error for a run needing `need` bytes of shared memory with `free`
+/// available, if that is too little.
+fn shm_room(spec: &RunSpec, need: u64, free: u64) -> Result<(), RuntimeError> {
+    if free >= need {
+        return Ok(());
+    }
+    let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
+    Err(RuntimeError::Failed(format!(
+        "/dev/shm has {:.0} MiB free but this run needs {:.0} MiB of shared memory \
+         ({} actors × {} envs × {} steps); enlarge /dev/shm (e.g. `mount -o remount,size={}M /dev/shm`, \
+         or `--shm-size` for a container) or use fewer actors, envs or steps",
+        mib(free),
+        mib(need),
+        spec.config.runtime.actors,
+        spec.config.env.envs,
+        spec.config.rollout_steps,
+        (mib(need) * 1.25).ceil() as u64 + 64,
+    )))
+}
+
+/// Checks that `/dev/shm` has room for the run; returns the footprint.
+pub fn check_shm(spec: &RunSpec) -> Result<u64, RuntimeError> {
+    let need = shm_footprint(spec)?;
+    if let Some(free) = free_bytes("/dev/shm") {
+        shm_room(spec, need, free)?;
+    }
+    Ok(need)
+}
+
 /// Runs `spec` to the end: the learner's budget, a signal, or a failure.
 pub async fn launch(spec: &RunSpec, opts: &LaunchOptions) -> Result<LaunchReport, RuntimeError> {
     let k = spec.config.runtime.actors;
     let mut report = LaunchReport { run_id: spec.run_id.clone(), ..LaunchReport::default() };
+    report.shm_bytes = check_shm(spec)?;
+    tracing::info!(
+        mib = format!("{:.1}", report.shm_bytes as f64 / (1u64 << 20) as f64),
+        "shared memory the run's rollout and weight pools take"
+    );
     report.stale_nodes_cleaned = cleanup_dead_nodes()?.removed;
     if report.stale_nodes_cleaned > 0 {
         tracing::info!(
@@ -258,5 +327,32 @@ pub async fn launch(spec: &RunSpec, opts: &LaunchOptions) -> Result<LaunchReport
         Some(Ok(s)) => Err(RuntimeError::Failed(format!("the learner failed ({})", describe(&s)))),
         Some(Err(cause)) => Err(RuntimeError::Process { what: "waiting for the learner".into(), cause }),
         None => Ok(report),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mastavn_learner::config::TrainConfig;
+
+    /// The footprint grows with actors and envs, and too little room is an
+    /// error that says how much is needed and how to get it.
+    #[test]
+    fn shm_footprint_and_the_too_small_error() {
+        let mut spec = RunSpec {
+            run_id: "x".into(),
+            config: TrainConfig::load("smoke").unwrap(),
+            out: "o".into(),
+            resume: false,
+        };
+        let two = shm_footprint(&spec).unwrap();
+        spec.config.runtime.actors = 4;
+        let four = shm_footprint(&spec).unwrap();
+        assert!(four > 2 * two - two / 10 && four < 2 * two + two / 10, "{two} {four}");
+        assert!(shm_room(&spec, four, four).is_ok());
+        let err = shm_room(&spec, four, 64 << 20).unwrap_err().to_string();
+        let need = format!("needs {:.0} MiB", four as f64 / (1u64 << 20) as f64);
+        assert!(err.contains("/dev/shm has 64 MiB free") && err.contains(&need), "{err}");
+        assert!(err.contains("4 actors"), "{err}");
     }
 }

@@ -89,11 +89,14 @@ fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> RuntimeError + '_ {
     move |cause| RuntimeError::Write { path: path.to_path_buf(), cause }
 }
 
-/// (rollout senders, weight subscribers) a run of `k` actors allows: room
-/// for a restarted actor while its killed predecessor's ports are still
-/// registered, and for one more (a test injecting rollouts, a monitor).
-pub fn port_limits(k: usize) -> (usize, usize) {
-    (2 * k + 1, 2 * k + 1)
+/// (rollout senders, weight subscribers, rollout queue) of a run of `k`
+/// actors: room for a restarted actor while its killed predecessor's ports
+/// are still registered and for one more (a test injecting rollouts, a
+/// monitor); the learner's queue holds 2 unread rollouts per sender (each
+/// actor has at most one in flight in sync mode; async actors block on a
+/// full queue).
+pub fn port_limits(k: usize) -> (usize, usize, usize) {
+    (2 * k + 1, 2 * k + 1, 2)
 }
 
 /// Writes `value` as pretty JSON to `path` atomically (temp file + rename).
@@ -134,8 +137,8 @@ pub fn run_learner(
     let dims = actor_dims(spec, policy.state_len());
     let layout = RolloutLayout::new(dims);
     let mut batch = Segment::new(RolloutDims { envs: (k * e) as u32, ..dims });
-    let (senders, subscribers) = port_limits(k);
-    let mut receiver = RolloutReceiver::create(&spec.run_id, dims, senders, 2 * k)?;
+    let (senders, subscribers, queue) = port_limits(k);
+    let mut receiver = RolloutReceiver::create(&spec.run_id, dims, senders, queue)?;
     let params = flat_len(policy.params());
     let mut weights = WeightsPublisher::create(&spec.run_id, params, subscribers)?;
     let metrics_path = spec.out.join("metrics.jsonl");
