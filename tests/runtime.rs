@@ -427,3 +427,62 @@ fn bad_runtime_settings_name_the_key_and_start_nothing() {
         assert!(!out.exists(), "{name}: nothing started");
     }
 }
+
+/// The systemd path: `train --write-spec` writes the run spec, and the
+/// daemons started by hand from it (no launcher) train to the end.
+#[test]
+fn daemons_run_from_a_spec_file_without_the_launcher() {
+    let dir = TempDir::new("spec");
+    let cfg = dir.path("c.toml");
+    std::fs::write(&cfg, tiny("")).unwrap();
+    let out = dir.path("run");
+    let spec = dir.path("run.spec");
+    let run_id = format!("t{}-spec", std::process::id());
+    let bin = env!("CARGO_BIN_EXE_mastavn");
+    let status = Command::new(bin)
+        .args(["train", "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .args(["--run-id", &run_id, "--actors", "2", "--write-spec", spec.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let daemon = |args: &[&str]| {
+        Command::new(bin)
+            .args(args)
+            .args(["--spec", spec.to_str().unwrap()])
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let mut actors = [daemon(&["actor", "--index", "0"]), daemon(&["actor", "--index", "1"])];
+    let learner = daemon(&["learner"]);
+    let mut run = Run { child: learner, out: out.clone(), run_id };
+    let deadline = Instant::now() + WATCHDOG;
+    let status = loop {
+        if let Some(s) = run.child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "watchdog: the learner did not finish");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    for a in &actors {
+        signal(a.id(), 15);
+    }
+    for a in &mut actors {
+        let deadline = Instant::now() + WATCHDOG;
+        while a.try_wait().unwrap().is_none() {
+            if Instant::now() > deadline {
+                let _ = a.kill();
+                panic!("watchdog: an actor ignored SIGTERM");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    assert!(status.success());
+    let l = json_file(&out.join("learner.json"));
+    assert_eq!(l["updates"].as_u64(), Some(3));
+    assert_eq!(seqs(&l, 0), [0, 1, 2]);
+    assert_eq!(seqs(&l, 1), [0, 1, 2]);
+    drop(run);
+}

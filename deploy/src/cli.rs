@@ -36,10 +36,10 @@ pub enum Command {
     /// Benchmarks (one JSON line per case with --json).
     #[command(subcommand)]
     Bench(BenchCommand),
-    /// The learner daemon of a run (started by `mastavn train`; reads the
-    /// run spec from stdin).
+    /// The learner daemon of a run (started by `mastavn train`, or by
+    /// systemd with --spec; reads the run spec from stdin by default).
     #[command(hide = true)]
-    Learner,
+    Learner(LearnerArgs),
     /// An actor daemon of a run (started by `mastavn train`; reads the run
     /// spec from stdin).
     #[command(hide = true)]
@@ -47,10 +47,22 @@ pub enum Command {
 }
 
 #[derive(Args, Debug)]
+pub struct LearnerArgs {
+    /// Read the run spec from this file (written by `train --write-spec`)
+    /// instead of stdin.
+    #[arg(long)]
+    pub spec: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
 pub struct ActorArgs {
     /// This actor's index in 0..actors.
     #[arg(long)]
     pub index: usize,
+    /// Read the run spec from this file (written by `train --write-spec`)
+    /// instead of stdin.
+    #[arg(long)]
+    pub spec: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -85,6 +97,11 @@ pub struct TrainArgs {
     /// Pin the learner and actors to cores (overrides `runtime.pin`).
     #[arg(long)]
     pub pin: bool,
+    /// Write the run spec (config with overrides, run id, output directory)
+    /// to this file and exit without training: for starting the daemons
+    /// under systemd (deploy/systemd/).
+    #[arg(long, conflicts_with = "inline")]
+    pub write_spec: Option<PathBuf>,
     /// A preset (smoke, replica, mp3d, ablation-no-encoder,
     /// ablation-no-decoder, avnav) or a TOML file.
     #[arg(long, default_value = "smoke")]

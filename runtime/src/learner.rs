@@ -137,6 +137,8 @@ pub fn run_learner(
     let dims = actor_dims(spec, policy.state_len());
     let layout = RolloutLayout::new(dims);
     let mut batch = Segment::new(RolloutDims { envs: (k * e) as u32, ..dims });
+    // Under systemd there is no launcher to clean up after a killed run.
+    mastavn_wire::admin::cleanup_dead_nodes()?;
     let (senders, subscribers, queue) = port_limits(k);
     let mut receiver = RolloutReceiver::create(&spec.run_id, dims, senders, queue)?;
     let params = flat_len(policy.params());

@@ -12,7 +12,7 @@ use mastavn_runtime::actor::run_actor;
 use mastavn_runtime::learner::run_learner;
 use mastavn_runtime::RunSpec;
 
-use crate::cli::ActorArgs;
+use crate::cli::{ActorArgs, LearnerArgs};
 
 fn stop_flag() -> Result<Arc<AtomicBool>> {
     let flag = Arc::new(AtomicBool::new(false));
@@ -35,9 +35,18 @@ fn pin(core: usize) {
     }
 }
 
-pub fn learner() -> Result<()> {
+fn read_spec(file: Option<&std::path::Path>) -> Result<RunSpec> {
+    Ok(match file {
+        Some(path) => RunSpec::read_from(
+            std::fs::File::open(path).with_context(|| format!("cannot open run spec {}", path.display()))?,
+        )?,
+        None => RunSpec::read_from(std::io::stdin().lock())?,
+    })
+}
+
+pub fn learner(a: LearnerArgs) -> Result<()> {
     let stop = stop_flag()?;
-    let spec = RunSpec::read_from(std::io::stdin().lock())?;
+    let spec = read_spec(a.spec.as_deref())?;
     if spec.config.runtime.pin {
         pin(0);
     }
@@ -53,7 +62,7 @@ pub fn learner() -> Result<()> {
 
 pub fn actor(a: ActorArgs) -> Result<()> {
     let stop = stop_flag()?;
-    let spec = RunSpec::read_from(std::io::stdin().lock())?;
+    let spec = read_spec(a.spec.as_deref())?;
     anyhow::ensure!(
         a.index < spec.config.runtime.actors,
         "--index {}: the run has {} actors",

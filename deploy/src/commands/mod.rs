@@ -32,7 +32,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(BenchCommand::Model(a)) => bench_model::run(a),
         Command::Bench(BenchCommand::Ipc(a)) => bench_ipc::run(a),
         Command::Train(a) => train::run(a),
-        Command::Learner => daemon::learner(),
+        Command::Learner(a) => daemon::learner(a),
         Command::Actor(a) => daemon::actor(a),
     }
 }

@@ -82,6 +82,17 @@ fn run_distributed(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
         "training"
     );
     let spec = RunSpec { run_id, config: cfg.clone(), out: a.out.clone(), resume: a.resume };
+    if let Some(path) = &a.write_spec {
+        std::fs::write(path, spec.encode()).with_context(|| format!("cannot write {}", path.display()))?;
+        println!(
+            "run spec of run `{}` ({} actors, {} MiB of shared memory) written to {}",
+            spec.run_id,
+            cfg.runtime.actors,
+            mastavn_runtime::launcher::shm_footprint(&spec)? >> 20,
+            path.display()
+        );
+        return Ok(());
+    }
     let opts = LaunchOptions::current()?;
     let runtime =
         tokio::runtime::Builder::new_current_thread().enable_all().build().context("tokio runtime")?;
