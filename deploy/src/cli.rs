@@ -213,6 +213,29 @@ pub enum BenchCommand {
     /// throughput for 1 MB and 16 MB rollouts (sender and receiver on two
     /// threads, each with its own node).
     Ipc(BenchIpcArgs),
+    /// End to end: a real run (learner + actor processes) for a while, with
+    /// the actors' and the learner's standalone rates measured first.
+    E2e(BenchE2eArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct BenchE2eArgs {
+    /// Seconds of the real run (each standalone measurement takes a third
+    /// of this).
+    #[arg(long, default_value_t = 60.0)]
+    pub seconds: f64,
+    /// Actor processes.
+    #[arg(long, default_value_t = 2)]
+    pub actors: usize,
+    /// A preset or TOML file (default: the built-in default run).
+    #[arg(long, default_value = "smoke")]
+    pub config: String,
+    /// Sync or async.
+    #[arg(long, value_enum, default_value = "sync")]
+    pub mode: ModeArg,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug)]

@@ -42,6 +42,8 @@ pub struct LaunchOptions {
     pub max_restarts: u32,
     /// Time children get between SIGTERM and SIGKILL.
     pub grace: Duration,
+    /// Stop the run (as on SIGTERM) after this long (benchmarks).
+    pub deadline: Option<Duration>,
 }
 
 impl LaunchOptions {
@@ -52,7 +54,7 @@ impl LaunchOptions {
             what: "cannot find the mastavn binary".into(),
             cause,
         })?;
-        Ok(LaunchOptions { exe, max_restarts: 10, grace: Duration::from_secs(4) })
+        Ok(LaunchOptions { exe, max_restarts: 10, grace: Duration::from_secs(4), deadline: None })
     }
 }
 
@@ -272,8 +274,15 @@ pub async fn launch(spec: &RunSpec, opts: &LaunchOptions) -> Result<LaunchReport
     drop(fail_tx);
 
     let mut failure = None;
+    let deadline = async {
+        match opts.deadline {
+            Some(d) => tokio::time::sleep(d).await,
+            None => std::future::pending().await,
+        }
+    };
     let learner_status = tokio::select! {
         s = learner.wait() => Some(s),
+        _ = deadline => { report.signal = Some(libc::SIGTERM); None }
         _ = sigint.recv() => { report.signal = Some(libc::SIGINT); None }
         _ = sigterm.recv() => { report.signal = Some(libc::SIGTERM); None }
         Some(msg) = fail_rx.recv() => { failure = Some(msg); None }

@@ -65,6 +65,11 @@ pub struct LearnerReport {
     pub weights_hash: u64,
     /// Wall time of the training loop, seconds.
     pub seconds: f64,
+    /// Of which spent waiting for the first rollout (actors starting up).
+    pub startup_seconds: f64,
+    /// Of which spent in PPO updates (the rest: waiting for rollouts,
+    /// copying them, publishing weights, logging).
+    pub train_seconds: f64,
     /// Stopped by a signal before the budget was reached.
     pub interrupted: bool,
     /// The final evaluation, if configured and not interrupted.
@@ -222,6 +227,9 @@ pub fn run_learner(
                 }
             }
             last_seq[actor] = Some(h.seq);
+            if report.consumed.iter().all(|&c| c == 0) {
+                report.startup_seconds = start.elapsed().as_secs_f64();
+            }
             report.consumed[actor] += 1;
             report.consumed_seqs[actor].push(h.seq);
             report.max_lag = report.max_lag.max(version - h.weight_version);
@@ -231,7 +239,9 @@ pub fn run_learner(
             successes += h.successes;
             spl_sum += f64::from(h.spl_sum);
         }
+        let t = Instant::now();
         let stats = learn(cfg, policy.as_mut(), &mut adam, &batch, u, updates)?;
+        report.train_seconds += t.elapsed().as_secs_f64();
         env_steps += steps_per_update;
         report.updates = u + 1;
         version = u + 2;

@@ -6,6 +6,7 @@ use anyhow::Result;
 use crate::cli::{BenchCommand, Cli, Command, ScenesCommand, SoundsCommand};
 
 mod audio;
+mod bench_e2e;
 mod bench_ipc;
 mod bench_model;
 mod bench_sim;
@@ -31,6 +32,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(BenchCommand::Sim(a)) => bench_sim::run(a),
         Command::Bench(BenchCommand::Model(a)) => bench_model::run(a),
         Command::Bench(BenchCommand::Ipc(a)) => bench_ipc::run(a),
+        Command::Bench(BenchCommand::E2e(a)) => bench_e2e::run(a),
         Command::Train(a) => train::run(a),
         Command::Learner(a) => daemon::learner(a),
         Command::Actor(a) => daemon::actor(a),

@@ -1,0 +1,132 @@
+//! `mastavn bench e2e`: the distributed runtime end to end.
+//!
+//! 1. **actor standalone**: one actor's collect loop alone in this process
+//!    (policy forward passes + environment steps), agent-steps/s; the K
+//!    actors' standalone rate is K times that (each on its own core).
+//! 2. **learner standalone**: PPO updates alone on a batch of K actors'
+//!    segments, agent-steps consumed per second.
+//! 3. **run**: `mastavn train` with K actor processes for `--seconds`
+//!    (stopped as by SIGTERM), agent-steps trained per second of the
+//!    learner's loop from the first rollout on; the learner's busy fraction (time in PPO updates) and
+//!    the share of actor time spent sending rollouts over iceoryx2.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use serde_json::json;
+
+use mastavn_actor::segment::Segment;
+use mastavn_learner::config::{Mode, TrainConfig};
+use mastavn_learner::train::{actor_collector, build_policy, build_world, learn, obs_spec};
+use mastavn_nn::optim::Adam;
+use mastavn_runtime::launcher::{launch, LaunchOptions};
+use mastavn_runtime::RunSpec;
+use mastavn_wire::{RolloutDims, RolloutLayout};
+
+use crate::cli::{BenchE2eArgs, ModeArg};
+
+pub fn run(a: BenchE2eArgs) -> Result<()> {
+    anyhow::ensure!(a.actors >= 1, "--actors {}: must be at least 1", a.actors);
+    anyhow::ensure!(a.seconds > 0.0, "--seconds {}: must be positive", a.seconds);
+    let mut cfg = TrainConfig::load(&a.config)?;
+    cfg.runtime.actors = a.actors;
+    cfg.runtime.mode = match a.mode {
+        ModeArg::Sync => Mode::Sync,
+        ModeArg::Async => Mode::Async,
+    };
+    cfg.total_env_steps = u64::MAX / 4;
+    cfg.eval.episodes = 0;
+    cfg.validate(&a.config)?;
+    let (k, n) = (a.actors, cfg.env.agents);
+    let part = Duration::from_secs_f64(a.seconds / 3.0);
+
+    // 1. One actor alone.
+    let world = build_world(&cfg, &[])?;
+    let mut policy = build_policy(&cfg, obs_spec(&world))?;
+    let mut collector = actor_collector(&cfg, &world, 0, k, policy.state_len())?;
+    collector.collect(policy.as_ref())?; // warm the caches of a first segment
+    let per_segment = (cfg.rollout_steps * cfg.env.envs * n) as f64;
+    let t = Instant::now();
+    let mut segments = 0u64;
+    while t.elapsed() < part || segments == 0 {
+        collector.collect(policy.as_ref())?;
+        segments += 1;
+    }
+    let actor_rate = segments as f64 * per_segment / t.elapsed().as_secs_f64();
+
+    // 2. The learner alone, on K copies of the last segment.
+    let one = collector.segment();
+    let dims = one.dims();
+    let layout = RolloutLayout::new(dims);
+    let mut payload = vec![0.0; layout.len];
+    one.write_payload(&layout, &mut payload);
+    let mut batch = Segment::new(RolloutDims { envs: dims.envs * k as u32, ..dims });
+    for i in 0..k {
+        batch.read_payload(&layout, &payload, i * cfg.env.envs);
+    }
+    let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
+    let t = Instant::now();
+    let mut updates = 0u64;
+    while t.elapsed() < part || updates == 0 {
+        learn(&cfg, policy.as_mut(), &mut adam, &batch, updates, u64::MAX)?;
+        updates += 1;
+    }
+    let learner_rate = updates as f64 * per_segment * k as f64 / t.elapsed().as_secs_f64();
+    drop((collector, policy, world));
+
+    // 3. The real run.
+    let out = std::env::temp_dir().join(format!("mastavn-bench-e2e-{}", std::process::id()));
+    let spec = RunSpec {
+        run_id: format!("bench-e2e-{}", std::process::id()),
+        config: cfg.clone(),
+        out: out.clone(),
+        resume: false,
+    };
+    let opts = LaunchOptions { deadline: Some(Duration::from_secs_f64(a.seconds)), ..LaunchOptions::current()? };
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("tokio runtime")?;
+    let launched = rt.block_on(launch(&spec, &opts))?;
+    let read = |name: &str| -> Result<serde_json::Value> {
+        let path = out.join(name);
+        let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        Ok(serde_json::from_str(&text)?)
+    };
+    let learner = read("learner.json")?;
+    let f = |v: &serde_json::Value, key: &str| v[key].as_f64().unwrap_or(0.0);
+    // From the first rollout on: the actors' start-up (building scenes and
+    // sounds) is not throughput.
+    let loop_seconds = f(&learner, "seconds") - f(&learner, "startup_seconds");
+    let trained = f(&learner, "env_steps") * n as f64;
+    let e2e = trained / loop_seconds.max(1e-9);
+    let (mut send, mut busy) = (0.0, 0.0);
+    for i in 0..k {
+        let r = read(&format!("actor-{i}.json"))?;
+        send += f(&r, "send_seconds");
+        busy += f(&r, "collect_seconds") + f(&r, "send_seconds") + f(&r, "weights_seconds");
+    }
+    let _ = std::fs::remove_dir_all(&out);
+    let slower = (actor_rate * k as f64).min(learner_rate);
+    let report = json!({
+        "bench": "e2e",
+        "config": a.config,
+        "mode": cfg.runtime.mode.to_string(),
+        "actors": k,
+        "cores": std::thread::available_parallelism().map_or(1, |c| c.get()),
+        "seconds": loop_seconds,
+        "updates": learner["updates"],
+        "e2e_agent_steps_per_s": e2e,
+        "actor_standalone_agent_steps_per_s": actor_rate,
+        "actors_standalone_agent_steps_per_s": actor_rate * k as f64,
+        "learner_standalone_agent_steps_per_s": learner_rate,
+        "e2e_fraction_of_slower_standalone": e2e / slower,
+        "learner_busy_fraction": f(&learner, "train_seconds") / loop_seconds.max(1e-9),
+        "actor_ipc_share": send / busy.max(1e-9),
+        "restarts": launched.restarts,
+        "leftover_services": launched.leftover_services,
+    });
+    if a.json {
+        println!("{report}");
+    } else {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    }
+    Ok(())
+}
