@@ -36,6 +36,9 @@ pub enum Command {
     /// Benchmarks (one JSON line per case with --json).
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Figures as PNG.
+    #[command(subcommand)]
+    Figure(FigureCommand),
     /// The learner daemon of a run (started by `mastavn train`, or by
     /// systemd with --spec; reads the run spec from stdin by default).
     #[command(hide = true)]
@@ -44,6 +47,23 @@ pub enum Command {
     /// spec from stdin).
     #[command(hide = true)]
     Actor(ActorArgs),
+}
+
+#[derive(Subcommand, Debug)]
+pub enum FigureCommand {
+    /// The learning curve (SR and SPL of recent training episodes against
+    /// env steps) of a run's metrics.jsonl.
+    Curve(CurveArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CurveArgs {
+    /// A metrics.jsonl written by `mastavn train`.
+    #[arg(long)]
+    pub metrics: PathBuf,
+    /// Output PNG.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(Args, Debug)]

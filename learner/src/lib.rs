@@ -5,4 +5,5 @@
 pub mod checkpoint;
 pub mod config;
 pub mod eval;
+pub mod plot;
 pub mod train;

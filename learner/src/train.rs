@@ -62,7 +62,7 @@ impl From<PolicyCheckpointError> for TrainError {
 }
 
 /// One line of the training log.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct UpdateLog {
     /// Updates done.
     pub update: u64,

@@ -280,6 +280,11 @@ pub fn run_learner(
         let world = build_world(cfg, &[(cfg.eval.split, cfg.eval.sounds)])?;
         report.eval = final_eval(cfg, &world, policy.as_ref())?;
     }
+    drop(metrics);
+    let log = mastavn_learner::plot::read_metrics(&metrics_path)
+        .map_err(mastavn_learner::train::TrainError::from)?;
+    mastavn_learner::plot::write_curve(&spec.out.join("curve.png"), &log)
+        .map_err(mastavn_learner::train::TrainError::from)?;
     write_json(&spec.out.join("learner.json"), &report)?;
     Ok(report)
 }

@@ -29,7 +29,7 @@ use crate::rollout::Rollout;
 
 /// What one update did, for the progress line. Loss statistics are means over the
 /// optimiser steps taken (each a mean over its minibatch's active rows).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct UpdateStats {
     /// Mean total loss.
     pub loss: f32,

@@ -82,12 +82,14 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
         out: out.clone(),
         resume: false,
     };
-    let opts = LaunchOptions { deadline: Some(Duration::from_secs_f64(a.seconds)), ..LaunchOptions::current()? };
+    let opts =
+        LaunchOptions { deadline: Some(Duration::from_secs_f64(a.seconds)), ..LaunchOptions::current()? };
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("tokio runtime")?;
     let launched = rt.block_on(launch(&spec, &opts))?;
     let read = |name: &str| -> Result<serde_json::Value> {
         let path = out.join(name);
-        let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
         Ok(serde_json::from_str(&text)?)
     };
     let learner = read("learner.json")?;

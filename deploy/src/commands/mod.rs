@@ -3,7 +3,7 @@
 
 use anyhow::Result;
 
-use crate::cli::{BenchCommand, Cli, Command, ScenesCommand, SoundsCommand};
+use crate::cli::{BenchCommand, Cli, Command, FigureCommand, ScenesCommand, SoundsCommand};
 
 mod audio;
 mod bench_e2e;
@@ -34,6 +34,12 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(BenchCommand::Ipc(a)) => bench_ipc::run(a),
         Command::Bench(BenchCommand::E2e(a)) => bench_e2e::run(a),
         Command::Train(a) => train::run(a),
+        Command::Figure(FigureCommand::Curve(a)) => {
+            let log = mastavn_learner::plot::read_metrics(&a.metrics)?;
+            mastavn_learner::plot::write_curve(&a.out, &log)?;
+            println!("learning curve of {} updates written to {}", log.len(), a.out.display());
+            Ok(())
+        }
         Command::Learner(a) => daemon::learner(a),
         Command::Actor(a) => daemon::actor(a),
     }

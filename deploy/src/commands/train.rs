@@ -203,6 +203,7 @@ fn run_inline(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
     if let Some(e) = write_err {
         return Err(e).with_context(|| format!("cannot write {}", metrics_path.display()));
     }
+    mastavn_learner::plot::write_curve(&a.out.join("curve.png"), &report.log)?;
     let out = json!({
         "config": a.config,
         "env_steps": report.env_steps,
