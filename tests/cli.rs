@@ -397,6 +397,20 @@ fn train_inline_runs_end_to_end_on_a_tiny_config() {
     assert_eq!(a, b);
     let v: serde_json::Value = serde_json::from_str(a.trim()).unwrap();
     assert_eq!(v["episodes"].as_u64(), Some(2));
+    // Sampled actions are seeded: the same seed, the same result.
+    let mut sampled = args.to_vec();
+    sampled.extend(["--sample", "--seed", "4"]);
+    assert_eq!(ok(&sampled), ok(&sampled));
+    // Figures: the learning curve written by the run, the same from the
+    // metrics file, and a trajectory map of a training episode.
+    assert!(is_png(&format!("{out_dir}/curve.png")));
+    let curve = dir.file("curve.png");
+    let msg = ok(&["figure", "curve", "--metrics", &format!("{out_dir}/metrics.jsonl"), "--out", &curve]);
+    assert!(msg.contains("4 updates") && is_png(&curve), "{msg}");
+    let map = dir.file("traj.png");
+    let msg =
+        ok(&["figure", "trajectories", "--policy", &ckpt, "--training", "--episode", "1", "--out", &map]);
+    assert!(msg.contains("training episodes") && is_png(&map), "{msg}");
     let err = fails(&["eval", "--policy", &ckpt, "--set", "replica-like", "--episodes", "1"]);
     assert!(err.contains("was trained for 2 agents on mp3d-like"), "{err}");
     let err = fails(&["eval", "--policy", "nonsense.safetensors", "--episodes", "1"]);

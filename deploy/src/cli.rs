@@ -54,6 +54,40 @@ pub enum FigureCommand {
     /// The learning curve (SR and SPL of recent training episodes against
     /// env steps) of a run's metrics.jsonl.
     Curve(CurveArgs),
+    /// Every agent's path in one episode on the top-down map (paper Fig. 5).
+    Trajectories(TrajectoriesArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct TrajectoriesArgs {
+    /// A checkpoint written by `mastavn train`.
+    #[arg(long)]
+    pub policy: PathBuf,
+    /// Take the episode from the run's training episodes (its config's
+    /// training stream) instead of a fresh set.
+    #[arg(long)]
+    pub training: bool,
+    /// Scene split of a fresh set.
+    #[arg(long, default_value = "test", conflicts_with = "training")]
+    pub split: SplitArg,
+    /// Heard or unheard sounds of a fresh set.
+    #[arg(long, default_value = "heard", conflicts_with = "training")]
+    pub sounds: SoundsArg,
+    /// Seed of a fresh set (and of action sampling).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Episode index in the set.
+    #[arg(long, default_value_t = 0)]
+    pub episode: usize,
+    /// Sample actions instead of taking the most likely one.
+    #[arg(long)]
+    pub sample: bool,
+    /// Pixels per grid cell.
+    #[arg(long, default_value_t = 16)]
+    pub px_per_cell: u32,
+    /// Output PNG.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -484,6 +518,10 @@ pub struct EvalArgs {
     /// Evaluate on this episode file instead of drawing a set.
     #[arg(long, conflicts_with_all = ["set", "split", "sounds", "agents", "episodes"])]
     pub episode_file: Option<PathBuf>,
+    /// Sample actions from a checkpoint's policy (seeded by --seed) instead
+    /// of taking the most likely one.
+    #[arg(long)]
+    pub sample: bool,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,

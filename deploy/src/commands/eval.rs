@@ -58,7 +58,12 @@ pub fn run(a: EvalArgs) -> Result<()> {
             let world = build_world(&cfg, &[(eps.spec.split, eps.spec.sounds)])?;
             let env_cfg =
                 EnvConfig { agents: cfg.env.agents, max_steps: cfg.env.max_steps, reward: cfg.env.reward };
-            evaluate(&world, &eps, &mut NeuralPolicy::new(trained.as_ref()), env_cfg)?
+            let mut neural = if a.sample {
+                NeuralPolicy::sampling(trained.as_ref(), a.seed)
+            } else {
+                NeuralPolicy::new(trained.as_ref())
+            };
+            evaluate(&world, &eps, &mut neural, env_cfg)?
         }
     };
     let name = a.policy.as_str();

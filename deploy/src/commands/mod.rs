@@ -13,6 +13,7 @@ mod bench_sim;
 mod daemon;
 mod episodes;
 mod eval;
+mod figure;
 mod render;
 mod scenes;
 mod train;
@@ -34,12 +35,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(BenchCommand::Ipc(a)) => bench_ipc::run(a),
         Command::Bench(BenchCommand::E2e(a)) => bench_e2e::run(a),
         Command::Train(a) => train::run(a),
-        Command::Figure(FigureCommand::Curve(a)) => {
-            let log = mastavn_learner::plot::read_metrics(&a.metrics)?;
-            mastavn_learner::plot::write_curve(&a.out, &log)?;
-            println!("learning curve of {} updates written to {}", log.len(), a.out.display());
-            Ok(())
-        }
+        Command::Figure(FigureCommand::Curve(a)) => figure::curve(a),
+        Command::Figure(FigureCommand::Trajectories(a)) => figure::trajectories(a),
         Command::Learner(a) => daemon::learner(a),
         Command::Actor(a) => daemon::actor(a),
     }
