@@ -411,6 +411,12 @@ fn train_inline_runs_end_to_end_on_a_tiny_config() {
     let msg =
         ok(&["figure", "trajectories", "--policy", &ckpt, "--training", "--episode", "1", "--out", &map]);
     assert!(msg.contains("training episodes") && is_png(&map), "{msg}");
+    let att = dir.file("att.png");
+    let msg = ok(&["figure", "attention", "--policy", &ckpt, "--training", "--step", "2", "--out", &att]);
+    assert!(msg.contains("at step 2") && is_png(&att), "{msg}");
+    let err =
+        fails(&["figure", "attention", "--policy", &ckpt, "--training", "--step", "100000", "--out", &att]);
+    assert!(err.contains("the episode ended after"), "{err}");
     let err = fails(&["eval", "--policy", &ckpt, "--set", "replica-like", "--episodes", "1"]);
     assert!(err.contains("was trained for 2 agents on mp3d-like"), "{err}");
     let err = fails(&["eval", "--policy", "nonsense.safetensors", "--episodes", "1"]);

@@ -56,6 +56,10 @@ pub enum FigureCommand {
     Curve(CurveArgs),
     /// Every agent's path in one episode on the top-down map (paper Fig. 5).
     Trajectories(TrajectoriesArgs),
+    /// MAST's decoder cross-attention at one step of an episode (paper
+    /// Fig. 6): for each agent's query (rows), its attention over every
+    /// agent's depth and spectrogram patches, drawn over those observations.
+    Attention(TrajectoriesArgs),
 }
 
 #[derive(Args, Debug)]
@@ -82,9 +86,13 @@ pub struct TrajectoriesArgs {
     /// Sample actions instead of taking the most likely one.
     #[arg(long)]
     pub sample: bool,
-    /// Pixels per grid cell.
+    /// Pixels per grid cell (trajectories).
     #[arg(long, default_value_t = 16)]
     pub px_per_cell: u32,
+    /// The step of the episode whose attention is drawn (attention; the
+    /// episode is played up to it).
+    #[arg(long, default_value_t = 0)]
+    pub step: usize,
     /// Output PNG.
     #[arg(long)]
     pub out: PathBuf,

@@ -37,6 +37,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Train(a) => train::run(a),
         Command::Figure(FigureCommand::Curve(a)) => figure::curve(a),
         Command::Figure(FigureCommand::Trajectories(a)) => figure::trajectories(a),
+        Command::Figure(FigureCommand::Attention(a)) => figure::attention(a),
         Command::Learner(a) => daemon::learner(a),
         Command::Actor(a) => daemon::actor(a),
     }
