@@ -5,6 +5,9 @@
 //! weights are shared and the agents do not interact: each row of the batch
 //! is one agent on its own.
 
+use std::sync::{Mutex, TryLockError};
+
+use mastavn_nn::infer::{self, Buffer};
 use mastavn_nn::init::orthogonal;
 use mastavn_nn::{Conv2dConfig, ParamId, ParamStore, Rng, Tape, Tensor, Var};
 use serde::{Deserialize, Serialize};
@@ -93,6 +96,63 @@ impl Cnn {
         let y = self.fc.forward(t, store, flat)?;
         Ok(t.relu(y))
     }
+
+    /// [`Cnn::forward`] of `x` (`bn` inputs) into `out` `[bn, hidden]`
+    /// without a tape; the activations ping-pong between two buffers.
+    fn infer(&self, store: &ParamStore, x: &[f32], bn: usize, ws: &mut CnnScratch, out: &mut [f32]) {
+        let [c, h, w] = self.input;
+        let mut dims = [bn, c, h, w];
+        let numel = |d: [usize; 4]| d.iter().product::<usize>();
+        let (mut cur, mut next) = (std::mem::take(&mut ws.ping), std::mem::take(&mut ws.pong));
+        for (l, conv) in self.convs.iter().enumerate() {
+            let cfg = Conv2dConfig { stride: (conv.stride, conv.stride), padding: (0, 0) };
+            let (wt, b) = (store.value(conv.w), Some(store.value(conv.b)));
+            let src: &[f32] = if l == 0 { x } else { cur.take(numel(dims)) };
+            dims = infer::conv2d(src, dims, wt, b, cfg, &mut ws.cols, &mut next);
+            infer::relu(next.take(numel(dims)));
+            std::mem::swap(&mut cur, &mut next);
+        }
+        self.fc.infer(store, cur.take(numel(dims)), out);
+        infer::relu(out);
+        (ws.ping, ws.pong) = (cur, next);
+    }
+}
+
+/// Buffers of one CNN's inference.
+#[derive(Debug, Default)]
+struct CnnScratch {
+    cols: Buffer,
+    ping: Buffer,
+    pong: Buffer,
+}
+
+/// Buffers of [`AvNav`]'s tape-free step, grown to the largest batch seen.
+#[derive(Debug, Default)]
+struct Workspace {
+    /// Spectrograms as `[ch][freq][frames]`.
+    planar: Buffer,
+    cnn: CnnScratch,
+    /// Encoder outputs `[bn, hidden]` each and their concatenation `[bn, 2·hidden]`.
+    vis: Buffer,
+    aud: Buffer,
+    feat: Buffer,
+    gx: Buffer,
+    gh: Buffer,
+    new_state: Buffer,
+}
+
+/// Spectrograms `[bn][freq][frames][ch]` into the CNN's `[bn][ch][freq][frames]`.
+fn planar_audio(audio: &[f32], [ch, freq, frames]: [usize; 3], planar: &mut [f32]) {
+    let per = freq * frames * ch;
+    for (src, dst) in audio.chunks_exact(per).zip(planar.chunks_exact_mut(per)) {
+        for f in 0..freq {
+            for tt in 0..frames {
+                for c in 0..ch {
+                    dst[(c * freq + f) * frames + tt] = src[(f * frames + tt) * ch + c];
+                }
+            }
+        }
+    }
 }
 
 /// The AV-Nav policy.
@@ -106,6 +166,9 @@ pub struct AvNav {
     gru: Gru,
     actor: Linear,
     critic: Linear,
+    /// Buffers of [`Policy::act`]'s tape-free step (a call that finds them in
+    /// use by another thread works on buffers of its own).
+    workspace: Mutex<Workspace>,
 }
 
 impl AvNav {
@@ -135,7 +198,7 @@ impl AvNav {
         let gru = Gru::new(s, "temporal.gru", 2 * h, h, &mut rng)?;
         let actor = Linear::new(s, "head.actor", h, ACTIONS, 0.01, &mut rng)?;
         let critic = Linear::new(s, "head.critic", h, 1, 1.0, &mut rng)?;
-        Ok(AvNav { cfg, spec, agents, store, visual, audio, gru, actor, critic })
+        Ok(AvNav { cfg, spec, agents, store, visual, audio, gru, actor, critic, workspace: Mutex::default() })
     }
 
     fn step<'a>(
@@ -154,18 +217,7 @@ impl AvNav {
         // Spectrograms are [freq][frames][ch]; the CNN wants [ch][freq][frames].
         let [ach, freq, frames] = self.audio.input;
         let mut planar = vec![0.0; audio.len()];
-        let per = freq * frames * ach;
-        for i in 0..bn {
-            let src = &audio[i * per..(i + 1) * per];
-            let dst = &mut planar[i * per..(i + 1) * per];
-            for f in 0..freq {
-                for tt in 0..frames {
-                    for ch in 0..ach {
-                        dst[(ch * freq + f) * frames + tt] = src[(f * frames + tt) * ach + ch];
-                    }
-                }
-            }
-        }
+        planar_audio(audio, self.audio.input, &mut planar);
         let a = t.constant(Tensor::from_vec(&[bn, ach, freq, frames], planar)?);
         let v = self.visual.forward(t, s, x)?;
         let a = self.audio.forward(t, s, a)?;
@@ -179,6 +231,48 @@ impl AvNav {
     /// The configuration.
     pub fn config(&self) -> &AvNavConfig {
         &self.cfg
+    }
+
+    /// [`Policy::act`] on a no-grad tape, the reference for the tape-free
+    /// step that `act` runs.
+    pub fn act_on_tape(&self, obs: &StepObs<'_>, state: &mut [f32], out: &mut ActOut) -> Result<()> {
+        act_once(state, obs.envs * self.agents, self.cfg.hidden, out, |t, h| {
+            let (logits, values, state) = self.step(t, &self.store, obs, h)?;
+            Ok((logits, values, state, ()))
+        })
+    }
+
+    /// [`AvNav::step`] without a tape, on the buffers in `ws`.
+    fn infer_step(
+        &self,
+        ws: &mut Workspace,
+        obs: &StepObs<'_>,
+        state: &mut [f32],
+        out: &mut ActOut,
+    ) -> Result<()> {
+        let (bn, h, s) = (obs.envs * self.agents, self.cfg.hidden, &self.store);
+        check_len("depth", bn * self.spec.depth_len(), obs.depth.len())?;
+        check_len("audio", bn * self.spec.audio_len(), obs.audio.len())?;
+        check_len("state", bn * h, state.len())?;
+        let planar = ws.planar.take(obs.audio.len());
+        planar_audio(obs.audio, self.audio.input, planar);
+        let vis = ws.vis.take(bn * h);
+        self.visual.infer(s, obs.depth, bn, &mut ws.cnn, vis);
+        let aud = ws.aud.take(bn * h);
+        self.audio.infer(s, planar, bn, &mut ws.cnn, aud);
+        let feat = ws.feat.take(bn * 2 * h);
+        for ((f, v), a) in feat.chunks_exact_mut(2 * h).zip(vis.chunks_exact(h)).zip(aud.chunks_exact(h)) {
+            f[..h].copy_from_slice(v);
+            f[h..].copy_from_slice(a);
+        }
+        let new_state = ws.new_state.take(bn * h);
+        self.gru.infer(s, feat, state, &mut ws.gx, &mut ws.gh, new_state);
+        out.logits.resize(bn * ACTIONS, 0.0);
+        self.actor.infer(s, new_state, &mut out.logits);
+        out.values.resize(bn, 0.0);
+        self.critic.infer(s, new_state, &mut out.values);
+        state.copy_from_slice(new_state);
+        Ok(())
     }
 }
 
@@ -203,14 +297,60 @@ impl Policy for AvNav {
         &mut self.store
     }
 
+    /// The tape-free step (`act_on_tape` computes the same).
     fn act(&self, obs: &StepObs<'_>, state: &mut [f32], out: &mut ActOut) -> Result<()> {
-        act_once(state, obs.envs * self.agents, self.cfg.hidden, out, |t, h| {
-            let (logits, values, state) = self.step(t, &self.store, obs, h)?;
-            Ok((logits, values, state, ()))
-        })
+        match self.workspace.try_lock() {
+            Ok(mut ws) => self.infer_step(&mut ws, obs, state, out),
+            // Buffers are overwritten before every read.
+            Err(TryLockError::Poisoned(p)) => self.infer_step(&mut p.into_inner(), obs, state, out),
+            Err(TryLockError::WouldBlock) => self.infer_step(&mut Workspace::default(), obs, state, out),
+        }
     }
 
     fn evaluate<'a>(&self, t: &mut Tape<'a>, store: &'a ParamStore, seq: &SeqObs<'_>) -> Result<(Var, Var)> {
         unroll(t, seq, self.agents, self.cfg.hidden, self.spec, |t, obs, h| self.step(t, store, obs, h))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use mastavn_nn::Rng;
+
+    use super::{AvNav, AvNavConfig};
+    use crate::{ActOut, ObsSpec, Policy, StepObs};
+
+    /// Smallest images the CNN stacks accept, plus one pixel of slack.
+    const SPEC: ObsSpec = ObsSpec { depth_rows: 37, depth_cols: 36, audio: [34, 19, 2] };
+
+    #[test]
+    fn act_equals_the_tape_forward() {
+        let mut rng = Rng::new(3);
+        let mut random = |n: usize| (0..n).map(|_| rng.normal() as f32).collect::<Vec<f32>>();
+        for agents in [1, 2, 3] {
+            let p = AvNav::new(AvNavConfig { hidden: 12, seed: 1 }, SPEC, agents).unwrap();
+            for envs in [1, 3] {
+                let bn = envs * agents;
+                let mut state = random(bn * p.state_len());
+                let mut reference = state.clone();
+                let (mut out, mut want) = (ActOut::default(), ActOut::default());
+                for step in 0..2 {
+                    let (depth, audio) = (random(bn * SPEC.depth_len()), random(bn * SPEC.audio_len()));
+                    let obs = StepObs { envs, depth: &depth, audio: &audio };
+                    p.act(&obs, &mut state, &mut out).unwrap();
+                    p.act_on_tape(&obs, &mut reference, &mut want).unwrap();
+                    let pairs =
+                        [(&out.logits, &want.logits), (&out.values, &want.values), (&state, &reference)];
+                    for (a, b) in pairs {
+                        assert_eq!(a.len(), b.len());
+                        for (x, y) in a.iter().zip(b.iter()) {
+                            assert!(
+                                (x - y).abs() <= 1e-5 * (1.0 + y.abs()),
+                                "{agents} agents, {envs} envs, step {step}: {x} vs {y}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
     }
 }

@@ -1,6 +1,14 @@
-//! Layers as plain structs holding parameter ids; each has one `forward`.
-//! Parameter names are the checkpoint keys (`<prefix>.w`, `<prefix>.b`, …).
+//! Layers as plain structs holding parameter ids; each has one `forward` on the
+//! tape and one `infer`, the same function without a tape on caller-owned
+//! buffers (the inference path of [`crate::Policy::act`]; see
+//! [`mastavn_nn::infer`]). Parameter names are the checkpoint keys
+//! (`<prefix>.w`, `<prefix>.b`, …).
+//!
+//! Terms: *rows* are the leading dimensions of an activation flattened
+//! (`[rows, width]`); *scratch* is a [`Scratch`], buffers that a layer's
+//! `infer` may overwrite.
 
+use mastavn_nn::infer::{self, AttentionShape, Buffer, GruWeights};
 use mastavn_nn::init::orthogonal;
 use mastavn_nn::{GruInputs, Mask, ParamId, ParamStore, Rng, Tape, Tensor, Var};
 
@@ -31,8 +39,17 @@ impl Linear {
     /// Applies the layer to `x` `[.., in]`.
     pub fn forward<'a>(&self, t: &mut Tape<'a>, store: &'a ParamStore, x: Var) -> Result<Var> {
         let (w, b) = (t.param(store, self.w), t.param(store, self.b));
-        let y = t.matmul(x, w)?;
-        Ok(t.bias_add(y, b)?)
+        Ok(t.linear(x, w, b)?)
+    }
+
+    /// [`Linear::forward`] of `x` [rows, in] into `out` [rows, out].
+    pub fn infer(&self, store: &ParamStore, x: &[f32], out: &mut [f32]) {
+        infer::linear(x, store.value(self.w), store.value(self.b), out);
+    }
+
+    /// Output width.
+    pub fn output(&self, store: &ParamStore) -> usize {
+        store.value(self.b).numel()
     }
 }
 
@@ -55,6 +72,11 @@ impl LayerNorm {
     pub fn forward<'a>(&self, t: &mut Tape<'a>, store: &'a ParamStore, x: Var) -> Result<Var> {
         let (g, b) = (t.param(store, self.g), t.param(store, self.b));
         Ok(t.layer_norm(x, g, b, 1e-5)?)
+    }
+
+    /// [`LayerNorm::forward`] in place.
+    pub fn infer(&self, store: &ParamStore, x: &mut [f32]) {
+        infer::layer_norm(x, store.value(self.g), store.value(self.b), 1e-5);
     }
 }
 
@@ -79,6 +101,19 @@ impl Mlp {
         let h = self.fc1.forward(t, store, x)?;
         let h = t.gelu(h);
         self.fc2.forward(t, store, h)
+    }
+
+    /// [`Mlp::forward`] of `x` [rows, dim] into `out` [rows, dim], the hidden
+    /// activations in `hidden`.
+    pub fn infer(&self, store: &ParamStore, x: &[f32], hidden: &mut Buffer, out: &mut [f32]) {
+        let h = hidden.take(x.len() / self.fc1_input(store) * self.fc1.output(store));
+        self.fc1.infer(store, x, h);
+        infer::gelu(h);
+        self.fc2.infer(store, h, out);
+    }
+
+    fn fc1_input(&self, store: &ParamStore) -> usize {
+        store.value(self.fc1.w).dims()[0]
     }
 }
 
@@ -123,6 +158,55 @@ impl Attention {
         };
         Ok((self.o.forward(t, store, a)?, w))
     }
+
+    /// [`Attention::forward`] from `x` [batch, queries, d] to `ctx` [batch,
+    /// keys, d] (the sizes in `shape`, whose width and heads must be this
+    /// layer's) into `out` [batch, queries, d].
+    #[allow(clippy::too_many_arguments)]
+    pub fn infer(
+        &self,
+        store: &ParamStore,
+        x: &[f32],
+        ctx: &[f32],
+        shape: AttentionShape,
+        mask: &Mask,
+        s: &mut Scratch,
+        out: &mut [f32],
+    ) {
+        debug_assert_eq!(shape.heads, self.heads);
+        let (nq, nk) = (x.len(), ctx.len());
+        let (q, k, v, a) = (s.q.take(nq), s.k.take(nk), s.v.take(nk), s.a.take(nq));
+        self.q.infer(store, x, q);
+        self.k.infer(store, ctx, k);
+        self.v.infer(store, ctx, v);
+        infer::attention(q, k, v, shape, mask, s.scores.take(shape.scratch_len()), a);
+        self.o.infer(store, a, out);
+    }
+}
+
+/// Buffers that the layers' `infer` methods overwrite, grown to the largest
+/// call and reused (one set serves every layer of a model, which run one
+/// after another).
+#[derive(Debug, Default)]
+pub struct Scratch {
+    q: Buffer,
+    k: Buffer,
+    v: Buffer,
+    a: Buffer,
+    scores: Buffer,
+    o: Buffer,
+    hidden: Buffer,
+}
+
+impl Scratch {
+    /// Values held by all the buffers (constant once they have grown to the
+    /// largest call).
+    pub fn capacity(&self) -> usize {
+        [&self.q, &self.k, &self.v, &self.a, &self.scores, &self.o, &self.hidden]
+            .iter()
+            .map(|b| b.capacity())
+            .sum()
+    }
 }
 
 /// A post-LN transformer encoder block (as MAT): `x = LN(x + MHSA(x));
@@ -161,6 +245,20 @@ impl EncoderBlock {
         let m = self.mlp.forward(t, store, x)?;
         let x = t.add(x, m)?;
         self.ln2.forward(t, store, x)
+    }
+
+    /// [`EncoderBlock::forward`] in place on `x` [batch, tokens, d], `shape`
+    /// naming those sizes as a self-attention.
+    pub fn infer(&self, store: &ParamStore, x: &mut [f32], shape: AttentionShape, s: &mut Scratch) {
+        let mut o = std::mem::take(&mut s.o);
+        let ob = o.take(x.len());
+        self.attn.infer(store, x, x, shape, &Mask::None, s, ob);
+        infer::add_broadcast(x, ob);
+        self.ln1.infer(store, x);
+        self.mlp.infer(store, x, &mut s.hidden, ob);
+        infer::add_broadcast(x, ob);
+        self.ln2.infer(store, x);
+        s.o = o;
     }
 }
 
@@ -201,5 +299,26 @@ impl Gru {
             b_hh: t.param(store, self.b_hh),
         };
         Ok(t.gru_cell(g)?)
+    }
+
+    /// [`Gru::forward`] of `x` [b, in] and `h` [b, hidden] into `out`, with
+    /// `gx`, `gh` for the gate pre-activations.
+    pub fn infer(
+        &self,
+        store: &ParamStore,
+        x: &[f32],
+        h: &[f32],
+        gx: &mut Buffer,
+        gh: &mut Buffer,
+        out: &mut [f32],
+    ) {
+        let w = GruWeights {
+            w_ih: store.value(self.w_ih),
+            w_hh: store.value(self.w_hh),
+            b_ih: store.value(self.b_ih),
+            b_hh: store.value(self.b_hh),
+        };
+        let len = 3 * h.len();
+        infer::gru_cell(x, h, w, gx.take(len), gh.take(len), out);
     }
 }

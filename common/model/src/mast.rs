@@ -21,8 +21,14 @@
 //! decoder; `NoDecoder` replaces the decoder by an MLP from the joint
 //! observation (each agent's mean token, concatenated) to per-agent inputs.
 
+use std::sync::{Mutex, TryLockError};
+
 use mastavn_nn::{Mask, ParamId, ParamStore, Rng, Tape, Tensor, Var};
 use serde::{Deserialize, Serialize};
+
+mod infer;
+
+use infer::Workspace;
 
 use crate::layers::{Attention, EncoderBlock, Gru, LayerNorm, Linear, Mlp};
 use crate::patches::{audio_grid, audio_patches, depth_grid, depth_patches, PatchGrid};
@@ -120,6 +126,9 @@ pub struct Mast {
     self_mask: Mask,
     cross_mask: Mask,
     token_agent: Vec<usize>,
+    /// Buffers of [`Policy::act`]'s tape-free step; a call that finds them
+    /// in use by another thread works on buffers of its own.
+    workspace: Mutex<Workspace>,
 }
 
 impl Mast {
@@ -232,6 +241,7 @@ impl Mast {
             self_mask,
             cross_mask,
             token_agent,
+            workspace: Mutex::default(),
         })
     }
 
@@ -267,11 +277,30 @@ impl Mast {
 
     fn patches(&self, envs: usize, depth: &[f32], audio: &[f32]) -> Result<(Tensor, Tensor)> {
         let bn = envs * self.agents;
-        check_len("depth", bn * self.spec.depth_len(), depth.len())?;
-        check_len("audio", bn * self.spec.audio_len(), audio.len())?;
         let (vg, ag) = (self.vgrid, self.agrid);
         let mut vp = vec![0.0; bn * vg.count() * vg.len];
         let mut ap = vec![0.0; bn * ag.count() * ag.len];
+        self.patches_into(envs, depth, audio, &mut vp, &mut ap)?;
+        Ok((
+            Tensor::from_vec(&[bn, vg.count(), vg.len], vp)?,
+            Tensor::from_vec(&[bn, ag.count(), ag.len], ap)?,
+        ))
+    }
+
+    /// Cuts the batch's observations into depth patches `vp` `[bn, visual
+    /// tokens, patch]` and audio patches `ap` `[bn, audio tokens, patch]`.
+    fn patches_into(
+        &self,
+        envs: usize,
+        depth: &[f32],
+        audio: &[f32],
+        vp: &mut [f32],
+        ap: &mut [f32],
+    ) -> Result<()> {
+        let bn = envs * self.agents;
+        check_len("depth", bn * self.spec.depth_len(), depth.len())?;
+        check_len("audio", bn * self.spec.audio_len(), audio.len())?;
+        let (vg, ag) = (self.vgrid, self.agrid);
         let [pf, pt] = self.cfg.audio_patch;
         for i in 0..bn {
             let img = &depth[i * self.spec.depth_len()..][..self.spec.depth_len()];
@@ -285,10 +314,7 @@ impl Mast {
             let spec = &audio[i * self.spec.audio_len()..][..self.spec.audio_len()];
             audio_patches(spec, self.spec.audio, pf, pt, ag, &mut ap[i * ag.count() * ag.len..]);
         }
-        Ok((
-            Tensor::from_vec(&[bn, vg.count(), vg.len], vp)?,
-            Tensor::from_vec(&[bn, ag.count(), ag.len], ap)?,
-        ))
+        Ok(())
     }
 
     /// One step: logits `[bn, 4]`, values `[bn, 1]`, new state `[bn, d]`,
@@ -368,6 +394,23 @@ impl Mast {
         Ok((logits, values, new_state, weights))
     }
 
+    /// [`Policy::act`] on a no-grad tape: the same function as the tape-free
+    /// step `act` runs, computed by the training forward (the reference that
+    /// the tests hold `act` to).
+    pub fn act_on_tape(&self, obs: &StepObs<'_>, state: &mut [f32], out: &mut ActOut) -> Result<()> {
+        act_once(state, obs.envs * self.agents, self.cfg.d_model, out, |t, h| {
+            self.step(t, &self.store, obs, h, false)
+        })
+        .map(|_| ())
+    }
+
+    /// Values held by `act`'s buffers (constant once they have grown to the
+    /// batch).
+    #[cfg(test)]
+    pub(crate) fn act_buffer_capacity(&self) -> usize {
+        self.workspace.lock().map(|ws| ws.capacity()).unwrap_or(0)
+    }
+
     /// Like [`Policy::act`], also returning the last decoder block's
     /// cross-attention weights `[envs, heads, agents, agents·tokens]` (for
     /// the attention figure; `None` for the no-decoder ablation).
@@ -404,11 +447,15 @@ impl Policy for Mast {
         &mut self.store
     }
 
+    /// The tape-free step of `mast::infer` (`act_on_tape` computes the same).
     fn act(&self, obs: &StepObs<'_>, state: &mut [f32], out: &mut ActOut) -> Result<()> {
-        act_once(state, obs.envs * self.agents, self.cfg.d_model, out, |t, h| {
-            self.step(t, &self.store, obs, h, false)
-        })
-        .map(|_| ())
+        match self.workspace.try_lock() {
+            Ok(mut ws) => self.infer_step(&mut ws, obs, state, out),
+            // Buffers are overwritten before every read, so a panic elsewhere
+            // leaves nothing behind that matters.
+            Err(TryLockError::Poisoned(p)) => self.infer_step(&mut p.into_inner(), obs, state, out),
+            Err(TryLockError::WouldBlock) => self.infer_step(&mut Workspace::default(), obs, state, out),
+        }
     }
 
     fn evaluate<'a>(&self, t: &mut Tape<'a>, store: &'a ParamStore, seq: &SeqObs<'_>) -> Result<(Var, Var)> {

@@ -48,7 +48,40 @@ pub fn depth_patches(img: &[f32], cols: usize, p: usize, grid: PatchGrid, out: &
 }
 
 /// Writes the audio patches of one spectrogram into `out` (`count × len`).
+/// Within a patch row (one frequency bin) the frames and channels are
+/// contiguous in both the spectrogram and the patch, so each row is one copy
+/// of the frames inside the image and a fill of those past its edge.
 pub fn audio_patches(
+    spec: &[f32],
+    shape: [usize; 3],
+    pf: usize,
+    pt: usize,
+    grid: PatchGrid,
+    out: &mut [f32],
+) {
+    let [freq, frames, ch] = shape;
+    for gr in 0..grid.rows {
+        for gc in 0..grid.cols {
+            let dst = &mut out[(gr * grid.cols + gc) * grid.len..][..grid.len];
+            let t0 = gc * pt;
+            let inside = frames.saturating_sub(t0).min(pt) * ch;
+            for (f, row) in dst.chunks_exact_mut(pt * ch).enumerate() {
+                let ff = gr * pf + f;
+                if ff < freq {
+                    row[..inside].copy_from_slice(&spec[(ff * frames + t0) * ch..][..inside]);
+                    row[inside..].fill(0.0);
+                } else {
+                    row.fill(0.0);
+                }
+            }
+        }
+    }
+}
+
+/// The element-by-element definition of [`audio_patches`], the reference
+/// for its test.
+#[cfg(test)]
+fn audio_patches_naive(
     spec: &[f32],
     shape: [usize; 3],
     pf: usize,
@@ -97,5 +130,19 @@ mod tests {
         audio_patches(&spec, shape, 2, 2, g, &mut out);
         // Last patch covers freq 2..4, frames 2..4: only (2,2) exists.
         assert_eq!(&out[24..32], &[17.0, 18.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn row_copies_equal_the_elementwise_definition() {
+        for (shape, pf, pt) in
+            [([65, 26, 2], 13, 13), ([7, 5, 2], 3, 2), ([5, 4, 1], 5, 3), ([3, 3, 2], 4, 4)]
+        {
+            let spec: Vec<f32> = (0..shape.iter().product::<usize>()).map(|v| v as f32 + 1.0).collect();
+            let g = audio_grid(shape, pf, pt);
+            let (mut fast, mut naive) = (vec![-1.0; g.count() * g.len], vec![-2.0; g.count() * g.len]);
+            audio_patches(&spec, shape, pf, pt, g, &mut fast);
+            audio_patches_naive(&spec, shape, pf, pt, g, &mut naive);
+            assert_eq!(fast, naive, "{shape:?} in {pf}x{pt}");
+        }
     }
 }

@@ -2,11 +2,11 @@
 //! g = ∂L/∂y, each arm adds ∂L/∂input into the input's buffer (only for inputs that require
 //! grad). Fused kernels live beside their forward passes in [`crate::ops`]; the maths is here.
 
+use crate::fastmath;
 use crate::gemm::{gemm, View};
 use crate::op::{Op, Unary};
 use crate::ops::attention;
 use crate::ops::conv::{conv2d_backward, Geometry};
-use crate::ops::elementwise::{GELU_A, GELU_C};
 use crate::ops::gru::{gru_backward, gru_dims, GruGrads, GruInputs};
 use crate::ops::layout::transpose_last2_into;
 use crate::ops::matmul::batch_dims;
@@ -22,11 +22,8 @@ impl Unary {
             // 1 where x > 0 (0 at the kink).
             Unary::Relu => (x > 0.0) as u8 as f32,
             // y = ½x(1 + t), t = tanh(u), u = c(x + a x³):
-            // y' = ½(1 + t) + ½x(1 − t²) c (1 + 3a x²).
-            Unary::Gelu => {
-                let t = (GELU_C * (x + GELU_A * x * x * x)).tanh();
-                0.5 * (1.0 + t) + 0.5 * x * (1.0 - t * t) * GELU_C * (1.0 + 3.0 * GELU_A * x * x)
-            }
+            // y' = ½(1 + t) + ½x(1 − t²) c (1 + 3a x²) (computed through σ(2u) = ½(1 + t)).
+            Unary::Gelu => fastmath::gelu_deriv(x),
             // tanh' = 1 − y².
             Unary::Tanh => 1.0 - y * y,
             // σ' = y (1 − y).
@@ -39,6 +36,21 @@ impl Unary {
             Unary::Clamp(lo, hi) => (x > lo && x < hi) as u8 as f32,
             // (s x + c)' = s.
             Unary::Affine(s, _) => s,
+        }
+    }
+}
+
+impl Unary {
+    /// dx += g ⊙ f'(x, y), with the match hoisted out of the loop so that each arm's loop
+    /// vectorises (GELU's through [`fastmath`], in its AVX2 build).
+    fn accumulate_grad(self, dx: &mut [f32], g: &[f32], x: &[f32], y: &[f32]) {
+        match self {
+            Unary::Gelu => fastmath::accumulate_in_place(dx, g, x, y, |g, x, _| g * fastmath::gelu_deriv(x)),
+            f => {
+                for (((d, &g), &x), &y) in dx.iter_mut().zip(g).zip(x).zip(y) {
+                    *d += g * f.deriv(x, y);
+                }
+            }
         }
     }
 }
@@ -59,10 +71,7 @@ pub(crate) fn backward(t: &Tape<'_>, op: &Op, out: Var, g: &Tensor, slots: &mut 
         // dx = g ⊙ f'(x, y)
         Op::Unary { x, f } => {
             if let Some(dx) = slots.get(*x) {
-                let (xs, ys) = (val(*x), val(out));
-                for i in 0..gv.len() {
-                    dx.data_mut()[i] += gv[i] * f.deriv(xs[i], ys[i]);
-                }
+                f.accumulate_grad(dx.data_mut(), gv, val(*x), val(out));
             }
         }
         // da = g; db = Σ_broadcast g  (negated for sub)
@@ -121,6 +130,21 @@ pub(crate) fn backward(t: &Tape<'_>, op: &Op, out: Var, g: &Tensor, slots: &mut 
             }
             if let Some(db) = slots.get(*b) {
                 gemm(db.data_mut(), n, true, View::new(val(*a), m, k).t(), gm, 1.0);
+            }
+        }
+        // dX = G Wᵀ, dW = Xᵀ G, db = Σ_rows G.
+        Op::Linear { x, w, b } => {
+            let sx = t.shape(*x);
+            let (m, k, n) = (sx.rows(), sx.last(), t.shape(*w).dims()[1]);
+            let gm = View::new(gv, m, n);
+            if let Some(dx) = slots.get(*x) {
+                gemm(dx.data_mut(), k, true, gm, View::new(val(*w), k, n).t(), 1.0);
+            }
+            if let Some(dw) = slots.get(*w) {
+                gemm(dw.data_mut(), n, true, View::new(val(*x), m, k).t(), gm, 1.0);
+            }
+            if let Some(db) = slots.get(*b) {
+                add_reduced(db.data_mut(), gv, 1.0);
             }
         }
         // Per batch index: dA_i = G_i B_iᵀ, dB_i = A_iᵀ G_i.

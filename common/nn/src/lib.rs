@@ -6,7 +6,8 @@
 //! on [`Tape`], one module per concept in [`ops`]) → [`ParamStore`] (named parameters, the
 //! checkpoint keys) → [`optim`] (Adam, gradient clipping) and [`init`] (orthogonal).
 //! [`checkpoint`] saves and loads stores and Adam state as safetensors files; [`bench`](mod@bench)
-//! measures the GEMM peak and times closures.
+//! measures the GEMM peak and times closures. [`infer`] runs the same forward kernels without
+//! a tape, on caller-owned buffers (the allocation-free inference path).
 //!
 //! ```
 //! use mastavn_nn::{ParamStore, Tape, Tensor};
@@ -29,8 +30,10 @@ mod backprop;
 pub mod bench;
 pub mod checkpoint;
 pub mod error;
+mod fastmath;
 mod gemm;
 pub mod gradcheck;
+pub mod infer;
 pub mod init;
 mod op;
 pub mod ops;

@@ -58,6 +58,12 @@ pub(crate) enum Op {
         a: Var,
         b: Var,
     },
+    /// x [.., k] · w [k, n] + b [n], fused (the dense layer).
+    Linear {
+        x: Var,
+        w: Var,
+        b: Var,
+    },
     /// a [.., m, k] · b [.., m, k] per leading index.
     BatchMatMul {
         a: Var,

@@ -112,7 +112,15 @@ impl Dims {
 
 /// Forward: fills `out` [b, tq, dv] and `probs`, which is either [b, heads, tq, tk] (kept
 /// for backward or display) or a single [tq, tk] scratch reused by every head (inference).
-fn forward(q: &[f32], k: &[f32], v: &[f32], mask: &Mask, n: Dims, probs: &mut [f32], out: &mut [f32]) {
+pub(crate) fn forward(
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    mask: &Mask,
+    n: Dims,
+    probs: &mut [f32],
+    out: &mut [f32],
+) {
     let (dh, dvh, pp) = (n.dh(), n.dvh(), n.tq * n.tk);
     let keep = probs.len() > pp;
     for b in 0..n.b {

@@ -137,23 +137,36 @@ impl Tape<'_> {
                 });
             }
         }
-        let (k, p) = (g.k(), g.p());
         let (xv, wv) = (self.value(x).data(), self.value(w).data());
-        let mut cols = vec![0.0; k * p];
-        let mut out = vec![0.0; g.b * g.o * p];
-        for i in 0..g.b {
-            g.im2col(&xv[i * g.c * g.h * g.w..][..g.c * g.h * g.w], &mut cols);
-            let dst = &mut out[i * g.o * p..][..g.o * p];
-            gemm(dst, p, false, View::new(wv, g.o, k), View::new(&cols, k, p), 1.0);
-            if let Some(b) = b {
-                for (row, &bias) in dst.chunks_exact_mut(p).zip(self.value(b).data()) {
-                    row.iter_mut().for_each(|v| *v += bias);
-                }
-            }
-        }
+        let mut cols = vec![0.0; g.k() * g.p()];
+        let mut out = vec![0.0; g.b * g.o * g.p()];
+        conv2d_forward(g, xv, wv, b.map(|b| self.value(b).data()), &mut cols, &mut out);
         let y = Tensor::from_parts(Shape::new(&[g.b, g.o, g.ho, g.wo])?, out);
         let inputs: Vec<Var> = [x, w].into_iter().chain(b).collect();
         Ok(self.push(y, &inputs, || Op::Conv2d { x, w, b, cfg }))
+    }
+}
+
+/// The forward of [`Tape::conv2d`] (and of its inference twin), image by image: im2col into
+/// `cols` [k, p], then out_i = W · cols (+ b per output channel).
+pub(crate) fn conv2d_forward(
+    g: Geometry,
+    x: &[f32],
+    w: &[f32],
+    bias: Option<&[f32]>,
+    cols: &mut [f32],
+    out: &mut [f32],
+) {
+    let (k, p) = (g.k(), g.p());
+    for i in 0..g.b {
+        g.im2col(&x[i * g.c * g.h * g.w..][..g.c * g.h * g.w], cols);
+        let dst = &mut out[i * g.o * p..][..g.o * p];
+        gemm(dst, p, false, View::new(w, g.o, k), View::new(cols, k, p), 1.0);
+        if let Some(bias) = bias {
+            for (row, &b) in dst.chunks_exact_mut(p).zip(bias) {
+                row.iter_mut().for_each(|v| *v += b);
+            }
+        }
     }
 }
 

@@ -1,45 +1,44 @@
-//! Elementwise ops: activations (ReLU, GELU, tanh, sigmoid), exp/log/clamp/affine, and the
+//! Elementwise ops: activations (ReLU, GELU, tanh, sigmoid; the last three from
+//! [`crate::fastmath`], vectorised), exp/log/clamp/affine, and the
 //! binary ops add / sub / mul (second operand suffix-broadcast, see [`crate::op`]) and
 //! min / max (equal shapes).
 
 use crate::error::{NnError, Result};
+use crate::fastmath;
 use crate::op::{Op, Unary};
 use crate::tape::{Tape, Var};
 use crate::tensor::Tensor;
-
-/// √(2/π), the GELU tanh-approximation constant.
-pub(crate) const GELU_C: f32 = 0.797_884_6;
-/// Cubic coefficient of the GELU tanh approximation.
-pub(crate) const GELU_A: f32 = 0.044_715;
 
 impl Unary {
     pub(crate) fn apply(self, x: f32) -> f32 {
         match self {
             Unary::Relu => x.max(0.0),
-            Unary::Gelu => 0.5 * x * (1.0 + (GELU_C * (x + GELU_A * x * x * x)).tanh()),
-            Unary::Tanh => x.tanh(),
-            Unary::Sigmoid => sigmoid(x),
+            Unary::Gelu => fastmath::gelu(x),
+            Unary::Tanh => fastmath::tanh(x),
+            Unary::Sigmoid => fastmath::sigmoid(x),
             Unary::Exp => x.exp(),
             Unary::Log => x.ln(),
             Unary::Clamp(lo, hi) => x.clamp(lo, hi),
             Unary::Affine(s, c) => s * x + c,
         }
     }
-}
 
-/// Logistic function, written to stay finite for large |x|.
-pub(crate) fn sigmoid(x: f32) -> f32 {
-    if x >= 0.0 {
-        1.0 / (1.0 + (-x).exp())
-    } else {
-        let e = x.exp();
-        e / (1.0 + e)
+    /// [`Unary::apply`] over a slice, in place, with the match hoisted out of the loop so
+    /// that each arm's loop vectorises (the transcendental ones through [`fastmath`]).
+    pub(crate) fn apply_in_place(self, xs: &mut [f32]) {
+        match self {
+            Unary::Gelu => fastmath::map_in_place(xs, fastmath::gelu),
+            Unary::Tanh => fastmath::map_in_place(xs, fastmath::tanh),
+            Unary::Sigmoid => fastmath::map_in_place(xs, fastmath::sigmoid),
+            f => xs.iter_mut().for_each(|x| *x = f.apply(*x)),
+        }
     }
 }
 
 impl Tape<'_> {
     fn unary(&mut self, x: Var, f: Unary) -> Var {
-        let data = self.value(x).data().iter().map(|&v| f.apply(v)).collect();
+        let mut data = self.value(x).data().to_vec();
+        f.apply_in_place(&mut data);
         let y = Tensor::from_parts(self.shape(x), data);
         self.push(y, &[x], || Op::Unary { x, f })
     }

@@ -7,9 +7,9 @@
 //! the same cell from primitive ops, the reference for tests.
 
 use crate::error::{NnError, Result};
+use crate::fastmath::{sigmoid, tanh};
 use crate::gemm::{gemm, View};
 use crate::op::Op;
-use crate::ops::elementwise::sigmoid;
 use crate::tape::{Tape, Var};
 use crate::tensor::Tensor;
 
@@ -51,9 +51,72 @@ pub(crate) fn gru_dims(t: &Tape<'_>, g: &GruInputs) -> Result<(usize, usize, usi
 }
 
 /// rows [b, w] ← rows + bias [w].
-fn add_rows(m: &mut [f32], bias: &[f32]) {
+pub(crate) fn add_rows(m: &mut [f32], bias: &[f32]) {
     for row in m.chunks_exact_mut(bias.len()) {
         row.iter_mut().zip(bias).for_each(|(v, b)| *v += b);
+    }
+}
+
+/// The gate arithmetic of one GRU step, shared by the tape op and the inference path: from
+/// the pre-activations gx = x W_ih + b_ih and gh = h W_hh + b_hh ([b, 3·hd] each), the
+/// state h [b, hd] → h' into `out`; with `gates` ([b, 4·hd]) also keeps r, z, n and
+/// gh_n per row for backward. Runs an AVX2 build when the CPU has it (bit-identical, see
+/// [`crate::fastmath`]).
+pub(crate) fn gru_gates(
+    hd: usize,
+    gx: &[f32],
+    gh: &[f32],
+    h: &[f32],
+    out: &mut [f32],
+    gates: Option<&mut [f32]>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { gru_gates_avx2(hd, gx, gh, h, out, gates) };
+    }
+    gru_gates_body(hd, gx, gh, h, out, gates)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gru_gates_avx2(
+    hd: usize,
+    gx: &[f32],
+    gh: &[f32],
+    h: &[f32],
+    out: &mut [f32],
+    gates: Option<&mut [f32]>,
+) {
+    gru_gates_body(hd, gx, gh, h, out, gates)
+}
+
+#[inline(always)]
+fn gru_gates_body(
+    hd: usize,
+    gx: &[f32],
+    gh: &[f32],
+    h: &[f32],
+    out: &mut [f32],
+    mut gates: Option<&mut [f32]>,
+) {
+    for row in 0..h.len() / hd {
+        let (gxr, ghr) = (&gx[row * 3 * hd..][..3 * hd], &gh[row * 3 * hd..][..3 * hd]);
+        let (xr, rest) = gxr.split_at(hd);
+        let (xz, xn) = rest.split_at(hd);
+        let (hr, rest) = ghr.split_at(hd);
+        let (hz, hn) = rest.split_at(hd);
+        let (hv, o) = (&h[row * hd..][..hd], &mut out[row * hd..][..hd]);
+        let mut sv = gates.as_deref_mut().map(|g| &mut g[row * 4 * hd..][..4 * hd]);
+        for j in 0..hd {
+            let r = sigmoid(xr[j] + hr[j]);
+            let z = sigmoid(xz[j] + hz[j]);
+            let n = tanh(xn[j] + r * hn[j]);
+            o[j] = (1.0 - z) * n + z * hv[j];
+            if let Some(sv) = sv.as_deref_mut() {
+                (sv[j], sv[hd + j], sv[2 * hd + j], sv[3 * hd + j]) = (r, z, n, hn[j]);
+            }
+        }
     }
 }
 
@@ -84,17 +147,7 @@ impl Tape<'_> {
         add_rows(&mut gh, self.value(g.b_hh).data());
         let mut out = vec![0.0; b * hd];
         let mut gates = vec![0.0; b * 4 * hd];
-        for row in 0..b {
-            let (gxr, ghr) = (&gx[row * 3 * hd..][..3 * hd], &gh[row * 3 * hd..][..3 * hd]);
-            let sv = &mut gates[row * 4 * hd..][..4 * hd];
-            for j in 0..hd {
-                let r = sigmoid(gxr[j] + ghr[j]);
-                let z = sigmoid(gxr[hd + j] + ghr[hd + j]);
-                let n = (gxr[2 * hd + j] + r * ghr[2 * hd + j]).tanh();
-                out[row * hd + j] = (1.0 - z) * n + z * hv[row * hd + j];
-                (sv[j], sv[hd + j], sv[2 * hd + j], sv[3 * hd + j]) = (r, z, n, ghr[2 * hd + j]);
-            }
-        }
+        gru_gates(hd, &gx, &gh, hv, &mut out, Some(&mut gates));
         let y = Tensor::from_parts(self.shape(g.h), out);
         let GruInputs { x, h, w_ih, w_hh, b_ih, b_hh } = g;
         Ok(self.push(y, &[x, h, w_ih, w_hh, b_ih, b_hh], || Op::Gru { x, h, w_ih, w_hh, b_ih, b_hh, gates }))

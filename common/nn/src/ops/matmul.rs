@@ -1,5 +1,7 @@
 //! Matrix products on faer: `matmul` (a [.., k] times a shared weight b [k, n], one GEMM
-//! over all leading rows) and `bmm` (batched: one GEMM per leading index of [.., m, k]).
+//! over all leading rows), `linear` (the same plus a bias, fused: the output starts as the
+//! bias rows and the product accumulates onto them, one pass and one tensor fewer than
+//! matmul + bias_add) and `bmm` (batched: one GEMM per leading index of [.., m, k]).
 
 use crate::error::{NnError, Result};
 use crate::gemm::{gemm, View};
@@ -38,6 +40,24 @@ impl Tape<'_> {
         Ok(self.push(y, &[a, b], || Op::MatMul { a, b }))
     }
 
+    /// x [.., k] · w [k, n] + b [n] → [.., n]: the dense layer, fused (see the module header).
+    pub fn linear(&mut self, x: Var, w: Var, b: Var) -> Result<Var> {
+        let (sx, sw, sb) = (self.shape(x), self.shape(w), self.shape(b));
+        if sx.rank() == 0 || sw.rank() != 2 || sx.last() != sw.dims()[0] {
+            return Err(NnError::ShapeMismatch { op: "linear", lhs: sx.to_vec(), rhs: sw.to_vec() });
+        }
+        if sb.dims() != [sw.dims()[1]] {
+            return Err(NnError::ShapeMismatch { op: "linear bias", lhs: sw.to_vec(), rhs: sb.to_vec() });
+        }
+        let mut dims = sx.to_vec();
+        *dims.last_mut().expect("rank >= 1") = sw.dims()[1];
+        // `repeat` copies without zeroing first.
+        let mut out = self.value(b).data().repeat(sx.rows());
+        linear_accumulate(self.value(x).data(), sx.rows(), self.value(w), &mut out);
+        let y = Tensor::from_parts(Shape::new(&dims)?, out);
+        Ok(self.push(y, &[x, w, b], || Op::Linear { x, w, b }))
+    }
+
     /// a [.., m, k] · b [.., k, n] → [.., m, n], leading dimensions equal.
     pub fn bmm(&mut self, a: Var, b: Var) -> Result<Var> {
         let (sa, sb) = (self.shape(a), self.shape(b));
@@ -69,6 +89,13 @@ impl Tape<'_> {
     }
 }
 
+/// The product half of [`Tape::linear`] and of its inference twin: adds x [m, k] · w [k, n]
+/// onto `out` [m, n], which holds m copies of the bias.
+pub(crate) fn linear_accumulate(x: &[f32], m: usize, w: &Tensor, out: &mut [f32]) {
+    let (k, n) = (w.dims()[0], w.dims()[1]);
+    gemm(out, n, true, View::new(x, m, k), View::new(w.data(), k, n), 1.0);
+}
+
 #[cfg(test)]
 mod tests {
     use crate::gradcheck::{assert_grads, randn};
@@ -89,6 +116,32 @@ mod tests {
         let g = t.backward(l).unwrap();
         assert_eq!(g.wrt(x).unwrap().data(), &[0., 3., 0., 3.]);
         assert_eq!(g.wrt(w).unwrap().data(), &[4., 4., 4., 6., 6., 6.]);
+    }
+
+    #[test]
+    fn linear_gradcheck_and_equals_matmul_plus_bias() {
+        let inputs = [randn(&[2, 3, 4], 1), randn(&[4, 5], 2), randn(&[5], 3)];
+        assert_grads(&inputs, |t, v| t.linear(v[0], v[1], v[2]));
+        let mut t = Tape::no_grad();
+        let v: Vec<_> = inputs.iter().map(|x| t.constant(x.clone())).collect();
+        let fused = t.linear(v[0], v[1], v[2]).unwrap();
+        let y = t.matmul(v[0], v[1]).unwrap();
+        let y = t.bias_add(y, v[2]).unwrap();
+        assert_eq!(t.value(fused).dims(), &[2, 3, 5]);
+        assert!(t.value(fused).max_abs_diff(t.value(y)) < 1e-6);
+        assert!(t.linear(v[0], v[1], v[1]).is_err(), "a matrix is no bias");
+    }
+
+    #[test]
+    fn hand_derived_linear_bias_gradient() {
+        // L = Σ (x W + b): dL/db = number of rows, per output.
+        let mut t = Tape::new();
+        let x = t.constant(randn(&[3, 2], 1));
+        let w = t.constant(randn(&[2, 2], 2));
+        let b = t.leaf(Tensor::zeros(&[2]).unwrap());
+        let y = t.linear(x, w, b).unwrap();
+        let l = t.sum(y);
+        assert_eq!(t.backward(l).unwrap().wrt(b).unwrap().data(), &[3.0, 3.0]);
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //! textbook version lives in the tests beside it.
 
 use crate::error::{NnError, Result};
+use crate::fastmath::sum8;
 use crate::op::Op;
 use crate::tape::{Tape, Var};
 use crate::tensor::Tensor;
@@ -18,26 +19,94 @@ impl Tape<'_> {
             }
         }
         let (xv, gv, bv) = (self.value(x).data(), self.value(gain).data(), self.value(bias).data());
-        let rows = sx.rows();
-        let mut out = vec![0.0; xv.len()];
-        let mut stats = Vec::with_capacity(2 * rows);
-        for (xr, yr) in xv.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
-            let mean = xr.iter().sum::<f32>() / d as f32;
-            let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d as f32;
-            let rstd = 1.0 / (var + eps).sqrt();
-            for j in 0..d {
-                yr[j] = (xr[j] - mean) * rstd * gv[j] + bv[j];
-            }
-            stats.extend([mean, rstd]);
-        }
+        let mut out = xv.to_vec();
+        let mut stats = vec![0.0; 2 * sx.rows()];
+        layer_norm_rows(&mut out, gv, bv, eps, &mut stats);
         let y = Tensor::from_parts(sx, out);
         Ok(self.push(y, &[x, gain, bias], || Op::LayerNorm { x, gain, bias, stats }))
+    }
+}
+
+/// LayerNorm of every row (of width `gain.len()`) of `x`, in place: the kernel of the tape op
+/// and of the inference path. With a non-empty `stats` (2 per row) it keeps (μ, 1/σ) per
+/// row for backward. Sums run over eight partial accumulators, in an AVX2 build when the CPU
+/// has it (bit-identical, see [`crate::fastmath`]).
+pub(crate) fn layer_norm_rows(x: &mut [f32], gain: &[f32], bias: &[f32], eps: f32, stats: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { layer_norm_rows_avx2(x, gain, bias, eps, stats) };
+    }
+    layer_norm_rows_body(x, gain, bias, eps, stats)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn layer_norm_rows_avx2(x: &mut [f32], gain: &[f32], bias: &[f32], eps: f32, stats: &mut [f32]) {
+    layer_norm_rows_body(x, gain, bias, eps, stats)
+}
+
+#[inline(always)]
+fn layer_norm_rows_body(x: &mut [f32], gain: &[f32], bias: &[f32], eps: f32, stats: &mut [f32]) {
+    let d = gain.len();
+    for (r, row) in x.chunks_exact_mut(d).enumerate() {
+        let mean = sum8(row) / d as f32;
+        let mut acc = [0.0f32; 8];
+        let chunks = row.chunks_exact(8);
+        let tail: f32 = chunks.remainder().iter().map(|v| (v - mean) * (v - mean)).sum();
+        for c in chunks {
+            for i in 0..8 {
+                acc[i] += (c[i] - mean) * (c[i] - mean);
+            }
+        }
+        let var = (acc.iter().sum::<f32>() + tail) / d as f32;
+        let rstd = 1.0 / (var + eps).sqrt();
+        for ((v, g), b) in row.iter_mut().zip(gain).zip(bias) {
+            *v = (*v - mean) * rstd * g + b;
+        }
+        if !stats.is_empty() {
+            (stats[2 * r], stats[2 * r + 1]) = (mean, rstd);
+        }
     }
 }
 
 /// Backward of [`Tape::layer_norm`], accumulating into whichever gradients are wanted:
 /// dβ = Σ_rows g, dγ = Σ_rows g ⊙ x̂, dx = rstd · (ĝ − mean(ĝ) − x̂ · mean(ĝ ⊙ x̂)), ĝ = g ⊙ γ.
 pub(crate) fn layer_norm_backward(
+    x: &[f32],
+    gain: &[f32],
+    stats: &[f32],
+    g: &[f32],
+    dx: Option<&mut [f32]>,
+    dgain: Option<&mut [f32]>,
+    dbias: Option<&mut [f32]>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { layer_norm_backward_avx2(x, gain, stats, g, dx, dgain, dbias) };
+    }
+    layer_norm_backward_body(x, gain, stats, g, dx, dgain, dbias)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn layer_norm_backward_avx2(
+    x: &[f32],
+    gain: &[f32],
+    stats: &[f32],
+    g: &[f32],
+    dx: Option<&mut [f32]>,
+    dgain: Option<&mut [f32]>,
+    dbias: Option<&mut [f32]>,
+) {
+    layer_norm_backward_body(x, gain, stats, g, dx, dgain, dbias)
+}
+
+/// One loop per output, so that each vectorises; the two row means run over eight partial
+/// sums (see [`sum8`]).
+#[inline(always)]
+fn layer_norm_backward_body(
     x: &[f32],
     gain: &[f32],
     stats: &[f32],
@@ -49,20 +118,30 @@ pub(crate) fn layer_norm_backward(
     let d = gain.len();
     for (r, (xr, gr)) in x.chunks_exact(d).zip(g.chunks_exact(d)).enumerate() {
         let (mean, rstd) = (stats[2 * r], stats[2 * r + 1]);
-        let (mut mg, mut mgx) = (0.0f32, 0.0f32);
-        for j in 0..d {
-            let xh = (xr[j] - mean) * rstd;
-            let gh = gr[j] * gain[j];
-            mg += gh;
-            mgx += gh * xh;
-            if let Some(dg) = dgain.as_deref_mut() {
-                dg[j] += gr[j] * xh;
-            }
-            if let Some(db) = dbias.as_deref_mut() {
-                db[j] += gr[j];
+        let (mut mg, mut mgx) = ([0.0f32; 8], [0.0f32; 8]);
+        let (xc, gc, wc) = (xr.chunks_exact(8), gr.chunks_exact(8), gain.chunks_exact(8));
+        let (mut tg, mut tgx) = (0.0f32, 0.0f32);
+        for ((&xv, &gv), &wv) in xc.remainder().iter().zip(gc.remainder()).zip(wc.remainder()) {
+            tg += gv * wv;
+            tgx += gv * wv * ((xv - mean) * rstd);
+        }
+        for ((xv, gv), wv) in xc.zip(gc).zip(wc) {
+            for i in 0..8 {
+                let gh = gv[i] * wv[i];
+                mg[i] += gh;
+                mgx[i] += gh * ((xv[i] - mean) * rstd);
             }
         }
-        let (mg, mgx) = (mg / d as f32, mgx / d as f32);
+        let mg = (mg.iter().sum::<f32>() + tg) / d as f32;
+        let mgx = (mgx.iter().sum::<f32>() + tgx) / d as f32;
+        if let Some(dg) = dgain.as_deref_mut() {
+            for j in 0..d {
+                dg[j] += gr[j] * ((xr[j] - mean) * rstd);
+            }
+        }
+        if let Some(db) = dbias.as_deref_mut() {
+            db.iter_mut().zip(gr).for_each(|(b, g)| *b += g);
+        }
         if let Some(dx) = dx.as_deref_mut() {
             let dxr = &mut dx[r * d..(r + 1) * d];
             for j in 0..d {
