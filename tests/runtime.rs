@@ -256,8 +256,18 @@ fn async_mode_bounds_the_policy_lag() {
     let consumed: u64 = l["consumed"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).sum();
     assert_eq!(consumed, 12, "two rollouts per update");
     let out = PathBuf::from(r["checkpoint"].as_str().unwrap()).parent().unwrap().to_path_buf();
-    let sent: u64 =
-        (0..2).map(|i| json_file(&out.join(format!("actor-{i}.json")))["sent"].as_u64().unwrap()).sum();
+    // An actor still starting up when the learner is done (async: the other
+    // one may have sent every rollout) is killed after the grace period and
+    // writes no report; then nothing of it was trained on.
+    let mut sent = 0;
+    for i in 0..2 {
+        match std::fs::read_to_string(out.join(format!("actor-{i}.json"))) {
+            Ok(text) => sent += serde_json::from_str::<Value>(&text).unwrap()["sent"].as_u64().unwrap(),
+            Err(_) => {
+                assert_eq!(l["consumed"][i].as_u64(), Some(0), "actor {i} sent rollouts but wrote no report")
+            }
+        }
+    }
     let dropped = l["stale_dropped"].as_u64().unwrap();
     assert!(consumed + dropped <= sent, "consumed {consumed} + dropped {dropped} > sent {sent}");
     assert_eq!(r["leftover_services"], serde_json::json!([]));
