@@ -1,7 +1,12 @@
-//! Rollouts between real processes over real iceoryx2: two sender
-//! processes (this test binary re-run as `sender_process`) publish
-//! sequence-numbered rollouts plus forged ones; the receiver here must get
-//! every valid rollout exactly once, in place, and reject the forged ones.
+//! The wire between real processes over real iceoryx2 (this test binary
+//! re-run as child processes):
+//! - rollouts: two sender processes (`sender_process`) publish
+//!   sequence-numbered rollouts plus forged ones; the receiver here must get
+//!   every valid rollout exactly once, in place, and reject the forged ones;
+//! - weights: this process publishes versions 1..=V while two subscriber
+//!   processes (`weights_subscriber_process`) follow; each must see strictly
+//!   increasing versions with exact payloads and end on V.
+//!
 //! Every wait is bounded, so a hang fails instead of stalling CI.
 
 use std::path::PathBuf;
@@ -9,7 +14,10 @@ use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use mastavn_wire::layout::Reject;
-use mastavn_wire::{RolloutDims, RolloutReceiver, RolloutSender, SegmentStats};
+use mastavn_wire::{
+    RolloutDims, RolloutReceiver, RolloutSender, SegmentStats, WeightsCounters, WeightsError,
+    WeightsPublisher, WeightsSubscriber,
+};
 
 const CHILD_ENV: &str = "MASTAVN_WIRE_SENDER";
 const PER_SENDER: u64 = 5;
@@ -128,4 +136,106 @@ fn rollouts_cross_processes_exactly_once() {
     assert!(seen.iter().flatten().all(|&n| n == 1), "every rollout exactly once: {seen:?}");
     assert_eq!(rx.rejected().get(&Reject::NonFinite), Some(&(SENDERS as u64)));
     assert_eq!(rx.rejected().get(&Reject::ForeignRun), Some(&(SENDERS as u64)));
+}
+
+const WEIGHTS_CHILD_ENV: &str = "MASTAVN_WIRE_WEIGHTS";
+const WEIGHTS_LEN: usize = 4096;
+const VERSIONS: u64 = 200;
+const SUBSCRIBERS: usize = 2;
+
+fn weight(version: u64, i: usize) -> f32 {
+    version as f32 + (i % 13) as f32 * 0.25
+}
+
+fn weights_counters(version: u64) -> WeightsCounters {
+    WeightsCounters { updates: version * 3, env_steps: version * 1000 }
+}
+
+/// The subscriber side; does nothing unless started by the test below.
+#[test]
+#[ignore = "started as a separate process by weights_reach_every_subscriber_newest_last"]
+fn weights_subscriber_process() {
+    let Ok(run) = std::env::var(WEIGHTS_CHILD_ENV) else { return };
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut rx = loop {
+        match WeightsSubscriber::create(&run, WEIGHTS_LEN) {
+            Err(WeightsError::NotPublished { .. }) if Instant::now() < deadline => {
+                std::thread::sleep(Duration::from_millis(20))
+            }
+            r => break r.unwrap(),
+        }
+    };
+    let mut params = vec![0.0; WEIGHTS_LEN];
+    let mut seen = Vec::new();
+    while rx.version() < VERSIONS {
+        assert!(Instant::now() < deadline, "watchdog: stuck at version {} after {seen:?}", rx.version());
+        let held = rx.version();
+        if let Some(u) = rx.wait_newer_than(held, Duration::from_millis(500), &mut params).unwrap() {
+            assert!(u.version > held, "versions strictly increase: {} after {held}", u.version);
+            assert!((1..=VERSIONS).contains(&u.version));
+            assert_eq!(u.counters, weights_counters(u.version));
+            let bad = params.iter().enumerate().find(|&(i, &v)| v != weight(u.version, i));
+            assert!(bad.is_none(), "version {} payload differs at {bad:?}", u.version);
+            seen.push(u.version);
+        }
+    }
+    assert_eq!(seen.last(), Some(&VERSIONS));
+    assert!(rx.rejected().is_empty(), "rejected {:?}", rx.rejected());
+    eprintln!("subscriber saw {} of {VERSIONS} versions", seen.len());
+}
+
+#[test]
+fn weights_reach_every_subscriber_newest_last() {
+    let run = format!("wiretest-w-{}", std::process::id());
+    let mut tx = WeightsPublisher::create(&run, WEIGHTS_LEN, SUBSCRIBERS + 2).unwrap();
+    let exe = std::env::current_exe().unwrap();
+    let mut children = Children(Vec::new());
+    for _ in 0..SUBSCRIBERS {
+        let child = Command::new(&exe)
+            .args([
+                "--exact",
+                "weights_subscriber_process",
+                "--ignored",
+                "--nocapture",
+                "--test-threads",
+                "1",
+            ])
+            .env(WEIGHTS_CHILD_ENV, &run)
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        children.0.push(child);
+    }
+    // Publish once both listen, so they follow a stream of versions rather
+    // than only the last (one that reconnected is served below).
+    let watchdog = Instant::now() + Duration::from_secs(60);
+    while tx.subscribers() < SUBSCRIBERS {
+        assert!(Instant::now() < watchdog, "watchdog: only {} subscribers connected", tx.subscribers());
+        for c in &mut children.0 {
+            assert!(c.try_wait().unwrap().is_none(), "subscriber exited early");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    for v in 1..=VERSIONS {
+        tx.publish(v, weights_counters(v), |p| p.iter_mut().enumerate().for_each(|(i, x)| *x = weight(v, i)))
+            .unwrap();
+        // Bursts of ten: a subscriber may skip versions, never go back.
+        if v % 10 == 0 {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+    // The samples live in this process's shared memory: stay, serving any
+    // subscriber that reconnected, until both have read the last version.
+    for c in &mut children.0 {
+        let deadline = Instant::now() + Duration::from_secs(60);
+        loop {
+            tx.serve_new_subscribers().unwrap();
+            if let Some(status) = c.try_wait().unwrap() {
+                assert!(status.success(), "subscriber exited with {status}");
+                break;
+            }
+            assert!(Instant::now() < deadline, "subscriber did not finish");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
 }

@@ -154,7 +154,8 @@ pub enum BenchCommand {
     Model(BenchModelArgs),
     /// Rollout transport over iceoryx2: publish→receive latency and
     /// throughput for 1 MB and 16 MB rollouts (sender and receiver on two
-    /// threads, each with its own node).
+    /// threads, each with its own node); then the weights broadcast from
+    /// this process to K subscriber processes.
     Ipc(BenchIpcArgs),
 }
 
@@ -163,9 +164,18 @@ pub struct BenchIpcArgs {
     /// Rollouts sent per payload size.
     #[arg(long, default_value_t = 2000)]
     pub samples: usize,
+    /// Subscriber processes of the weights broadcast.
+    #[arg(long, default_value_t = 2)]
+    pub subscribers: usize,
+    /// Weight versions broadcast, one at a time.
+    #[arg(long, default_value_t = 200)]
+    pub versions: u64,
     /// Print one JSON object per case.
     #[arg(long)]
     pub json: bool,
+    /// Internal: run as one weights subscriber (`RUN:PARAMS:VERSIONS`).
+    #[arg(long, hide = true)]
+    pub weights_child: Option<String>,
 }
 
 #[derive(Args, Debug)]

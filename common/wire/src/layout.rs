@@ -134,7 +134,7 @@ impl RolloutLayout {
     }
 }
 
-/// Why a received rollout was refused.
+/// Why a received sample (rollout or weights) was refused.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Reject {
     /// Not a MASTAVN rollout.
@@ -147,6 +147,8 @@ pub enum Reject {
     Length,
     /// A NaN or infinity in the payload.
     NonFinite,
+    /// Weights whose version is not newer than the one already held.
+    StaleVersion,
 }
 
 /// Checks a received sample against the run and the expected sizes.

@@ -10,14 +10,23 @@
 //! - **run id**: every service name starts with `mastavn/<run id>/`, so runs
 //!   on one machine do not see each other; the header repeats a hash of it.
 //!
+//! - **weight version**: the number of a parameter vector the learner
+//!   publishes, from 1 and strictly increasing; [`weights`] broadcasts each
+//!   version once to every actor.
+//!
 //! [`transport`] moves samples over iceoryx2 publish–subscribe, with an event
 //! service next to it so the learner sleeps until a sample is ready.
 
 pub mod layout;
 pub mod transport;
+pub mod weights;
 
 pub use layout::{validate, Reject, RolloutDims, RolloutHeader, RolloutLayout, MAGIC};
 pub use transport::{now_ns, RolloutReceiver, RolloutSender, SegmentStats, TransportError};
+pub use weights::{
+    validate_weights, WeightsCounters, WeightsError, WeightsHeader, WeightsPublisher, WeightsSubscriber,
+    WeightsUpdate, WEIGHTS_MAGIC,
+};
 
 /// A stable 64-bit hash of a run id (FNV-1a), carried in every header.
 pub fn run_hash(run_id: &str) -> u64 {

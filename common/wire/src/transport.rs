@@ -37,7 +37,7 @@ pub enum TransportError {
     RunId(String),
 }
 
-fn ipc<E: std::fmt::Debug>(op: &'static str) -> impl FnOnce(E) -> TransportError {
+pub(crate) fn ipc<E: std::fmt::Debug>(op: &'static str) -> impl FnOnce(E) -> TransportError {
     move |e| TransportError::Ipc { op, detail: format!("{e:?}") }
 }
 
@@ -52,12 +52,12 @@ fn check_run_id(run_id: &str) -> Result<(), TransportError> {
     }
 }
 
-/// Names of a run's rollout services.
-fn service_names(run_id: &str) -> Result<(ServiceName, ServiceName), TransportError> {
+/// Names of one of a run's services, `mastavn/<run id>/<what>`, and of its
+/// wake-up event service, `mastavn/<run id>/<what>.ready`.
+pub(crate) fn service_names(run_id: &str, what: &str) -> Result<(ServiceName, ServiceName), TransportError> {
     check_run_id(run_id)?;
-    let data = format!("mastavn/{run_id}/rollouts").as_str().try_into().map_err(ipc("service name"))?;
-    let event =
-        format!("mastavn/{run_id}/rollouts.ready").as_str().try_into().map_err(ipc("service name"))?;
+    let data = format!("mastavn/{run_id}/{what}").as_str().try_into().map_err(ipc("service name"))?;
+    let event = format!("mastavn/{run_id}/{what}.ready").as_str().try_into().map_err(ipc("service name"))?;
     Ok((data, event))
 }
 
@@ -74,7 +74,7 @@ fn open_services(
     max_senders: usize,
     buffer: usize,
 ) -> Result<(RolloutService, EventService), TransportError> {
-    let (data, event) = service_names(run_id)?;
+    let (data, event) = service_names(run_id, "rollouts")?;
     let pubsub = node
         .service_builder(&data)
         .publish_subscribe::<[f32]>()
