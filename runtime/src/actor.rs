@@ -16,7 +16,7 @@ use serde::Serialize;
 use mastavn_learner::checkpoint::obs_spec_for;
 use mastavn_learner::config::Mode;
 use mastavn_learner::train::{actor_collector, build_policy, build_world};
-use mastavn_wire::weights::WeightsSubscriber;
+use mastavn_wire::weights::{WeightsError, WeightsSubscriber};
 use mastavn_wire::{RolloutSender, SegmentStats};
 
 use crate::flat::{flat_len, read_flat};
@@ -54,11 +54,22 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &AtomicBool) -> Result<Acto
     mastavn_wire::admin::cleanup_dead_nodes()?;
     let (senders, _, queue) = port_limits(k);
     let mut sender = RolloutSender::create(&spec.run_id, index as u32, dims, senders, queue)?;
-    let mut subscriber = WeightsSubscriber::create(&spec.run_id, flat_len(policy.params()))?;
     let mut flat = vec![0.0f32; flat_len(policy.params())];
     let mut report = ActorReport { actor: index, ..ActorReport::default() };
     let path = spec.out.join(format!("actor-{index}.json"));
 
+    // The learner creates the weights service; until it has, wait.
+    let mut subscriber = loop {
+        if stop.load(Ordering::Relaxed) {
+            write_json(&path, &report)?;
+            return Ok(report);
+        }
+        match WeightsSubscriber::create(&spec.run_id, flat_len(policy.params())) {
+            Ok(s) => break s,
+            Err(WeightsError::NotPublished { .. }) => std::thread::sleep(WAIT_SLICE),
+            Err(e) => return Err(e.into()),
+        }
+    };
     // The first weights: whatever version the learner has published.
     let mut version = loop {
         if stop.load(Ordering::Relaxed) {

@@ -174,11 +174,14 @@ pub fn validate_weights(
 type WeightsService =
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [f32], WeightsHeader>;
 
-/// Samples a publisher preallocates: every subscriber's queue (1) plus the
-/// one it may hold while reading (1), the history (1) and the publisher's
-/// own loan (1).
-fn preallocated_samples(max_subscribers: usize) -> usize {
-    max_subscribers * 2 + 2
+/// Samples a publisher preallocates (iceoryx2's rule): every subscriber's
+/// queue plus what it may hold while reading, the history and the
+/// publisher's own loan. As this service is set up, `2 · max_subscribers + 2`.
+fn preallocated_samples(service: &WeightsService) -> usize {
+    let c = service.static_config();
+    c.max_subscribers() * (c.subscriber_max_buffer_size() + c.subscriber_max_borrowed_samples())
+        + c.history_size()
+        + 1
 }
 
 /// The learner's end: publishes each new version once.
@@ -230,7 +233,8 @@ impl WeightsPublisher {
             .max_nodes(max_subscribers + 1)
             .open_or_create()
             .map_err(ipc("open weights event service"))?;
-        let samples = preallocated_samples(max_subscribers);
+        // A reopened service may be sized for more subscribers than asked.
+        let samples = preallocated_samples(&service);
         let needed_bytes = samples * (params_len * 4 + std::mem::size_of::<WeightsHeader>());
         // With safe overflow on, a full queue drops its oldest sample: `send`
         // never waits for a slow subscriber, whatever the backpressure setting.
@@ -519,6 +523,8 @@ mod tests {
     fn one_version_round_trips() {
         let run = run_id("roundtrip");
         let mut tx = WeightsPublisher::create(&run, LEN, 2).unwrap();
+        // 2 subscribers × (queue 1 + held 1) + history 1 + loan 1.
+        assert_eq!(tx.shared_memory_bytes(), 6 * (LEN * 4 + 56));
         let mut rx = WeightsSubscriber::create(&run, LEN).unwrap();
         let mut params = vec![0.0; LEN];
         assert_eq!(rx.latest(&mut params).unwrap(), None);
