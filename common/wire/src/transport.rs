@@ -263,7 +263,7 @@ impl RolloutReceiver {
             match self.listener.timed_wait(|_| {}, deadline - now) {
                 Ok(_) => {}
                 Err(ListenerWaitError::InterruptSignal) => return Ok(None),
-                Err(e) => return Err(ipc("wait for rollouts")(e).into()),
+                Err(e) => return Err(ipc("wait for rollouts")(e)),
             }
         }
     }
