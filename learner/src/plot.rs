@@ -195,6 +195,7 @@ mod tests {
                 episodes: 1,
                 sr: i as f64 * 5.0,
                 spl: i as f64 * 2.0,
+                max_policy_lag: 0,
                 ppo: Default::default(),
             })
             .collect();

@@ -76,6 +76,10 @@ pub struct UpdateLog {
     pub sr: f64,
     /// SPL over the last 100 finished episodes, %.
     pub spl: f64,
+    /// Largest policy lag (versions) among the rollouts of this update (0
+    /// in single-process training and in sync mode).
+    #[serde(default)]
+    pub max_policy_lag: u64,
     /// PPO statistics of this update.
     pub ppo: UpdateStats,
 }
@@ -336,6 +340,7 @@ pub fn train_inline(
             episodes: collector.finished().len(),
             sr,
             spl,
+            max_policy_lag: 0,
             ppo: stats,
         };
         on_update(&line);

@@ -179,6 +179,7 @@ pub fn run_learner(
         // Gather K rollouts.
         let mut filled = vec![false; k];
         let mut count = 0;
+        let mut lag = 0u64;
         let (mut episodes, mut successes, mut spl_sum) = (0u32, 0u32, 0f64);
         while count < k {
             if stop.load(Ordering::Relaxed) {
@@ -232,7 +233,8 @@ pub fn run_learner(
             }
             report.consumed[actor] += 1;
             report.consumed_seqs[actor].push(h.seq);
-            report.max_lag = report.max_lag.max(version - h.weight_version);
+            lag = lag.max(version - h.weight_version);
+            report.max_lag = report.max_lag.max(lag);
             filled[actor] = true;
             count += 1;
             episodes += h.episodes;
@@ -256,6 +258,7 @@ pub fn run_learner(
             episodes: episodes as usize,
             sr,
             spl,
+            max_policy_lag: lag,
             ppo: stats,
         };
         // One write per line, so a killed learner leaves whole lines.

@@ -50,7 +50,9 @@ pub fn learner(a: LearnerArgs) -> Result<()> {
     if spec.config.runtime.pin {
         pin(0);
     }
-    let report = run_learner(&spec, &stop, super::train::log_update)?;
+    let progress = super::train::Progress::new(spec.config.updates_for(spec.config.runtime.actors));
+    let report = run_learner(&spec, &stop, |line| progress.update(line))?;
+    progress.finish();
     tracing::info!(
         updates = report.updates,
         env_steps = report.env_steps,

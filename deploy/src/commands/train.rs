@@ -37,6 +37,51 @@ fn configure(a: &TrainArgs) -> Result<TrainConfig> {
     Ok(cfg)
 }
 
+/// Reports updates: a progress bar on an interactive terminal, tracing log
+/// lines otherwise.
+pub struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+}
+
+impl Progress {
+    /// For a run of `updates` updates.
+    pub fn new(updates: u64) -> Progress {
+        use std::io::IsTerminal;
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = indicatif::ProgressBar::new(updates);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:30} {pos}/{len} updates  {msg}  [{elapsed} < {eta}]",
+                )
+                .expect("a valid template"),
+            );
+            bar
+        });
+        Progress { bar }
+    }
+
+    /// One update done.
+    pub fn update(&self, line: &UpdateLog) {
+        match &self.bar {
+            Some(bar) => {
+                bar.set_position(line.update);
+                bar.set_message(format!(
+                    "{:.0} env steps/s  SR {:.1}%  SPL {:.1}%  lag {}  entropy {:.2}",
+                    line.env_steps_per_s, line.sr, line.spl, line.max_policy_lag, line.ppo.entropy
+                ));
+            }
+            None => log_update(line),
+        }
+    }
+
+    /// The run is over.
+    pub fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish();
+        }
+    }
+}
+
 /// Logs one update.
 pub fn log_update(line: &UpdateLog) {
     tracing::info!(
@@ -191,8 +236,9 @@ fn run_inline(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
     );
     let mut write_err = None;
     let checkpoint = a.out.join("checkpoint.safetensors");
+    let progress = Progress::new(cfg.updates_for(1));
     let (policy, report) = train_inline(&cfg, Some(&checkpoint), |line| {
-        log_update(line);
+        progress.update(line);
         if let Err(e) = serde_json::to_writer(&mut metrics, line)
             .map_err(std::io::Error::other)
             .and_then(|_| metrics.write_all(b"\n"))
@@ -200,6 +246,7 @@ fn run_inline(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
             write_err.get_or_insert(e);
         }
     })?;
+    progress.finish();
     if let Some(e) = write_err {
         return Err(e).with_context(|| format!("cannot write {}", metrics_path.display()));
     }
