@@ -257,19 +257,27 @@ fn async_mode_bounds_the_policy_lag() {
     assert_eq!(consumed, 12, "two rollouts per update");
     let out = PathBuf::from(r["checkpoint"].as_str().unwrap()).parent().unwrap().to_path_buf();
     // An actor still starting up when the learner is done (async: the other
-    // one may have sent every rollout) is killed after the grace period and
-    // writes no report; then nothing of it was trained on.
+    // one may have sent every rollout) is killed after the grace period
+    // before its first report; then at most the one rollout it sent before
+    // being killed was trained on. (Actors rewrite their report after every
+    // rollout.)
     let mut sent = 0;
     for i in 0..2 {
         match std::fs::read_to_string(out.join(format!("actor-{i}.json"))) {
             Ok(text) => sent += serde_json::from_str::<Value>(&text).unwrap()["sent"].as_u64().unwrap(),
             Err(_) => {
-                assert_eq!(l["consumed"][i].as_u64(), Some(0), "actor {i} sent rollouts but wrote no report")
+                assert!(
+                    l["consumed"][i].as_u64().unwrap() <= 1,
+                    "actor {i} sent rollouts but wrote no report"
+                )
             }
         }
     }
     let dropped = l["stale_dropped"].as_u64().unwrap();
-    assert!(consumed + dropped <= sent, "consumed {consumed} + dropped {dropped} > sent {sent}");
+    // An actor killed at shutdown between a send and its report update
+    // leaves one rollout uncounted.
+    assert!(consumed + dropped <= sent + 2, "consumed {consumed} + dropped {dropped} > sent {sent} + 2");
+    assert_eq!(l["duplicates"].as_u64(), Some(0));
     assert_eq!(r["leftover_services"], serde_json::json!([]));
 }
 
@@ -385,7 +393,7 @@ fn malformed_rollouts_are_rejected_and_counted() {
     use mastavn_wire::{RolloutDims, RolloutSender, SegmentStats};
 
     let dir = TempDir::new("inject");
-    let text = tiny("").replace("total_env_steps = 96", "total_env_steps = 320");
+    let text = tiny("").replace("total_env_steps = 96", "total_env_steps = 1000000");
     let mut run = Run::start(&dir, "run", &text, &["--actors", "2"]);
     let config = TrainConfig::parse(&text, "test").unwrap();
     let spec = mastavn_runtime::RunSpec {
@@ -400,21 +408,36 @@ fn malformed_rollouts_are_rejected_and_counted() {
     let (senders, _, queue) = port_limits(2);
     let mut forger = RolloutSender::create(&run.run_id, 0, dims, senders, queue).unwrap();
     let stats = SegmentStats::default();
+    // At most two samples (the learner's queue per sender) before the
+    // learner has surely attached to this new sender: iceoryx2 drops a send
+    // into a full queue of a receiver that has not attached yet.
     forger.send(1, stats, |p| p.fill(f32::NAN)).unwrap();
     forger.send_with_header(|p| p.fill(0.0), |h| h.run ^= 1).unwrap();
+    let lines = |run: &Run| std::fs::read_to_string(run.out.join("metrics.jsonl")).unwrap().lines().count();
+    run.wait_updates(lines(&run) + 5);
     forger.send_with_header(|p| p.fill(0.0), |h| h.payload_len -= 1).unwrap();
     let mut other =
         RolloutSender::create(&run.run_id, 1, RolloutDims { steps: 3, ..dims }, senders, queue).unwrap();
     other.send(1, stats, |p| p.fill(0.0)).unwrap();
+    // Later updates mean the learner has drained what was queued before.
+    run.wait_updates(lines(&run) + 5);
+    signal(run.pid(), 15);
     let r = succeeded(run);
     let l = &r["learner"];
-    assert_eq!(l["updates"].as_u64(), Some(10));
     for why in ["NonFinite", "ForeignRun", "Length", "Dims"] {
         assert_eq!(l["rejected"][why].as_u64(), Some(1), "{why}: {l}");
     }
-    // Only the two real actors' rollouts were trained on: 10 each, in order.
-    assert_eq!(seqs(l, 0), (0..10).collect::<Vec<u64>>());
-    assert_eq!(seqs(l, 1), (0..10).collect::<Vec<u64>>());
+    // Only the two real actors' rollouts were taken, each in order (the
+    // SIGTERM may land after one actor's rollout for the next update).
+    let updates = l["updates"].as_u64().unwrap();
+    assert!(updates >= 11);
+    for actor in 0..2 {
+        let got = seqs(l, actor);
+        let n = got.len() as u64;
+        assert!(n == updates || n == updates + 1, "{got:?} for {updates} updates");
+        assert_eq!(got, (0..n).collect::<Vec<u64>>());
+    }
+    assert_eq!(l["duplicates"].as_u64(), Some(0));
     drop((forger, other));
 }
 

@@ -124,6 +124,9 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &AtomicBool) -> Result<Acto
         report.collect_seconds += (t1 - t0).as_secs_f64();
         report.send_seconds += (t2 - t1).as_secs_f64();
         report.weights_seconds += (t3 - t2).as_secs_f64();
+        // Kept current: an actor killed at shutdown (blocked on a full
+        // learner queue in async mode) still leaves its counts.
+        write_json(&path, &report)?;
     }
     write_json(&path, &report)?;
     Ok(report)
