@@ -354,6 +354,7 @@ mod tests {
             out: "o".into(),
             resume: false,
         };
+        spec.config.runtime.actors = 2;
         let two = shm_footprint(&spec).unwrap();
         spec.config.runtime.actors = 4;
         let four = shm_footprint(&spec).unwrap();
