@@ -296,6 +296,9 @@ pub struct BenchE2eArgs {
     /// Sync or async.
     #[arg(long, value_enum, default_value = "sync")]
     pub mode: ModeArg,
+    /// Measure the actor and the learner standalone only (no real run).
+    #[arg(long)]
+    pub standalone: bool,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,

@@ -147,9 +147,31 @@ impl Attention {
         mask: &Mask,
         keep_weights: bool,
     ) -> Result<(Var, Option<Tensor>)> {
+        let (k, v) = self.keys_values(t, store, ctx)?;
+        self.attend(t, store, x, k, v, mask, keep_weights)
+    }
+
+    /// The key and value projections of `ctx` `[b, tk, d]`, for
+    /// [`Attention::attend`] (computed once when many queries read one
+    /// context).
+    pub fn keys_values<'a>(&self, t: &mut Tape<'a>, store: &'a ParamStore, ctx: Var) -> Result<(Var, Var)> {
+        Ok((self.k.forward(t, store, ctx)?, self.v.forward(t, store, ctx)?))
+    }
+
+    /// [`Attention::forward`] from `x` `[b, tq, d]` with keys and values
+    /// already projected by [`Attention::keys_values`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn attend<'a>(
+        &self,
+        t: &mut Tape<'a>,
+        store: &'a ParamStore,
+        x: Var,
+        k: Var,
+        v: Var,
+        mask: &Mask,
+        keep_weights: bool,
+    ) -> Result<(Var, Option<Tensor>)> {
         let q = self.q.forward(t, store, x)?;
-        let k = self.k.forward(t, store, ctx)?;
-        let v = self.v.forward(t, store, ctx)?;
         let (a, w) = if keep_weights {
             let (a, w) = t.attention_with_weights(q, k, v, self.heads, mask)?;
             (a, Some(w))

@@ -104,8 +104,9 @@ pub struct ActOut {
     pub values: Vec<f32>,
 }
 
-/// What every policy provides.
-pub trait Policy {
+/// What every policy provides. Policies are `Send + Sync`: the learner runs the
+/// data-parallel parts of a minibatch through one policy from several threads.
+pub trait Policy: Send + Sync {
     /// Agents per environment.
     fn agents(&self) -> usize;
     /// Observation shapes.

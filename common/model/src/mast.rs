@@ -317,20 +317,20 @@ impl Mast {
         Ok(())
     }
 
-    /// One step: logits `[bn, 4]`, values `[bn, 1]`, new state `[bn, d]`,
-    /// and the last decoder block's cross-attention weights when asked.
-    #[allow(clippy::type_complexity)]
-    fn step<'a>(
+    /// Embeddings and encoders of a batch of `envs` environments' agents:
+    /// tokens `[bn, per_agent, d]`, each agent's visual tokens then its
+    /// audio tokens. Depends on the observations only, so training runs it
+    /// once for all steps of a sequence.
+    fn encode<'a>(
         &self,
         t: &mut Tape<'a>,
         s: &'a ParamStore,
-        obs: &StepObs<'_>,
-        state: Var,
-        keep_weights: bool,
-    ) -> Result<(Var, Var, Var, Option<Tensor>)> {
-        let (n, d, envs) = (self.agents, self.cfg.d_model, obs.envs);
-        let bn = envs * n;
-        let (vp, ap) = self.patches(envs, obs.depth, obs.audio)?;
+        envs: usize,
+        depth: &[f32],
+        audio: &[f32],
+    ) -> Result<Var> {
+        let d = self.cfg.d_model;
+        let (vp, ap) = self.patches(envs, depth, audio)?;
         let embed =
             |t: &mut Tape<'a>, lin: &Linear, x: Tensor, pos: ParamId, modality: usize| -> Result<Var> {
                 let x = t.constant(x);
@@ -350,11 +350,18 @@ impl Mast {
         for b in &self.aud_enc {
             aud = b.forward(t, s, aud)?;
         }
-        let per_agent = self.vgrid.count() + self.agrid.count();
-        let tokens = t.concat(&[vis, aud], 1)?; // [bn, per_agent, d]
+        Ok(t.concat(&[vis, aud], 1)?)
+    }
+
+    /// The part of the decoder that reads only the tokens `[bn, per_agent,
+    /// d]` of `envs` environments: the joint sequence with its agent
+    /// embedding and every block's cross-attention keys and values (or, for
+    /// the no-decoder ablation, its whole output).
+    fn context<'a>(&self, t: &mut Tape<'a>, s: &'a ParamStore, tokens: Var, envs: usize) -> Result<Context> {
+        let (n, d) = (self.agents, self.cfg.d_model);
+        let bn = envs * n;
         let agent_table = t.param(s, self.agent_emb);
-        let mut weights = None;
-        let dec_out = if let Some((fc1, fc2)) = &self.joint_mlp {
+        if let Some((fc1, fc2)) = &self.joint_mlp {
             let pooled = t.mean_axis(tokens, 1)?; // [bn, d]
             let ids: Vec<usize> = (0..bn).map(|i| i % n).collect();
             let ae = t.gather_rows(agent_table, &ids)?;
@@ -363,35 +370,94 @@ impl Mast {
             let h = fc1.forward(t, s, joint)?;
             let h = t.gelu(h);
             let out = fc2.forward(t, s, h)?;
-            t.reshape(out, &[bn, d])?
-        } else {
-            let joint = t.reshape(tokens, &[envs, n * per_agent, d])?;
-            let ae = t.gather_rows(agent_table, &self.token_agent)?; // [n·per_agent, d]
-            let joint = t.add(joint, ae)?;
-            let q = self.query.forward(t, s, state)?;
-            let q = t.reshape(q, &[envs, n, d])?;
-            let mut q = t.add(q, agent_table)?;
-            let last = self.decoder.len().saturating_sub(1);
-            for (l, b) in self.decoder.iter().enumerate() {
-                let (a, _) = b.self_attn.forward(t, s, q, q, &self.self_mask, false)?;
-                let x = t.add(q, a)?;
-                let x = b.ln1.forward(t, s, x)?;
-                let (c, w) = b.cross.forward(t, s, x, joint, &self.cross_mask, keep_weights && l == last)?;
-                if w.is_some() {
-                    weights = w;
+            return Ok(Context::Joint(t.reshape(out, &[bn, d])?));
+        }
+        let per_agent = self.vgrid.count() + self.agrid.count();
+        let joint = t.reshape(tokens, &[envs, n * per_agent, d])?;
+        let ae = t.gather_rows(agent_table, &self.token_agent)?; // [n·per_agent, d]
+        let joint = t.add(joint, ae)?;
+        let kv = self.decoder.iter().map(|b| b.cross.keys_values(t, s, joint)).collect::<Result<_>>()?;
+        Ok(Context::Decoder(kv))
+    }
+
+    /// The state-dependent rest of one step from `ctx` (one step's context
+    /// of `envs` environments) and `state` `[bn, d]`: the new state `[bn,
+    /// d]` (the heads read it) and the last decoder block's cross-attention
+    /// weights when asked.
+    #[allow(clippy::type_complexity)]
+    fn recur<'a>(
+        &self,
+        t: &mut Tape<'a>,
+        s: &'a ParamStore,
+        ctx: &Context,
+        envs: usize,
+        state: Var,
+        keep_weights: bool,
+    ) -> Result<(Var, Option<Tensor>)> {
+        let (n, d) = (self.agents, self.cfg.d_model);
+        let bn = envs * n;
+        let mut weights = None;
+        let dec_out = match ctx {
+            Context::Joint(out) => *out,
+            Context::Decoder(kv) => {
+                let agent_table = t.param(s, self.agent_emb);
+                let q = self.query.forward(t, s, state)?;
+                let q = t.reshape(q, &[envs, n, d])?;
+                let mut q = t.add(q, agent_table)?;
+                let last = self.decoder.len().saturating_sub(1);
+                for (l, (b, &(k, v))) in self.decoder.iter().zip(kv).enumerate() {
+                    let (a, _) = b.self_attn.forward(t, s, q, q, &self.self_mask, false)?;
+                    let x = t.add(q, a)?;
+                    let x = b.ln1.forward(t, s, x)?;
+                    let (c, w) =
+                        b.cross.attend(t, s, x, k, v, &self.cross_mask, keep_weights && l == last)?;
+                    if w.is_some() {
+                        weights = w;
+                    }
+                    let x = t.add(x, c)?;
+                    let x = b.ln2.forward(t, s, x)?;
+                    let m = b.mlp.forward(t, s, x)?;
+                    let x = t.add(x, m)?;
+                    q = b.ln3.forward(t, s, x)?;
                 }
-                let x = t.add(x, c)?;
-                let x = b.ln2.forward(t, s, x)?;
-                let m = b.mlp.forward(t, s, x)?;
-                let x = t.add(x, m)?;
-                q = b.ln3.forward(t, s, x)?;
+                t.reshape(q, &[bn, d])?
             }
-            t.reshape(q, &[bn, d])?
         };
-        let new_state = self.gru.forward(t, s, dec_out, state)?;
+        Ok((self.gru.forward(t, s, dec_out, state)?, weights))
+    }
+
+    /// One step: logits `[bn, 4]`, values `[bn, 1]`, new state `[bn, d]`,
+    /// and the last decoder block's cross-attention weights when asked.
+    #[allow(clippy::type_complexity)]
+    fn step<'a>(
+        &self,
+        t: &mut Tape<'a>,
+        s: &'a ParamStore,
+        obs: &StepObs<'_>,
+        state: Var,
+        keep_weights: bool,
+    ) -> Result<(Var, Var, Var, Option<Tensor>)> {
+        let tokens = self.encode(t, s, obs.envs, obs.depth, obs.audio)?;
+        let ctx = self.context(t, s, tokens, obs.envs)?;
+        let (new_state, weights) = self.recur(t, s, &ctx, obs.envs, state, keep_weights)?;
         let logits = self.actor.forward(t, s, new_state)?;
         let values = self.critic.forward(t, s, new_state)?;
         Ok((logits, values, new_state, weights))
+    }
+
+    /// [`Policy::evaluate`] one step at a time (embeddings, encoders and
+    /// heads per step, as `act` runs them): the reference the batched
+    /// `evaluate` is tested against.
+    pub fn evaluate_stepwise<'a>(
+        &self,
+        t: &mut Tape<'a>,
+        store: &'a ParamStore,
+        seq: &SeqObs<'_>,
+    ) -> Result<(Var, Var)> {
+        unroll(t, seq, self.agents, self.cfg.d_model, self.spec, |t, obs, h| {
+            let (logits, values, state, _) = self.step(t, store, obs, h, false)?;
+            Ok((logits, values, state))
+        })
     }
 
     /// [`Policy::act`] on a no-grad tape: the same function as the tape-free
@@ -458,10 +524,66 @@ impl Policy for Mast {
         }
     }
 
+    /// Everything that does not depend on the temporal state (patches,
+    /// embeddings, encoders, the decoder's joint sequence and cross-attention
+    /// keys and values, the heads) runs once over all `steps × envs` of the
+    /// sequence as one batch; only the query, decoder and GRU run step by
+    /// step. The same function as [`Mast::evaluate_stepwise`].
     fn evaluate<'a>(&self, t: &mut Tape<'a>, store: &'a ParamStore, seq: &SeqObs<'_>) -> Result<(Var, Var)> {
-        unroll(t, seq, self.agents, self.cfg.d_model, self.spec, |t, obs, h| {
-            let (logits, values, state, _) = self.step(t, store, obs, h, false)?;
-            Ok((logits, values, state))
+        let (n, d) = (self.agents, self.cfg.d_model);
+        let (steps, envs) = (seq.steps, seq.envs);
+        let bn = envs * n;
+        check_len("state", bn * d, seq.state.len())?;
+        check_len("dones", steps * envs, seq.dones.len())?;
+        let tokens = self.encode(t, store, steps * envs, seq.depth, seq.audio)?;
+        let ctx = self.context(t, store, tokens, steps * envs)?;
+        let mut state = t.constant(Tensor::from_vec(&[bn, d], seq.state.to_vec())?);
+        let mut states = Vec::with_capacity(steps);
+        for k in 0..steps {
+            let ctx_k = ctx.narrow(t, k, envs, n)?;
+            let (s, _) = self.recur(t, store, &ctx_k, envs, state, false)?;
+            states.push(s);
+            let dones = &seq.dones[k * envs..(k + 1) * envs];
+            state = if dones.iter().any(|&x| x != 0) {
+                // Zero the state of environments whose episode just ended.
+                let keep: Vec<f32> =
+                    (0..bn * d).map(|i| if dones[i / (n * d)] != 0 { 0.0 } else { 1.0 }).collect();
+                let keep = t.constant(Tensor::from_vec(&[bn, d], keep)?);
+                t.mul(s, keep)?
+            } else {
+                s
+            };
+        }
+        let states = t.concat(&states, 0)?; // [steps·bn, d]
+        let logits = self.actor.forward(t, store, states)?;
+        let values = self.critic.forward(t, store, states)?;
+        Ok((logits, t.reshape(values, &[steps * bn])?))
+    }
+}
+
+/// What [`Mast::context`] computes from the tokens for the state-dependent
+/// part of a step.
+enum Context {
+    /// Each decoder block's cross-attention keys and values `[envs, n ·
+    /// per_agent, d]`.
+    Decoder(Vec<(Var, Var)>),
+    /// The no-decoder ablation's output `[bn, d]`.
+    Joint(Var),
+}
+
+impl Context {
+    /// Step `k`'s part of a context computed for `steps × envs`
+    /// environments (`n` agents each), rows in `[step][env]` order.
+    fn narrow(&self, t: &mut Tape<'_>, k: usize, envs: usize, n: usize) -> Result<Context> {
+        Ok(match self {
+            Context::Decoder(kv) => Context::Decoder(
+                kv.iter()
+                    .map(|&(key, value)| {
+                        Ok((t.narrow(key, 0, k * envs, envs)?, t.narrow(value, 0, k * envs, envs)?))
+                    })
+                    .collect::<Result<_>>()?,
+            ),
+            Context::Joint(out) => Context::Joint(t.narrow(*out, 0, k * envs * n, envs * n)?),
         })
     }
 }

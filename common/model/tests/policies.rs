@@ -228,3 +228,69 @@ fn bad_configs_are_rejected() {
     assert!(Mast::new(cfg, spec, 2).is_err());
     assert!(Mast::new(MastConfig::default(), spec, 8).is_ok());
 }
+
+/// MAST's `evaluate` batches everything that does not depend on the state
+/// over all steps; it must compute the same outputs and gradients as
+/// running the whole model one step at a time, across episode ends.
+#[test]
+fn batched_mast_evaluate_matches_the_stepwise_unroll() {
+    let variants = [
+        (Variant::Full, false),
+        (Variant::Full, true),
+        (Variant::NoEncoder, false),
+        (Variant::NoDecoder, false),
+    ];
+    for (variant, full) in variants {
+        let p = tiny(variant, full);
+        let mut s = seq(&p, 4, 3, 13);
+        s.dones[2 * s.envs + 1] = 1; // env 1 ends after step 2 as well
+        let rows = s.steps * s.envs * p.agents();
+        let mut rng = Rng::new(17);
+        let w = random(rows * ACTIONS, &mut rng);
+        let u = random(rows, &mut rng);
+        let run = |stepwise: bool| {
+            let mut t = Tape::new();
+            let (lg, v) = if stepwise {
+                p.evaluate_stepwise(&mut t, p.params(), &view(&s)).unwrap()
+            } else {
+                p.evaluate(&mut t, p.params(), &view(&s)).unwrap()
+            };
+            let outputs = (t.value(lg).clone(), t.value(v).clone());
+            let wc = t.constant(Tensor::from_vec(&[rows, ACTIONS], w.clone()).unwrap());
+            let uc = t.constant(Tensor::from_vec(&[rows], u.clone()).unwrap());
+            let a = t.mul(lg, wc).unwrap();
+            let b = t.mul(v, uc).unwrap();
+            let (a, b) = (t.sum(a), t.sum(b));
+            let l = t.add(a, b).unwrap();
+            let grads = t.backward(l).unwrap();
+            let mut store = p.params().clone();
+            store.zero_grad();
+            grads.accumulate_into(&mut store);
+            let g: Vec<Tensor> = store.ids().map(|id| store.grad(id).clone()).collect();
+            (outputs, g)
+        };
+        let ((lg_b, v_b), g_b) = run(false);
+        let ((lg_s, v_s), g_s) = run(true);
+        let close = |a: &[f32], b: &[f32], what: &str| {
+            assert_eq!(a.len(), b.len(), "{variant:?} {what}");
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                assert!(
+                    (x - y).abs() <= 1e-5 + 1e-4 * y.abs(),
+                    "{variant:?} full={full} {what}[{i}]: {x} vs {y}"
+                );
+            }
+        };
+        assert_eq!(lg_b.dims(), lg_s.dims());
+        assert_eq!(v_b.dims(), v_s.dims());
+        close(lg_b.data(), lg_s.data(), "logits");
+        close(v_b.data(), v_s.data(), "values");
+        for (k, (a, b)) in g_b.iter().zip(&g_s).enumerate() {
+            close(
+                a.data(),
+                b.data(),
+                &format!("grad of {}", p.params().name(p.params().ids().nth(k).unwrap())),
+            );
+        }
+        assert!(g_b.iter().any(|g| g.data().iter().any(|&x| x != 0.0)), "{variant:?}: gradients must flow");
+    }
+}

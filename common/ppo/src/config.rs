@@ -31,6 +31,12 @@ pub struct PpoConfig {
     pub epochs: usize,
     /// Minibatches per epoch, split by environment; ≥ 1 and at most the rollout's env count.
     pub minibatches: usize,
+    /// Data-parallel shards of each minibatch, each on its own thread: the minibatch's
+    /// environments are cut into this many parts (fewer if it has fewer environments),
+    /// each part's forward and backward pass runs on a thread, and the gradients are
+    /// summed in part order. Results depend on this number (float sums in another
+    /// order), never on the machine or the thread timing; ≥ 1 (1: a single thread).
+    pub threads: usize,
     /// Global gradient L2 norm above which gradients are scaled down; > 0.
     pub max_grad_norm: f32,
     /// Adam learning rate (1e-4 replica-like, 5e-5 mp3d-like); > 0.
@@ -55,6 +61,7 @@ impl Default for PpoConfig {
             entropy_coef: 0.01,
             epochs: 4,
             minibatches: 1,
+            threads: 2,
             max_grad_norm: 0.5,
             lr: 1e-4,
             adam_eps: 1e-5,
@@ -96,6 +103,9 @@ impl PpoConfig {
         real("entropy_coef", self.entropy_coef, non_negative, "must be finite and non-negative")?;
         if self.epochs == 0 {
             return Err(bad("epochs", self.epochs, "must be at least 1"));
+        }
+        if self.threads == 0 {
+            return Err(bad("threads", self.threads, "must be at least 1"));
         }
         if self.minibatches == 0 {
             return Err(bad("minibatches", self.minibatches, "must be at least 1"));
@@ -161,6 +171,7 @@ mod tests {
         assert_eq!(key_of(PpoConfig { value_clip: -0.1, ..d() }), "value_clip");
         assert_eq!(key_of(PpoConfig { epochs: 0, ..d() }), "epochs");
         assert_eq!(key_of(PpoConfig { minibatches: 0, ..d() }), "minibatches");
+        assert_eq!(key_of(PpoConfig { threads: 0, ..d() }), "threads");
         assert_eq!(key_of(PpoConfig { gamma: 1.01, ..d() }), "gamma");
         assert_eq!(key_of(PpoConfig { gamma: -0.1, ..d() }), "gamma");
         assert_eq!(key_of(PpoConfig { gae_lambda: f32::NAN, ..d() }), "gae_lambda");

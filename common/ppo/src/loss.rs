@@ -74,6 +74,21 @@ pub fn ppo_loss(
     batch: &Batch,
     cfg: &PpoConfig,
 ) -> Result<PpoLoss, PpoError> {
+    ppo_loss_part(tape, logits, values, batch, cfg, batch.active_count())
+}
+
+/// [`ppo_loss`] of one part of a minibatch whose active rows number `minibatch_active`:
+/// the masked sum over this part's rows divided by that count, so that the parts' losses
+/// (and gradients) sum to the whole minibatch's. `stats.loss` is this part's share; the
+/// other statistics are means over the part's own active rows.
+pub fn ppo_loss_part(
+    tape: &mut Tape<'_>,
+    logits: Var,
+    values: Var,
+    batch: &Batch,
+    cfg: &PpoConfig,
+    minibatch_active: usize,
+) -> Result<PpoLoss, PpoError> {
     let b = batch.len();
     let ls = tape.shape(logits);
     if ls.rank() != 2 || ls.dims()[0] != b {
@@ -143,8 +158,7 @@ pub fn ppo_loss(
     let per_row = tape.sub(per_row, weighted_h)?;
     let masked = tape.mul(per_row, mask)?;
     let total = tape.sum(masked);
-    let active = batch.active_count();
-    let loss = tape.scale(total, 1.0 / active.max(1) as f32);
+    let loss = tape.scale(total, 1.0 / minibatch_active.max(1) as f32);
 
     let stats = stats(tape, &Rows { loss, logp, values, policy_loss, value_loss, entropy }, batch, cfg.clip);
     Ok(PpoLoss { loss, stats })

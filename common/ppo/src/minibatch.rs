@@ -96,6 +96,35 @@ impl Batch {
         b
     }
 
+    /// The rows of the environments `envs[js]` (a range of j), in the same `[t][j][n]`
+    /// layout: one data-parallel part of this minibatch. Advantages are copied as they
+    /// are (normalise the whole minibatch first).
+    pub fn select(&self, js: std::ops::Range<usize>) -> Batch {
+        let (k, n) = (self.envs.len(), self.agents);
+        let w = js.len() * n;
+        let mut b = Batch {
+            envs: self.envs[js.clone()].to_vec(),
+            steps: self.steps,
+            agents: n,
+            actions: Vec::with_capacity(self.steps * w),
+            old_log_probs: Vec::with_capacity(self.steps * w),
+            advantages: Vec::with_capacity(self.steps * w),
+            returns: Vec::with_capacity(self.steps * w),
+            old_values: Vec::with_capacity(self.steps * w),
+            active: Vec::with_capacity(self.steps * w),
+        };
+        for t in 0..self.steps {
+            let s = (t * k + js.start) * n..(t * k + js.end) * n;
+            b.actions.extend_from_slice(&self.actions[s.clone()]);
+            b.old_log_probs.extend_from_slice(&self.old_log_probs[s.clone()]);
+            b.advantages.extend_from_slice(&self.advantages[s.clone()]);
+            b.returns.extend_from_slice(&self.returns[s.clone()]);
+            b.old_values.extend_from_slice(&self.old_values[s.clone()]);
+            b.active.extend_from_slice(&self.active[s]);
+        }
+        b
+    }
+
     /// Number of rows (agent-steps, active or not).
     pub fn len(&self) -> usize {
         self.actions.len()
@@ -191,6 +220,25 @@ mod tests {
         assert_eq!(b.advantages[b.row(1, 1, 0)], r.idx(1, 0, 0) as f32);
         assert_eq!(b.actions, vec![0, 1, 0, 1, 0, 1, 0, 1]);
         assert_eq!(b.active_count(), 4);
+    }
+
+    #[test]
+    fn select_takes_a_range_of_environments_as_gather_would() {
+        let mut r = Rollout::new(3, 4, 2);
+        for i in 0..r.len() {
+            r.actions_mut()[i] = i % 4;
+            r.log_probs_mut()[i] = i as f32;
+            r.active_mut()[i] = i % 3 != 0;
+        }
+        let adv = Advantages {
+            advantages: (0..r.len()).map(|i| i as f32 * 0.5).collect(),
+            returns: (0..r.len()).map(|i| -(i as f32)).collect(),
+        };
+        let full = Batch::gather(&r, &adv, &[0, 2, 3]);
+        for js in [0..1, 1..3, 0..3, 2..3] {
+            let want = Batch::gather(&r, &adv, &full.envs[js.clone()]);
+            assert_eq!(full.select(js), want);
+        }
     }
 
     #[test]

@@ -6,24 +6,32 @@
 //!    variance;
 //! 2. for each epoch, for each minibatch of environments ([`minibatch_envs`]):
 //!    flatten ([`Batch::gather`]) → normalise advantages → zero grads → the model's forward
-//!    pass over all T steps of those environments (BPTT) → [`ppo_loss`] → backward →
+//!    pass over all T steps of those environments (BPTT) → [`crate::ppo_loss`] → backward →
 //!    accumulate into the store → clip the global gradient norm → Adam step.
 //!
-//! The model is a closure `(tape, store, env_ids) -> (logits, values)`: it reads its
+//! The forward and backward passes of a minibatch are data-parallel over
+//! [`PpoConfig::threads`]: its environments are cut into that many parts, each on its own
+//! thread with its own tape, the loss of a part normalised by the whole minibatch's active
+//! rows ([`ppo_loss_part`]), and the parts' gradients summed in part order.
+//!
+//! The model is a closure `(tape, store, env_ids) -> (logits, values)`, called from several
+//! threads at once (so `Fn + Sync`): it reads its
 //! parameters from `store` onto `tape`, runs from the recurrent state it had at the
 //! segment's start for environments `env_ids` (rollout indices), and returns logits
 //! `[T·k·N, A]` and values `[T·k·N]` or `[T·k·N, 1]` for k = `env_ids.len()`, rows in
 //! the `[t][j][n]` order of [`Batch`] (j indexes `env_ids`). The observations and initial
 //! states are the closure's own.
 
+use std::ops::Range;
+
 use mastavn_nn::optim::{clip_grad_norm, Adam};
-use mastavn_nn::{ParamStore, Tape, Var};
+use mastavn_nn::{Gradients, ParamStore, Tape, Var};
 use serde::Serialize;
 
 use crate::config::PpoConfig;
 use crate::error::PpoError;
 use crate::gae::{explained_variance, Advantages};
-use crate::loss::{ppo_loss, LossStats};
+use crate::loss::{ppo_loss_part, LossStats};
 use crate::minibatch::{minibatch_envs, Batch};
 use crate::rollout::Rollout;
 
@@ -73,10 +81,10 @@ pub fn update<F>(
     adam: &mut Adam,
     rollout: &Rollout,
     seed: u64,
-    mut model: F,
+    model: F,
 ) -> Result<UpdateStats, PpoError>
 where
-    F: for<'a> FnMut(&mut Tape<'a>, &'a ParamStore, &[usize]) -> mastavn_nn::Result<(Var, Var)>,
+    F: for<'a> Fn(&mut Tape<'a>, &'a ParamStore, &[usize]) -> mastavn_nn::Result<(Var, Var)> + Sync,
 {
     cfg.validate()?;
     if cfg.minibatches > rollout.envs() {
@@ -109,13 +117,7 @@ where
             }
 
             store.zero_grad();
-            let (grads, s) = {
-                let mut tape = Tape::new();
-                let (logits, values) = model(&mut tape, store, &envs)?;
-                let out = ppo_loss(&mut tape, logits, values, &batch, cfg)?;
-                (tape.backward(out.loss)?, out.stats)
-            };
-            grads.accumulate_into(store);
+            let s = minibatch_gradients(cfg, store, &batch, &model)?;
             let norm = clip_grad_norm(store, cfg.max_grad_norm);
             adam.step(store)?;
 
@@ -142,6 +144,76 @@ where
     Ok(stats)
 }
 
+/// The environments `0..envs` of a minibatch cut into `min(threads, envs)` consecutive
+/// ranges whose sizes differ by at most one (the larger first).
+pub fn part_ranges(envs: usize, threads: usize) -> Vec<Range<usize>> {
+    let parts = threads.clamp(1, envs.max(1));
+    let (base, extra) = (envs / parts, envs % parts);
+    let mut start = 0;
+    (0..parts)
+        .map(|p| {
+            let len = base + usize::from(p < extra);
+            start += len;
+            start - len..start
+        })
+        .collect()
+}
+
+/// Accumulates the gradient of `batch`'s loss into `store`'s (zeroed) gradient buffers:
+/// the minibatch is cut by environment into [`part_ranges`], each part's forward and
+/// backward pass runs on its own thread (the first on this one), and the parts'
+/// gradients are added in part order, so the sum does not depend on which thread
+/// finishes first. Returns the minibatch's loss statistics.
+fn minibatch_gradients<F>(
+    cfg: &PpoConfig,
+    store: &mut ParamStore,
+    batch: &Batch,
+    model: &F,
+) -> Result<LossStats, PpoError>
+where
+    F: for<'a> Fn(&mut Tape<'a>, &'a ParamStore, &[usize]) -> mastavn_nn::Result<(Var, Var)> + Sync,
+{
+    let parts = part_ranges(batch.envs.len(), cfg.threads);
+    let active = batch.active_count();
+    let shared: &ParamStore = store;
+    let work = |js: &Range<usize>| -> Result<(Gradients, LossStats), PpoError> {
+        let owned;
+        let part = if parts.len() == 1 {
+            batch
+        } else {
+            owned = batch.select(js.clone());
+            &owned
+        };
+        let mut tape = Tape::new();
+        let (logits, values) = model(&mut tape, shared, &part.envs)?;
+        let out = ppo_loss_part(&mut tape, logits, values, part, cfg, active)?;
+        Ok((tape.backward(out.loss)?, out.stats))
+    };
+    let results: Vec<Result<(Gradients, LossStats), PpoError>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = parts[1..].iter().map(|js| scope.spawn(|| work(js))).collect();
+        let first = work(&parts[0]);
+        std::iter::once(first)
+            .chain(handles.into_iter().map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))))
+            .collect()
+    });
+    let mut sum = LossStats::default();
+    let inv = 1.0 / active.max(1) as f32;
+    for r in results {
+        let (grads, s) = r?;
+        grads.accumulate_into(store);
+        // The part's loss is its share already; the means are weighted by active rows.
+        let w = s.active as f32 * inv;
+        sum.loss += s.loss;
+        sum.policy_loss += s.policy_loss * w;
+        sum.value_loss += s.value_loss * w;
+        sum.entropy += s.entropy * w;
+        sum.approx_kl += s.approx_kl * w;
+        sum.clip_fraction += s.clip_fraction * w;
+        sum.active += s.active;
+    }
+    Ok(sum)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -150,7 +222,8 @@ mod tests {
     /// A context-free model: one row of logits and one value shared by every row.
     fn shared_model(
         store: &mut ParamStore,
-    ) -> impl for<'a> FnMut(&mut Tape<'a>, &'a ParamStore, &[usize]) -> mastavn_nn::Result<(Var, Var)> {
+    ) -> impl for<'a> Fn(&mut Tape<'a>, &'a ParamStore, &[usize]) -> mastavn_nn::Result<(Var, Var)> + Sync
+    {
         let w = store.insert("logits", Tensor::zeros(&[1, 4]).unwrap()).unwrap();
         let v = store.insert("value", Tensor::zeros(&[1]).unwrap()).unwrap();
         move |tape, store, envs| {
@@ -199,16 +272,17 @@ mod tests {
 
     #[test]
     fn each_epoch_hands_the_model_every_env_once_as_whole_sequences() {
-        let cfg = PpoConfig { minibatches: 3, epochs: 2, ..PpoConfig::default() };
+        let cfg = PpoConfig { minibatches: 3, epochs: 2, threads: 1, ..PpoConfig::default() };
         let mut store = ParamStore::new();
-        let mut inner = shared_model(&mut store);
+        let inner = shared_model(&mut store);
         let mut adam = Adam::new(cfg.adam_config(), &store);
-        let mut calls: Vec<Vec<usize>> = Vec::new();
+        let calls = std::sync::Mutex::new(Vec::<Vec<usize>>::new());
         update(&cfg, &mut store, &mut adam, &rollout(7), 11, |tape, store, envs| {
-            calls.push(envs.to_vec());
+            calls.lock().unwrap().push(envs.to_vec());
             inner(tape, store, envs)
         })
         .unwrap();
+        let calls = calls.into_inner().unwrap();
         assert_eq!(calls.len(), 6);
         for epoch in calls.chunks(3) {
             let mut all: Vec<usize> = epoch.concat();
@@ -218,24 +292,129 @@ mod tests {
         assert_ne!(calls[..3], calls[3..], "the second epoch reshuffles");
     }
 
+    /// Logits and values linear in per-row features that depend on the environment id, the
+    /// step and the agent, so that every part of a minibatch sees different rows.
+    fn feature_model(
+        store: &mut ParamStore,
+        steps: usize,
+    ) -> impl for<'a> Fn(&mut Tape<'a>, &'a ParamStore, &[usize]) -> mastavn_nn::Result<(Var, Var)> + Sync
+    {
+        let init = |n: usize| Tensor::from_vec(&[3, n], (0..3 * n).map(|i| 0.1 * i as f32 - 0.3).collect());
+        let w = store.insert("w", init(4).unwrap()).unwrap();
+        let v = store.insert("v", init(1).unwrap()).unwrap();
+        move |tape, store, envs| {
+            let mut x = Vec::new();
+            for t in 0..steps {
+                for &e in envs {
+                    for n in 0..2 {
+                        x.extend([1.0, 0.3 * e as f32 - 0.1 * t as f32, n as f32]);
+                    }
+                }
+            }
+            let x = tape.constant(Tensor::from_vec(&[x.len() / 3, 3], x)?);
+            let (w, v) = (tape.param(store, w), tape.param(store, v));
+            Ok((tape.matmul(x, w)?, tape.matmul(x, v)?))
+        }
+    }
+
+    fn varied_rollout(steps: usize, envs: usize) -> Rollout {
+        let mut r = Rollout::new(steps, envs, 2);
+        for i in 0..r.len() {
+            r.actions_mut()[i] = (i * 7) % 4;
+            r.log_probs_mut()[i] = -(4f32.ln()) + 0.01 * (i % 5) as f32;
+            r.rewards_mut()[i] = ((i * 13) % 7) as f32 - 3.0;
+            r.active_mut()[i] = i % 5 != 0;
+        }
+        r
+    }
+
+    #[test]
+    fn data_parallel_parts_give_the_single_thread_update_and_are_deterministic() {
+        let (steps, envs) = (3, 8);
+        let run = |threads: usize| {
+            let cfg = PpoConfig { minibatches: 2, epochs: 2, threads, ..PpoConfig::default() };
+            let mut store = ParamStore::new();
+            let model = feature_model(&mut store, steps);
+            let calls = std::sync::Mutex::new(Vec::<Vec<usize>>::new());
+            let mut adam = Adam::new(cfg.adam_config(), &store);
+            let stats = update(&cfg, &mut store, &mut adam, &varied_rollout(steps, envs), 3, |t, s, e| {
+                calls.lock().unwrap().push(e.to_vec());
+                model(t, s, e)
+            })
+            .unwrap();
+            let w =
+                [store.value(store.id("w").unwrap()).clone(), store.value(store.id("v").unwrap()).clone()];
+            (stats, w, calls.into_inner().unwrap())
+        };
+        let (s1, w1, c1) = run(1);
+        let (s3, w3, c3) = run(3);
+        // 2 epochs × 2 minibatches of 4 envs; with 3 threads each minibatch is cut 2 + 1 + 1.
+        assert_eq!(c1.len(), 4);
+        assert_eq!(c3.len(), 12);
+        let mut sizes: Vec<usize> = c3.iter().map(Vec::len).collect();
+        sizes.sort_unstable();
+        assert_eq!(sizes, [1, 1, 1, 1, 1, 1, 1, 1, 2, 2, 2, 2]);
+        for (mb, parts) in c1.iter().zip(c3.chunks(3)) {
+            let mut joined: Vec<usize> = parts.concat();
+            joined.sort_unstable();
+            assert_eq!(&joined, mb, "the parts of a minibatch are its environments");
+        }
+        for (a, b) in w1.iter().zip(&w3) {
+            for (x, y) in a.data().iter().zip(b.data()) {
+                assert!((x - y).abs() < 1e-5, "threads 1 vs 3: {x} vs {y}");
+            }
+        }
+        assert!(w1[0].data().iter().zip(init_w()).any(|(x, y)| (x - y).abs() > 1e-4), "weights moved");
+        for (a, b) in [
+            (s1.loss, s3.loss),
+            (s1.entropy, s3.entropy),
+            (s1.approx_kl, s3.approx_kl),
+            (s1.grad_norm, s3.grad_norm),
+        ] {
+            assert!((a - b).abs() < 1e-4, "{s1:?} vs {s3:?}");
+        }
+        let (s3b, w3b, _) = run(3);
+        assert_eq!((s3, w3), (s3b, w3b), "the same split gives the same bits");
+    }
+
+    fn init_w() -> Vec<f32> {
+        (0..12).map(|i| 0.1 * i as f32 - 0.3).collect()
+    }
+
+    #[test]
+    fn part_ranges_cover_the_minibatch_in_order() {
+        assert_eq!(part_ranges(5, 2), vec![0..3, 3..5]);
+        assert_eq!(part_ranges(2, 4), vec![0..1, 1..2]);
+        assert_eq!(part_ranges(4, 1), vec![0..4]);
+        for envs in 1..12 {
+            for threads in 1..6 {
+                let p = part_ranges(envs, threads);
+                assert_eq!(p.len(), threads.min(envs));
+                assert_eq!((p[0].start, p[p.len() - 1].end), (0, envs));
+                assert!(p.windows(2).all(|w| w[0].end == w[1].start && w[0].len() >= w[1].len()));
+                assert!(p.iter().all(|r| r.len() >= p[0].len() - 1));
+            }
+        }
+    }
+
     #[test]
     fn fully_inactive_minibatches_are_skipped_and_bad_configs_refused() {
         let cfg = PpoConfig { minibatches: 2, epochs: 1, ..PpoConfig::default() };
         let mut store = ParamStore::new();
-        let mut model = shared_model(&mut store);
+        let model = shared_model(&mut store);
         let mut adam = Adam::new(cfg.adam_config(), &store);
         let mut r = rollout(2);
         r.active_mut().fill(false);
         let before = store.clone();
-        let s = update(&cfg, &mut store, &mut adam, &r, 0, &mut model).unwrap();
+        let s = update(&cfg, &mut store, &mut adam, &r, 0, &model).unwrap();
         assert_eq!((s.optimizer_steps, s.skipped_minibatches), (0, 2));
         assert_eq!(store.value(store.id("logits").unwrap()), before.value(before.id("logits").unwrap()));
         let too_many = PpoConfig { minibatches: 3, ..cfg.clone() };
-        let err = update(&too_many, &mut store, &mut adam, &r, 0, &mut model).unwrap_err();
+        let err = update(&too_many, &mut store, &mut adam, &r, 0, &model).unwrap_err();
         assert_eq!(err, PpoError::TooManyMinibatches { minibatches: 3, envs: 2 });
         let bad = PpoConfig { lr: 0.0, ..cfg };
         assert!(matches!(
-            update(&bad, &mut store, &mut adam, &r, 0, &mut model),
+            update(&bad, &mut store, &mut adam, &r, 0, &model),
             Err(PpoError::Config { key: "lr", .. })
         ));
     }

@@ -5,7 +5,7 @@
 //!    actors' standalone rate is K times that (each on its own core).
 //! 2. **learner standalone**: PPO updates alone on a batch of K actors'
 //!    segments, agent-steps consumed per second.
-//! 3. **run**: `mastavn train` with K actor processes for `--seconds`
+//! 3. **run** (skipped with `--standalone`): `mastavn train` with K actor processes for `--seconds`
 //!    (stopped as by SIGTERM), agent-steps trained per second of the
 //!    learner's loop from the first rollout on; the learner's busy fraction (time in PPO updates) and
 //!    the share of actor time spent sending rollouts over iceoryx2.
@@ -73,6 +73,17 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
     }
     let learner_rate = updates as f64 * per_segment * k as f64 / t.elapsed().as_secs_f64();
     drop((collector, policy, world));
+    if a.standalone {
+        let report = json!({
+            "bench": "e2e",
+            "config": a.config,
+            "actors": k,
+            "actor_standalone_agent_steps_per_s": actor_rate,
+            "actors_standalone_agent_steps_per_s": actor_rate * k as f64,
+            "learner_standalone_agent_steps_per_s": learner_rate,
+        });
+        return print(&a, &report);
+    }
 
     // 3. The real run.
     let out = std::env::temp_dir().join(format!("mastavn-bench-e2e-{}", std::process::id()));
@@ -125,10 +136,14 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
         "restarts": launched.restarts,
         "leftover_services": launched.leftover_services,
     });
+    print(&a, &report)
+}
+
+fn print(a: &BenchE2eArgs, report: &serde_json::Value) -> Result<()> {
     if a.json {
         println!("{report}");
     } else {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        println!("{}", serde_json::to_string_pretty(report)?);
     }
     Ok(())
 }
