@@ -328,6 +328,10 @@ pub struct BenchModelArgs {
     /// Seconds per measured case.
     #[arg(long, default_value_t = 5.0)]
     pub seconds: f64,
+    /// A preset or TOML file whose model and observation sizes (image size,
+    /// the scene set's sample rate) are measured.
+    #[arg(long, default_value = "smoke")]
+    pub config: String,
     /// Environments per `act` batch (2 agents each).
     #[arg(long, default_value_t = 64)]
     pub envs: usize,

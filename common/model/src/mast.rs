@@ -250,6 +250,11 @@ impl Mast {
         &self.cfg
     }
 
+    /// Visual plus audio tokens of one agent's observation.
+    pub fn tokens_per_agent(&self) -> usize {
+        self.vgrid.count() + self.agrid.count()
+    }
+
     /// Floating-point operations of one forward step for `envs`
     /// environments, counting 2 per multiply-add of every matrix product
     /// (projections, attention scores and mixing, MLPs, GRU, heads);

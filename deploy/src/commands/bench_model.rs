@@ -2,9 +2,10 @@
 //!
 //! - **peak**: faer f32 GEMM 1024×256×256 through the nn crate's wrapper,
 //!   measured in the same run.
-//! - **act**: MAST at the default size (d 64, 4 heads, 1 encoder and 1
-//!   decoder block, 64×64 depth in 16×16 patches, 16 kHz spectrogram
-//!   65×26×2 in 13×13 patches), one batched step for `envs` × 2 agents.
+//! - **act**: MAST as `--config` builds it (the built-in default: d 64, 4
+//!   heads, 1 encoder and 1 decoder block, 64×64 depth in 16×16 patches, the
+//!   replica-like set's 44.1 kHz spectrogram 65×69×2 in 13×13 patches), one
+//!   batched step for `envs` × 2 agents.
 //! - **train**: forward over a BPTT sequence (8 steps × 16 envs × 2 agents),
 //!   backward, gradient clipping and an Adam step; samples are agent-steps.
 //!   FLOPs count forward ×3 (backward ≈ 2 forward).
@@ -14,7 +15,8 @@ use std::time::Instant;
 use anyhow::Result;
 use serde_json::json;
 
-use mastavn_model::mast::{Mast, MastConfig};
+use mastavn_learner::config::TrainConfig;
+use mastavn_model::mast::Mast;
 use mastavn_model::{ActOut, ObsSpec, Policy, SeqObs, StepObs, ACTIONS};
 use mastavn_nn::bench::gemm_peak_gflops;
 use mastavn_nn::optim::{clip_grad_norm, Adam, AdamConfig};
@@ -28,8 +30,11 @@ fn random(n: usize, rng: &mut Rng) -> Vec<f32> {
 
 pub fn run(a: BenchModelArgs) -> Result<()> {
     let peak = gemm_peak_gflops(1024, 256, 256, a.seconds);
-    let spec = ObsSpec { depth_rows: 64, depth_cols: 64, audio: [65, 26, 2] };
-    let mut policy = Mast::new(MastConfig::default(), spec, 2)?;
+    let cfg = TrainConfig::load(&a.config)?;
+    let side = cfg.env.image_size as usize;
+    let audio_shape = mastavn_acoustics::spectrogram::shape(cfg.sample_rate() as usize, 2);
+    let spec = ObsSpec { depth_rows: side, depth_cols: side, audio: audio_shape };
+    let mut policy = Mast::new(cfg.model.mast_config(), spec, 2)?;
     let mut rng = Rng::new(0);
 
     // act
@@ -92,7 +97,15 @@ pub fn run(a: BenchModelArgs) -> Result<()> {
 
     let report = json!({
         "bench": "model",
-        "model": "mast default (d 64, heads 4, 1+1 blocks, 16 visual + 10 audio tokens per agent)",
+        "config": a.config,
+        "model": format!(
+            "mast d {} heads {} blocks {}+{}, depth {side}x{side}, spectrogram {audio_shape:?}, {} tokens per agent",
+            cfg.model.mast.d_model,
+            cfg.model.mast.heads,
+            cfg.model.mast.encoder_layers,
+            cfg.model.mast.decoder_layers,
+            policy.tokens_per_agent(),
+        ),
         "gemm_peak_gflops": peak,
         "act_batch": format!("{} envs x 2 agents", a.envs),
         "act_agent_steps_per_s_per_core": act_rate,
