@@ -258,25 +258,25 @@ fn async_mode_bounds_the_policy_lag() {
     let out = PathBuf::from(r["checkpoint"].as_str().unwrap()).parent().unwrap().to_path_buf();
     // An actor still starting up when the learner is done (async: the other
     // one may have sent every rollout) is killed after the grace period
-    // before its first report; then at most the one rollout it sent before
-    // being killed was trained on. (Actors rewrite their report after every
-    // rollout.)
+    // before its first report, having sent nothing. An actor past its
+    // start-up stops on its own: a send blocked on the learner's full queue
+    // gives up at SIGTERM, so its report is final and exact.
     let mut sent = 0;
     for i in 0..2 {
+        let consumed_i = l["consumed"][i].as_u64().unwrap();
         match std::fs::read_to_string(out.join(format!("actor-{i}.json"))) {
-            Ok(text) => sent += serde_json::from_str::<Value>(&text).unwrap()["sent"].as_u64().unwrap(),
-            Err(_) => {
-                assert!(
-                    l["consumed"][i].as_u64().unwrap() <= 1,
-                    "actor {i} sent rollouts but wrote no report"
-                )
+            Ok(text) => {
+                let a: Value = serde_json::from_str(&text).unwrap();
+                let sent_i = a["sent"].as_u64().unwrap();
+                assert_eq!(a["stopped"], true, "actor {i} was killed instead of stopping: {a}");
+                assert!(consumed_i <= sent_i, "actor {i}: consumed {consumed_i} > delivered {sent_i}");
+                sent += sent_i;
             }
+            Err(_) => assert_eq!(consumed_i, 0, "actor {i} sent rollouts but wrote no report"),
         }
     }
     let dropped = l["stale_dropped"].as_u64().unwrap();
-    // An actor killed at shutdown between a send and its report update
-    // leaves one rollout uncounted.
-    assert!(consumed + dropped <= sent + 2, "consumed {consumed} + dropped {dropped} > sent {sent} + 2");
+    assert!(consumed + dropped <= sent, "consumed {consumed} + dropped {dropped} > delivered {sent}");
     assert_eq!(l["duplicates"].as_u64(), Some(0));
     assert_eq!(r["leftover_services"], serde_json::json!([]));
 }

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use mastavn_wire::layout::Reject;
 use mastavn_wire::{
-    RolloutDims, RolloutReceiver, RolloutSender, SegmentStats, WeightsCounters, WeightsError,
+    RolloutDims, RolloutReceiver, RolloutSender, SegmentStats, TransportError, WeightsCounters, WeightsError,
     WeightsPublisher, WeightsSubscriber,
 };
 
@@ -238,4 +238,68 @@ fn weights_reach_every_subscriber_newest_last() {
             std::thread::sleep(Duration::from_millis(10));
         }
     }
+}
+
+/// Ends the whole test binary if the guarded section outlives `limit` (a
+/// send that never returns cannot be failed any other way).
+struct Watchdog(std::sync::Arc<std::sync::atomic::AtomicBool>);
+
+impl Watchdog {
+    fn start(what: &'static str, limit: Duration) -> Watchdog {
+        let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = done.clone();
+        std::thread::spawn(move || {
+            let until = Instant::now() + limit;
+            while Instant::now() < until {
+                if flag.load(std::sync::atomic::Ordering::Relaxed) {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            eprintln!("watchdog: {what} still running after {limit:?}");
+            std::process::abort();
+        });
+        Watchdog(done)
+    }
+}
+
+impl Drop for Watchdog {
+    fn drop(&mut self) {
+        self.0.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+/// A send that reaches no receiver is reported as undelivered (and its
+/// sequence number used again); a send blocked on a full queue gives up
+/// with `Stopped` once the sender's stop flag is set.
+#[test]
+fn undelivered_and_abandoned_sends_are_reported() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    let _guard = Watchdog::start("undelivered_and_abandoned_sends_are_reported", Duration::from_secs(60));
+    let run = format!("wirestop-{}", std::process::id());
+    let stats = SegmentStats::default();
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut tx = RolloutSender::create_stoppable(&run, 0, dims(), 1, 1, stop.clone()).unwrap();
+    assert_eq!(tx.send(1, stats, |p| p.fill(0.5)).unwrap(), None, "no receiver yet");
+    let mut rx = RolloutReceiver::create(&run, dims(), 1, 1).unwrap();
+    assert_eq!(tx.send(2, stats, |p| p.fill(0.5)).unwrap(), Some(0), "delivered, with the unused number");
+    // The receiver's queue (one sample) is full now: this send waits until
+    // the flag is set.
+    let setter = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(300));
+            stop.store(true, Ordering::Relaxed);
+        })
+    };
+    let err = tx.send(3, stats, |p| p.fill(0.5)).unwrap_err();
+    assert!(matches!(err, TransportError::Stopped), "{err}");
+    setter.join().unwrap();
+    let h = rx.receive(Duration::from_secs(5), |_, p| assert!(p.iter().all(|&v| v == 0.5))).unwrap();
+    assert_eq!(h.map(|h| (h.seq, h.weight_version)), Some((0, 2)));
+    assert!(
+        rx.receive(Duration::from_millis(100), |_, _| {}).unwrap().is_none(),
+        "the abandoned one never arrives"
+    );
 }

@@ -10,7 +10,7 @@ use mastavn_ppo::{AgentStep, Rollout};
 use mastavn_sim::metrics::EpisodeMetrics;
 use mastavn_sim::rng::Rng;
 use mastavn_sim::{Action, SimError};
-use mastavn_wire::RolloutDims;
+use mastavn_wire::{RolloutDims, RolloutLayout};
 
 use crate::segment::Segment;
 pub use crate::segment::SeqBuffers;
@@ -93,17 +93,62 @@ impl Collector {
         }
     }
 
-    /// Runs one segment with `policy` (sampling actions).
+    /// Runs one segment with `policy` (sampling actions) into the
+    /// collector's own [`Segment`].
     pub fn collect(&mut self, policy: &dyn Policy) -> Result<(), CollectError> {
+        let mut depth = std::mem::take(&mut self.segment.depth);
+        let mut audio = std::mem::take(&mut self.segment.audio);
+        let result = self.run(policy, &mut depth, &mut audio);
+        (self.segment.depth, self.segment.audio) = (depth, audio);
+        result
+    }
+
+    /// Runs one segment with `policy` straight into a rollout payload laid
+    /// out by `layout` (the dims of [`Collector::dims`]), a loaned sample:
+    /// each step's observations are written into their place in `payload`
+    /// as they are observed, and the start state and PPO buffers (a few
+    /// floats per agent-step, kept in the collector's [`Rollout`] as well)
+    /// at the end. Every float of `payload` is written. The observations of
+    /// [`Collector::segment`] are left as the last [`Collector::collect`]
+    /// wrote them.
+    pub fn collect_into(
+        &mut self,
+        policy: &dyn Policy,
+        layout: &RolloutLayout,
+        payload: &mut [f32],
+    ) -> Result<(), CollectError> {
+        assert_eq!(layout.dims, self.segment.dims(), "layout of another segment shape");
+        assert_eq!(payload.len(), layout.len, "payload length");
+        let (dl, al) = (self.segment.depth.len(), self.segment.audio.len());
+        let (depth, rest) = payload[layout.depth..].split_at_mut(dl);
+        let audio = &mut rest[layout.audio - layout.depth - dl..][..al];
+        self.run(policy, depth, audio)?;
+        self.segment.write_payload_rest(layout, payload);
+        Ok(())
+    }
+
+    /// The sizes of this collector's segments.
+    pub fn dims(&self) -> RolloutDims {
+        self.segment.dims()
+    }
+
+    /// The collection loop; observations go to `depth_out` and `audio_out`
+    /// (`[t][e][n][..]`, a whole segment each).
+    fn run(
+        &mut self,
+        policy: &dyn Policy,
+        depth_out: &mut [f32],
+        audio_out: &mut [f32],
+    ) -> Result<(), CollectError> {
         let (e, n) = (self.shards.config().envs, self.shards.config().env.agents);
         let steps = self.segment.rollout.steps();
         self.segment.state_start.copy_from_slice(&self.state);
         self.finished.clear();
+        let (dl, al) = (depth_out.len() / steps.max(1), audio_out.len() / steps.max(1));
         for t in 0..steps {
             let b = self.shards.batch();
-            let (depth, audio) = self.segment.step_obs_mut(t);
-            depth.copy_from_slice(&b.depth);
-            audio.copy_from_slice(&b.audio);
+            depth_out[t * dl..(t + 1) * dl].copy_from_slice(&b.depth);
+            audio_out[t * al..(t + 1) * al].copy_from_slice(&b.audio);
             let obs = StepObs { envs: e, depth: &b.depth, audio: &b.audio };
             policy.act(&obs, &mut self.state, &mut self.out)?;
             for i in 0..e * n {
@@ -181,6 +226,103 @@ impl Collector {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::shards::{ShardConfig, Shards};
+    use mastavn_model::{ModelError, ObsSpec, SeqObs};
+    use mastavn_nn::{ParamStore, Tape, Var};
+    use mastavn_sim::episode::EpisodeSpec;
+    use mastavn_sim::{Camera, EnvConfig, SceneSet, Sounds, Split, World};
+
+    /// Logits and values that depend on the observation and the state, so
+    /// that the actions (and the whole segment) depend on what was observed.
+    struct Probe {
+        store: ParamStore,
+    }
+
+    impl Policy for Probe {
+        fn agents(&self) -> usize {
+            2
+        }
+        fn obs_spec(&self) -> ObsSpec {
+            ObsSpec { depth_rows: 0, depth_cols: 0, audio: [0, 0, 0] }
+        }
+        fn state_len(&self) -> usize {
+            1
+        }
+        fn params(&self) -> &ParamStore {
+            &self.store
+        }
+        fn params_mut(&mut self) -> &mut ParamStore {
+            &mut self.store
+        }
+        fn act(&self, obs: &StepObs<'_>, state: &mut [f32], out: &mut ActOut) -> mastavn_model::Result<()> {
+            let bn = state.len();
+            let per = obs.depth.len() / bn;
+            out.logits.clear();
+            out.values.clear();
+            for (i, h) in state.iter_mut().enumerate() {
+                let mean = obs.depth[i * per..(i + 1) * per].iter().sum::<f32>() / per as f32;
+                *h = 0.5 * *h + mean;
+                out.logits.extend([-2.0, 4.0 * mean, *h, 0.1]);
+                out.values.push(*h);
+            }
+            Ok(())
+        }
+        fn evaluate<'a>(
+            &self,
+            _: &mut Tape<'a>,
+            _: &'a ParamStore,
+            _: &SeqObs<'_>,
+        ) -> mastavn_model::Result<(Var, Var)> {
+            Err(ModelError::Config("not trained".into()))
+        }
+    }
+
+    fn collector() -> Collector {
+        let camera = Camera { width: 8, height: 8, ..Camera::default() };
+        let world = World::new(SceneSet::ReplicaLike, camera).unwrap();
+        let cfg = ShardConfig {
+            envs: 3,
+            first_env: 0,
+            total_envs: 3,
+            env: EnvConfig { agents: 2, max_steps: 7, ..EnvConfig::default() },
+            episodes: EpisodeSpec {
+                set: SceneSet::ReplicaLike,
+                split: Split::Train,
+                sounds: Sounds::Heard,
+                seed: 3,
+                agents: 2,
+            },
+            rgb: false,
+            scene_limit: 0,
+            episode_limit: 0,
+        };
+        Collector::new(Shards::new(world, cfg).unwrap(), 5, 1, 11)
+    }
+
+    /// Collecting straight into a payload writes every float of it, and the
+    /// same floats as collecting into the collector's own segment and laying
+    /// that out, segment after segment (episodes end within them: 7 steps).
+    #[test]
+    fn collect_into_a_payload_equals_collect_then_write_payload() {
+        let p = Probe { store: ParamStore::new() };
+        let (mut own, mut direct) = (collector(), collector());
+        let layout = RolloutLayout::new(own.dims());
+        let mut want = vec![0.0; layout.len];
+        let mut got = vec![f32::NAN; layout.len];
+        for _ in 0..3 {
+            own.collect(&p).unwrap();
+            own.segment().write_payload(&layout, &mut want);
+            got.fill(f32::NAN);
+            direct.collect_into(&p, &layout, &mut got).unwrap();
+            assert!(got.iter().all(|v| v.is_finite()), "every float is written");
+            assert_eq!(got, want);
+            assert_eq!(direct.rollout(), own.rollout());
+            assert_eq!(direct.finished().len(), own.finished().len());
+        }
+        assert!(own.rollout().dones().iter().any(|&d| d), "episodes ended inside the segments");
+        let actions = own.rollout().actions();
+        assert!(actions.iter().any(|&a| a != actions[0]), "actions depend on the observations");
+    }
 
     #[test]
     fn sampling_follows_the_softmax_and_reports_log_probs() {

@@ -5,8 +5,10 @@
 //!
 //! The actor fills one segment per rollout; the learner's training batch is
 //! a segment with the environments of every actor side by side. Between the
-//! two the segment travels as a rollout sample ([`RolloutLayout`]):
-//! [`Segment::write_payload`] lays it out in a loaned sample,
+//! two the segment travels as a rollout sample ([`RolloutLayout`]): the
+//! actor collects the observations straight into a loaned sample and adds
+//! the rest with [`Segment::write_payload_rest`] ([`Segment::write_payload`]
+//! lays out a whole segment collected into its own buffers),
 //! [`Segment::read_payload`] copies a received sample into environment
 //! slots of the batch — the one copy on the learner side.
 
@@ -112,12 +114,22 @@ impl Segment {
     /// Lays the whole segment out as a rollout payload (`layout` must be
     /// that of [`Segment::dims`]).
     pub fn write_payload(&self, layout: &RolloutLayout, out: &mut [f32]) {
+        assert_eq!(out.len(), layout.len, "payload length");
+        out[layout.depth..layout.depth + self.depth.len()].copy_from_slice(&self.depth);
+        out[layout.audio..layout.audio + self.audio.len()].copy_from_slice(&self.audio);
+        self.write_payload_rest(layout, out);
+    }
+
+    /// Every section of the payload except the observations (depth and
+    /// spectrograms): the start state and the PPO buffers, a few floats
+    /// per agent-step. An actor that collected the observations straight
+    /// into the payload ([`crate::collect::Collector::collect_into`])
+    /// finishes the sample with this.
+    pub fn write_payload_rest(&self, layout: &RolloutLayout, out: &mut [f32]) {
         assert_eq!(layout.dims, self.dims, "layout of another segment shape");
         assert_eq!(out.len(), layout.len, "payload length");
         let r = &self.rollout;
         let steps = r.len();
-        out[layout.depth..layout.depth + self.depth.len()].copy_from_slice(&self.depth);
-        out[layout.audio..layout.audio + self.audio.len()].copy_from_slice(&self.audio);
         out[layout.state..layout.state + self.state_start.len()].copy_from_slice(&self.state_start);
         let sections = [
             (layout.log_probs, r.log_probs()),

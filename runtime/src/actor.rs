@@ -1,14 +1,18 @@
 //! The actor daemon: environments in, rollout samples out.
 //!
 //! Actor `i` of K runs `env.envs` environments (global indices `i·E ..`),
-//! waits for the learner's first weight version, then loops: collect one
-//! segment with the current weights, lay it out straight into a loaned
-//! rollout sample and send it; take the newest weight version — in `sync`
+//! waits for the learner's first weight version, then loops: loan a rollout
+//! sample, collect one segment with the current weights straight into it
+//! (each step's observations written into their place in shared memory,
+//! the PPO buffers at the end) and send it; take the newest weight version
+//! — in `sync`
 //! mode it waits for the version after the one it acted with, in `async`
 //! mode it takes whatever is newest without waiting. It stops when `stop`
-//! is set (SIGTERM from the launcher) and reports what it sent.
+//! is set (SIGTERM from the launcher) and reports what it sent; a send
+//! blocked on a full learner queue gives up when `stop` is set.
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use serde::Serialize;
@@ -17,7 +21,7 @@ use mastavn_learner::checkpoint::obs_spec_for;
 use mastavn_learner::config::Mode;
 use mastavn_learner::train::{actor_collector, build_policy, build_world};
 use mastavn_wire::weights::{WeightsError, WeightsSubscriber};
-use mastavn_wire::{RolloutSender, SegmentStats};
+use mastavn_wire::{RolloutSender, SegmentStats, TransportError};
 
 use crate::flat::{flat_len, read_flat};
 use crate::learner::{actor_dims, port_limits, write_json};
@@ -28,22 +32,32 @@ use crate::spec::{RunSpec, RuntimeError};
 pub struct ActorReport {
     /// Actor index.
     pub actor: usize,
-    /// Rollouts sent.
+    /// Rollouts delivered to the learner.
     pub sent: u64,
+    /// Rollouts collected but not delivered: no learner was attached when
+    /// they were sent (the learner had exited), or the actor was stopping
+    /// while the learner's queue was full.
+    pub undelivered: u64,
     /// The newest weight version it loaded.
     pub weight_version: u64,
-    /// Seconds spent collecting (acting and stepping environments).
+    /// Seconds spent collecting (acting, stepping environments and writing
+    /// the observations into the loaned sample).
     pub collect_seconds: f64,
-    /// Seconds spent writing and sending rollout samples.
+    /// Seconds spent loaning samples, writing the PPO buffers into them and
+    /// sending them.
     pub send_seconds: f64,
     /// Seconds spent waiting for and loading weights.
     pub weights_seconds: f64,
+    /// Set in the report written when the actor stops on its own (its
+    /// counts are final); a report without it is from an actor that was
+    /// killed.
+    pub stopped: bool,
 }
 
 const WAIT_SLICE: Duration = Duration::from_millis(100);
 
 /// Runs actor `index` of `spec` until `stop` is set.
-pub fn run_actor(spec: &RunSpec, index: usize, stop: &AtomicBool) -> Result<ActorReport, RuntimeError> {
+pub fn run_actor(spec: &RunSpec, index: usize, stop: &Arc<AtomicBool>) -> Result<ActorReport, RuntimeError> {
     let cfg = &spec.config;
     let k = cfg.runtime.actors;
     let world = build_world(cfg, &[])?;
@@ -53,7 +67,8 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &AtomicBool) -> Result<Acto
     // A predecessor killed with SIGKILL leaves its ports registered.
     mastavn_wire::admin::cleanup_dead_nodes()?;
     let (senders, _, queue) = port_limits(k);
-    let mut sender = RolloutSender::create(&spec.run_id, index as u32, dims, senders, queue)?;
+    let mut sender =
+        RolloutSender::create_stoppable(&spec.run_id, index as u32, dims, senders, queue, stop.clone())?;
     let mut flat = vec![0.0f32; flat_len(policy.params())];
     let mut report = ActorReport { actor: index, ..ActorReport::default() };
     let path = spec.out.join(format!("actor-{index}.json"));
@@ -61,6 +76,7 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &AtomicBool) -> Result<Acto
     // The learner creates the weights service; until it has, wait.
     let mut subscriber = loop {
         if stop.load(Ordering::Relaxed) {
+            report.stopped = true;
             write_json(&path, &report)?;
             return Ok(report);
         }
@@ -73,6 +89,7 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &AtomicBool) -> Result<Acto
     // The first weights: whatever version the learner has published.
     let mut version = loop {
         if stop.load(Ordering::Relaxed) {
+            report.stopped = true;
             write_json(&path, &report)?;
             return Ok(report);
         }
@@ -85,20 +102,33 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &AtomicBool) -> Result<Acto
     tracing::info!(actor = index, version, "first weights");
 
     while !stop.load(Ordering::Relaxed) {
+        let layout = *sender.layout();
         let t0 = std::time::Instant::now();
-        collector.collect(policy.as_ref())?;
+        let mut loan = sender.loan()?;
         let t1 = std::time::Instant::now();
+        collector.collect_into(policy.as_ref(), &layout, loan.payload_mut())?;
+        let t2 = std::time::Instant::now();
         let finished = collector.finished();
         let stats = SegmentStats {
             episodes: finished.len() as u32,
             successes: finished.iter().filter(|m| m.success).count() as u32,
             spl_sum: finished.iter().map(|m| m.spl).sum::<f64>() as f32,
         };
-        let segment = collector.segment();
-        let layout = *sender.layout();
-        sender.send(version, stats, |payload| segment.write_payload(&layout, payload))?;
-        report.sent += 1;
-        let t2 = std::time::Instant::now();
+        match loan.send(version, stats) {
+            Ok(Some(_)) => report.sent += 1,
+            Ok(None) => {
+                report.undelivered += 1;
+                tracing::warn!(actor = index, "rollout not delivered: no learner attached");
+            }
+            Err(TransportError::Stopped) => {
+                report.undelivered += 1;
+                break;
+            }
+            Err(e) => return Err(e.into()),
+        }
+        let t3 = std::time::Instant::now();
+        report.collect_seconds += (t2 - t1).as_secs_f64();
+        report.send_seconds += (t1 - t0 + (t3 - t2)).as_secs_f64();
         match cfg.runtime.mode {
             Mode::Sync => loop {
                 if stop.load(Ordering::Relaxed) {
@@ -120,14 +150,11 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &AtomicBool) -> Result<Acto
             }
         }
         report.weight_version = version;
-        let t3 = std::time::Instant::now();
-        report.collect_seconds += (t1 - t0).as_secs_f64();
-        report.send_seconds += (t2 - t1).as_secs_f64();
-        report.weights_seconds += (t3 - t2).as_secs_f64();
-        // Kept current: an actor killed at shutdown (blocked on a full
-        // learner queue in async mode) still leaves its counts.
+        report.weights_seconds += t3.elapsed().as_secs_f64();
+        // Kept current, so that an actor killed mid-run leaves its counts.
         write_json(&path, &report)?;
     }
+    report.stopped = true;
     write_json(&path, &report)?;
     Ok(report)
 }

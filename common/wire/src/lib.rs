@@ -23,7 +23,7 @@ pub mod transport;
 pub mod weights;
 
 pub use layout::{validate, Reject, RolloutDims, RolloutHeader, RolloutLayout, MAGIC};
-pub use transport::{now_ns, RolloutReceiver, RolloutSender, SegmentStats, TransportError};
+pub use transport::{now_ns, RolloutLoan, RolloutReceiver, RolloutSender, SegmentStats, TransportError};
 pub use weights::{
     validate_weights, WeightsCounters, WeightsError, WeightsHeader, WeightsPublisher, WeightsSubscriber,
     WeightsUpdate, WEIGHTS_MAGIC,

@@ -5,10 +5,17 @@
 //!
 //! Service sizing: overflow is off (a rollout is never overwritten); when the
 //! learner's buffer is full the sender's `send` retries until delivered,
-//! which is what a synchronous learner wants. A sample lives in the sender's
-//! shared memory: a sender must stay alive until its samples are received.
+//! which is what a synchronous learner wants, unless the sender's stop flag
+//! is set ([`RolloutSender::create_stoppable`]): then it gives the sample up
+//! and returns [`TransportError::Stopped`], so that a shutting-down actor
+//! never hangs on a learner that has stopped reading. A send that reached no
+//! receiver (none attached) is reported, not counted as delivered. A sample
+//! lives in the sender's shared memory: a sender must stay alive until its
+//! samples are received.
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use iceoryx2::node::Node;
@@ -16,7 +23,9 @@ use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{BackpressureAction, SendError};
 use iceoryx2::prelude::*;
+use iceoryx2::sample_mut::SampleMut;
 
 use crate::layout::{validate, Reject, RolloutDims, RolloutHeader, RolloutLayout, MAGIC};
 use crate::run_hash;
@@ -35,6 +44,10 @@ pub enum TransportError {
     /// A run id that cannot be part of a service name.
     #[error("run id `{0}` must be 1..=64 characters of [A-Za-z0-9_-]")]
     RunId(String),
+    /// The stop flag was set while the receiver's queue was full; the
+    /// rollout was given up.
+    #[error("rollout given up: stopping while the learner's queue was full")]
+    Stopped,
 }
 
 pub(crate) fn ipc<E: std::fmt::Debug>(op: &'static str) -> impl FnOnce(E) -> TransportError {
@@ -110,6 +123,7 @@ pub struct RolloutSender {
     actor: u32,
     seq: u64,
     layout: RolloutLayout,
+    stop: Option<Arc<AtomicBool>>,
 }
 
 /// Episode counts a sender reports with a rollout.
@@ -125,7 +139,8 @@ pub struct SegmentStats {
 
 impl RolloutSender {
     /// Joins run `run_id` as actor `actor` sending rollouts of `dims`;
-    /// `max_senders` and `buffer` must match the receiver's.
+    /// `max_senders` and `buffer` must match the receiver's. A send to a
+    /// full queue waits until the receiver takes a sample.
     pub fn create(
         run_id: &str,
         actor: u32,
@@ -133,18 +148,60 @@ impl RolloutSender {
         max_senders: usize,
         buffer: usize,
     ) -> Result<Self, TransportError> {
+        Self::build(run_id, actor, dims, max_senders, buffer, None)
+    }
+
+    /// [`RolloutSender::create`] whose sends to a full queue give up with
+    /// [`TransportError::Stopped`] once `stop` is set.
+    pub fn create_stoppable(
+        run_id: &str,
+        actor: u32,
+        dims: RolloutDims,
+        max_senders: usize,
+        buffer: usize,
+        stop: Arc<AtomicBool>,
+    ) -> Result<Self, TransportError> {
+        Self::build(run_id, actor, dims, max_senders, buffer, Some(stop))
+    }
+
+    fn build(
+        run_id: &str,
+        actor: u32,
+        dims: RolloutDims,
+        max_senders: usize,
+        buffer: usize,
+        stop: Option<Arc<AtomicBool>>,
+    ) -> Result<Self, TransportError> {
         let node = NodeBuilder::new().create::<ipc::Service>().map_err(ipc("create node"))?;
         let (pubsub, ev) = open_services(&node, run_id, max_senders, buffer)?;
         let layout = RolloutLayout::new(dims);
-        let publisher = pubsub
+        let mut builder = pubsub
             .publisher_builder()
             .initial_max_slice_len(layout.len)
             .max_loaned_samples(1)
-            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-            .create()
-            .map_err(ipc("create publisher"))?;
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered);
+        if let Some(stop) = stop.clone() {
+            // Called between retries while the queue is full.
+            builder = builder.set_backpressure_handler(move |_: &iceoryx2::port::BackpressureInfo| {
+                if stop.load(Ordering::Relaxed) {
+                    BackpressureAction::DiscardDataAndFail
+                } else {
+                    BackpressureAction::Retry
+                }
+            });
+        }
+        let publisher = builder.create().map_err(ipc("create publisher"))?;
         let notifier = ev.notifier_builder().create().map_err(ipc("create notifier"))?;
-        Ok(RolloutSender { _node: node, publisher, notifier, run: run_hash(run_id), actor, seq: 0, layout })
+        Ok(RolloutSender {
+            _node: node,
+            publisher,
+            notifier,
+            run: run_hash(run_id),
+            actor,
+            seq: 0,
+            layout,
+            stop,
+        })
     }
 
     /// The payload layout.
@@ -152,21 +209,29 @@ impl RolloutSender {
         &self.layout
     }
 
+    /// Loans a sample (its payload zeroed) to be filled in place, for
+    /// example by collecting a segment straight into it, and then sent with
+    /// [`RolloutLoan::send`]. Dropping the loan returns the sample unsent.
+    pub fn loan(&mut self) -> Result<RolloutLoan<'_>, TransportError> {
+        let sample = self.publisher.loan_slice_uninit(self.layout.len).map_err(ipc("loan rollout sample"))?;
+        let sample = sample.write_from_fn(|_| 0.0);
+        Ok(RolloutLoan { sender: self, sample })
+    }
+
     /// Loans a sample, lets `fill` write the payload in place (every float,
     /// laid out by [`RolloutSender::layout`]), sends it and wakes the
-    /// receiver. Returns the sequence number used.
+    /// receiver. Returns the sequence number used, or `None` when no
+    /// receiver was attached (the sample is dropped; the number is used
+    /// again by the next send).
     pub fn send(
         &mut self,
         weight_version: u64,
         stats: SegmentStats,
         fill: impl FnOnce(&mut [f32]),
-    ) -> Result<u64, TransportError> {
-        self.send_with_header(fill, |h| {
-            h.weight_version = weight_version;
-            h.episodes = stats.episodes;
-            h.successes = stats.successes;
-            h.spl_sum = stats.spl_sum;
-        })
+    ) -> Result<Option<u64>, TransportError> {
+        let mut loan = self.loan()?;
+        fill(loan.payload_mut());
+        loan.send(weight_version, stats)
     }
 
     /// Like [`RolloutSender::send`] with full control of the header (tests
@@ -175,27 +240,65 @@ impl RolloutSender {
         &mut self,
         fill: impl FnOnce(&mut [f32]),
         edit: impl FnOnce(&mut RolloutHeader),
-    ) -> Result<u64, TransportError> {
-        let sample = self.publisher.loan_slice_uninit(self.layout.len).map_err(ipc("loan rollout sample"))?;
-        let mut sample = sample.write_from_fn(|_| 0.0);
-        fill(sample.payload_mut());
-        let seq = self.seq;
-        let header = sample.user_header_mut();
+    ) -> Result<Option<u64>, TransportError> {
+        let mut loan = self.loan()?;
+        fill(loan.payload_mut());
+        loan.send_edited(edit)
+    }
+}
+
+/// A loaned rollout sample being filled ([`RolloutSender::loan`]).
+pub struct RolloutLoan<'s> {
+    sender: &'s mut RolloutSender,
+    sample: SampleMut<ipc::Service, [f32], RolloutHeader>,
+}
+
+impl RolloutLoan<'_> {
+    /// The payload, in shared memory, laid out by the sender's layout.
+    pub fn payload_mut(&mut self) -> &mut [f32] {
+        self.sample.payload_mut()
+    }
+
+    /// Writes the header (the sender's run, actor and next sequence number,
+    /// `weight_version`, `stats`), sends the sample and wakes the receiver:
+    /// [`RolloutSender::send`]'s result.
+    pub fn send(self, weight_version: u64, stats: SegmentStats) -> Result<Option<u64>, TransportError> {
+        self.send_edited(|h| {
+            h.weight_version = weight_version;
+            h.episodes = stats.episodes;
+            h.successes = stats.successes;
+            h.spl_sum = stats.spl_sum;
+        })
+    }
+
+    fn send_edited(mut self, edit: impl FnOnce(&mut RolloutHeader)) -> Result<Option<u64>, TransportError> {
+        let sender = self.sender;
+        let seq = sender.seq;
+        let header = self.sample.user_header_mut();
         *header = RolloutHeader {
             magic: MAGIC,
-            run: self.run,
-            actor: self.actor,
+            run: sender.run,
+            actor: sender.actor,
             seq,
-            dims: self.layout.dims,
-            payload_len: self.layout.len as u64,
+            dims: sender.layout.dims,
+            payload_len: sender.layout.len as u64,
             ..RolloutHeader::default()
         };
         edit(header);
         header.sent_ns = now_ns();
-        sample.send().map_err(ipc("send rollout"))?;
-        self.notifier.notify().map_err(ipc("notify"))?;
-        self.seq += 1;
-        Ok(seq)
+        match self.sample.send() {
+            Ok(0) => return Ok(None),
+            Ok(_) => {}
+            Err(SendError::UnableToDeliver)
+                if sender.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) =>
+            {
+                return Err(TransportError::Stopped)
+            }
+            Err(e) => return Err(ipc("send rollout")(e)),
+        }
+        sender.notifier.notify().map_err(ipc("notify"))?;
+        sender.seq += 1;
+        Ok(Some(seq))
     }
 }
 
