@@ -23,7 +23,7 @@ use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::port::{BackpressureAction, SendError};
+use iceoryx2::port::BackpressureAction;
 use iceoryx2::prelude::*;
 use iceoryx2::sample_mut::SampleMut;
 
@@ -289,9 +289,10 @@ impl RolloutLoan<'_> {
         match self.sample.send() {
             Ok(0) => return Ok(None),
             Ok(_) => {}
-            Err(SendError::UnableToDeliver)
-                if sender.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) =>
-            {
+            // Given up by the handler (`UnableToDeliver`), or the wait for
+            // room interrupted by the stopping signal itself (iceoryx2
+            // reports EINTR as `InternalError`).
+            Err(_) if sender.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) => {
                 return Err(TransportError::Stopped)
             }
             Err(e) => return Err(ipc("send rollout")(e)),
