@@ -207,7 +207,8 @@ pub struct RuntimeSection {
     /// Async mode: oldest behaviour weight version accepted, in versions
     /// behind the learner's.
     pub max_policy_lag: u64,
-    /// Pin the learner to core 0 and actor i to core (i + 1) mod cores.
+    /// Pin the learner to cores 0 .. `ppo.threads` and actor i to core
+    /// (`ppo.threads` + i) mod cores.
     pub pin: bool,
 }
 
@@ -368,13 +369,19 @@ impl TrainConfig {
                 "must not exceed env.envs (minibatches split by environment)",
             );
         }
-        if let Err(e) = self.ppo.validate() {
-            return Err(ConfigError::Value {
-                path: origin.to_string(),
-                key: "ppo".into(),
-                value: String::new(),
-                reason: e.to_string(),
-            });
+        match self.ppo.validate() {
+            Ok(()) => {}
+            Err(mastavn_ppo::PpoError::Config { key, value, reason }) => {
+                return bad(&format!("ppo.{key}"), value, reason);
+            }
+            Err(e) => {
+                return Err(ConfigError::Value {
+                    path: origin.to_string(),
+                    key: "ppo".into(),
+                    value: String::new(),
+                    reason: e.to_string(),
+                });
+            }
         }
         Ok(())
     }

@@ -9,6 +9,14 @@
 //!    (stopped as by SIGTERM), agent-steps trained per second of the
 //!    learner's loop from the first rollout on; the learner's busy fraction (time in PPO updates) and
 //!    the share of actor time spent sending rollouts over iceoryx2.
+//!
+//! In sync mode actors and learner take turns, and when both use every core
+//! (actors = cores, `ppo.threads` = cores) an update lasts the actors'
+//! collect time plus the learner's train time: the run's bound is then
+//! 1 / (1/actors + 1/learner), reported next to the slower-standalone
+//! ratio, once with the actors' standalone rate (warm caches) and once with
+//! their rate in the run (`sent` segments per second of collecting, caches
+//! warming up from cold).
 
 use std::time::{Duration, Instant};
 
@@ -110,14 +118,18 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
     let loop_seconds = f(&learner, "seconds") - f(&learner, "startup_seconds");
     let trained = f(&learner, "env_steps") * n as f64;
     let e2e = trained / loop_seconds.max(1e-9);
-    let (mut send, mut busy) = (0.0, 0.0);
+    let (mut send, mut busy, mut in_run) = (0.0, 0.0, 0.0);
     for i in 0..k {
         let r = read(&format!("actor-{i}.json"))?;
         send += f(&r, "send_seconds");
         busy += f(&r, "collect_seconds") + f(&r, "send_seconds") + f(&r, "weights_seconds");
+        in_run += f(&r, "sent") * per_segment / f(&r, "collect_seconds").max(1e-9);
     }
     let _ = std::fs::remove_dir_all(&out);
     let slower = (actor_rate * k as f64).min(learner_rate);
+    // Sync mode on a machine whose cores both sides use in turn: an update
+    // takes the actors' collect time plus the learner's train time.
+    let time_shared = |actors: f64| 1.0 / (1.0 / actors + 1.0 / learner_rate);
     let report = json!({
         "bench": "e2e",
         "config": a.config,
@@ -131,6 +143,10 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
         "actors_standalone_agent_steps_per_s": actor_rate * k as f64,
         "learner_standalone_agent_steps_per_s": learner_rate,
         "e2e_fraction_of_slower_standalone": e2e / slower,
+        "actors_in_run_agent_steps_per_s": in_run,
+        "time_shared_bound_agent_steps_per_s": time_shared(actor_rate * k as f64),
+        "e2e_fraction_of_time_shared_bound": e2e / time_shared(actor_rate * k as f64),
+        "e2e_fraction_of_time_shared_bound_in_run": e2e / time_shared(in_run),
         "learner_busy_fraction": f(&learner, "train_seconds") / loop_seconds.max(1e-9),
         "actor_ipc_share": send / busy.max(1e-9),
         "restarts": launched.restarts,

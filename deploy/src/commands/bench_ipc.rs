@@ -84,21 +84,30 @@ fn rollouts(a: &BenchIpcArgs) -> Result<()> {
         let mut rx = RolloutReceiver::create(&run_id, dims, 2, 4)?;
         let n = a.samples;
         let sender_run = run_id.clone();
-        let sender = std::thread::spawn(move || -> Result<f64> {
+        let sender = std::thread::spawn(move || -> Result<(f64, u64)> {
             let mut tx = RolloutSender::create(&sender_run, 0, dims, 2, 4)?;
+            // A send that reached no receiver (iceoryx2 gives a blocking
+            // send up while the receiver has not attached to this sender's
+            // connection yet and its queue is full) is sent again.
+            let mut resent = 0u64;
+            let mut send = |tx: &mut RolloutSender, version: u64, v: f32| -> Result<()> {
+                while tx.send(version, SegmentStats::default(), |p| p.fill(v))?.is_none() {
+                    resent += 1;
+                }
+                Ok(())
+            };
             let start = Instant::now();
             for k in 0..n {
-                let v = k as f32;
-                tx.send(k as u64, SegmentStats::default(), |p| p.fill(v))?;
+                send(&mut tx, k as u64, k as f32)?;
             }
             let elapsed = start.elapsed().as_secs_f64();
             for k in 0..LATENCY_SAMPLES {
                 std::thread::sleep(Duration::from_millis(5));
-                tx.send((n + k) as u64, SegmentStats::default(), |p| p.fill(1.0))?;
+                send(&mut tx, (n + k) as u64, 1.0)?;
             }
             // Samples live in this thread's segment until received.
             std::thread::sleep(Duration::from_millis(500));
-            Ok(elapsed)
+            Ok((elapsed, resent))
         });
         let mut latencies = Vec::with_capacity(n + LATENCY_SAMPLES);
         let watchdog = Instant::now() + Duration::from_secs(600);
@@ -114,7 +123,7 @@ fn rollouts(a: &BenchIpcArgs) -> Result<()> {
                 bail!("ipc bench: no rollout within 5 s");
             }
         }
-        let send_s = match sender.join() {
+        let (send_s, resent) = match sender.join() {
             Ok(r) => r?,
             Err(_) => bail!("ipc bench sender thread panicked"),
         };
@@ -131,6 +140,7 @@ fn rollouts(a: &BenchIpcArgs) -> Result<()> {
             "throughput_samples_per_s": n as f64 / send_s,
             "throughput_gb_per_s": (n * RolloutLayout::new(dims).bytes()) as f64 / send_s / 1e9,
             "rejected": rx.rejected().values().sum::<u64>(),
+            "resent_undelivered": resent,
         });
         print(a, &out)?;
     }

@@ -23,14 +23,18 @@ fn stop_flag() -> Result<Arc<AtomicBool>> {
 }
 
 /// Pins this process to `core` mod the number of cores.
-fn pin(core: usize) {
+/// Pins this process (and the threads it starts later) to cores `first ..
+/// first + count`, modulo the machine's cores.
+fn pin(first: usize, count: usize) {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it.
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(core % cores, &mut set);
+        for core in first..first + count.max(1) {
+            libc::CPU_SET(core % cores, &mut set);
+        }
         if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-            tracing::warn!(core, "could not pin to the core: {}", std::io::Error::last_os_error());
+            tracing::warn!(first, count, "could not pin to the cores: {}", std::io::Error::last_os_error());
         }
     }
 }
@@ -48,7 +52,8 @@ pub fn learner(a: LearnerArgs) -> Result<()> {
     let stop = stop_flag()?;
     let spec = read_spec(a.spec.as_deref())?;
     if spec.config.runtime.pin {
-        pin(0);
+        // One core per PPO thread.
+        pin(0, spec.config.ppo.threads);
     }
     let progress = super::train::Progress::new(spec.config.updates_for(spec.config.runtime.actors));
     let report = run_learner(&spec, &stop, |line| progress.update(line))?;
@@ -72,7 +77,7 @@ pub fn actor(a: ActorArgs) -> Result<()> {
         spec.config.runtime.actors
     );
     if spec.config.runtime.pin {
-        pin(a.index + 1);
+        pin(spec.config.ppo.threads + a.index, 1);
     }
     let report = run_actor(&spec, a.index, &stop)?;
     tracing::info!(actor = a.index, sent = report.sent, version = report.weight_version, "actor done");
