@@ -41,10 +41,10 @@ pub struct ActorReport {
     /// The newest weight version it loaded.
     pub weight_version: u64,
     /// Seconds spent collecting (acting, stepping environments and writing
-    /// the observations into the loaned sample).
+    /// the segment into the loaned sample as it is collected).
     pub collect_seconds: f64,
-    /// Seconds spent loaning samples, writing the PPO buffers into them and
-    /// sending them.
+    /// Seconds spent loaning samples (iceoryx2 hands them out zeroed) and
+    /// sending them, including waiting for room in the learner's queue.
     pub send_seconds: f64,
     /// Seconds spent waiting for and loading weights.
     pub weights_seconds: f64,
