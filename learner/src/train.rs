@@ -265,7 +265,34 @@ pub fn final_eval(
     } else {
         NeuralPolicy::sampling(policy, cfg.eval.seed)
     };
-    Ok(Some(evaluate(world, &eps, &mut neural, env_cfg)?.summary))
+    let report = evaluate(world, &eps, &mut neural, env_cfg)?;
+    for (episode, plays, successes, spl) in per_episode(&report.episodes) {
+        if plays > 1 {
+            tracing::info!(
+                episode,
+                plays,
+                successes,
+                spl = format!("{:.1}", 100.0 * spl / plays as f64),
+                "evaluation of one episode played repeatedly"
+            );
+        }
+    }
+    Ok(Some(report.summary))
+}
+
+/// (episode id, plays, successes, SPL sum) per distinct episode, in id
+/// order: an evaluation that plays each training episode many times is
+/// read per episode (the training curve's SR counts finished episodes, so
+/// a quick learned episode outweighs a slow one there).
+pub fn per_episode(metrics: &[EpisodeMetrics]) -> Vec<(u32, usize, usize, f64)> {
+    let mut by_id: std::collections::BTreeMap<u32, (usize, usize, f64)> = Default::default();
+    for m in metrics {
+        let e = by_id.entry(m.episode).or_default();
+        e.0 += 1;
+        e.1 += usize::from(m.success);
+        e.2 += m.spl;
+    }
+    by_id.into_iter().map(|(id, (p, s, spl))| (id, p, s, spl)).collect()
 }
 
 /// Success rate and SPL over the most recent finished episodes: the
@@ -355,4 +382,26 @@ pub fn train_inline(
     let seconds = start.elapsed().as_secs_f64();
     let eval = final_eval(cfg, &world, policy.as_ref())?;
     Ok((policy, TrainReport { log, seconds, env_steps, eval }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn per_episode_groups_repeated_plays_by_id() {
+        let m = |episode: u32, success: bool, spl: f64| EpisodeMetrics {
+            episode,
+            scene: "s".into(),
+            agent: 0,
+            success,
+            spl,
+            sna: spl,
+            distance_to_goal: 0.0,
+            steps: 10,
+        };
+        let plays = [m(1, false, 0.0), m(0, true, 0.5), m(1, true, 1.0), m(0, true, 0.25), m(1, false, 0.0)];
+        assert_eq!(per_episode(&plays), vec![(0, 2, 2, 0.75), (1, 3, 1, 1.0)]);
+        assert!(per_episode(&[]).is_empty());
+    }
 }
