@@ -73,14 +73,6 @@ impl Segment {
         self.dims
     }
 
-    /// Observations of step `t` (all environments) to write into:
-    /// `(depth, audio)`.
-    pub fn step_obs_mut(&mut self, t: usize) -> (&mut [f32], &mut [f32]) {
-        let per = (self.dims.envs * self.dims.agents) as usize;
-        let (dl, al) = (per * self.dims.depth_len as usize, per * self.dims.audio_len as usize);
-        (&mut self.depth[t * dl..(t + 1) * dl], &mut self.audio[t * al..(t + 1) * al])
-    }
-
     /// The observations, start state and dones of environments `envs` (in
     /// that order) over the segment.
     pub fn seq(&self, envs: &[usize]) -> SeqBuffers {

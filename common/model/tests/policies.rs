@@ -3,7 +3,7 @@
 use mastavn_model::avnav::{AvNav, AvNavConfig};
 use mastavn_model::mast::{Mast, MastConfig, Variant};
 use mastavn_model::{ActOut, ObsSpec, Policy, SeqObs, StepObs, ACTIONS};
-use mastavn_nn::{Rng, Tape, Tensor};
+use mastavn_nn::{Rng, Tape, Tensor, Var};
 
 const SPEC: ObsSpec = ObsSpec { depth_rows: 8, depth_cols: 8, audio: [5, 4, 2] };
 /// Smallest images the AV-Nav CNN stacks accept (8×8/4, 4×4/2, 3×3/1).
@@ -84,6 +84,33 @@ fn loss_value(p: &dyn Policy, s: &Seq, w: &[f32], u: &[f32]) -> f64 {
     a + b
 }
 
+/// The outputs `(logits, values)` of `forward` on `s`, and the gradient of
+/// Σ w·logits + Σ u·values with respect to every parameter (in store order).
+#[allow(clippy::type_complexity)]
+fn weighted_sum_gradients<P: Policy + ?Sized>(
+    p: &P,
+    s: &Seq,
+    w: &[f32],
+    u: &[f32],
+    forward: impl for<'a> Fn(&mut Tape<'a>, &'a P, &SeqObs<'_>) -> mastavn_model::Result<(Var, Var)>,
+) -> ((Tensor, Tensor), Vec<Tensor>) {
+    let rows = u.len();
+    let mut t = Tape::new();
+    let (lg, v) = forward(&mut t, p, &view(s)).unwrap();
+    let outputs = (t.value(lg).clone(), t.value(v).clone());
+    let wc = t.constant(Tensor::from_vec(&[rows, ACTIONS], w.to_vec()).unwrap());
+    let uc = t.constant(Tensor::from_vec(&[rows], u.to_vec()).unwrap());
+    let a = t.mul(lg, wc).unwrap();
+    let b = t.mul(v, uc).unwrap();
+    let (a, b) = (t.sum(a), t.sum(b));
+    let l = t.add(a, b).unwrap();
+    let grads = t.backward(l).unwrap();
+    let mut store = p.params().clone();
+    store.zero_grad();
+    grads.accumulate_into(&mut store);
+    (outputs, store.ids().map(|id| store.grad(id).clone()).collect())
+}
+
 /// Whole-model finite-difference check: backward through BPTT against
 /// central differences on a sample of every parameter's elements. Post-LN
 /// blocks over 8-wide tokens make the loss strongly curved, so plain central
@@ -99,21 +126,8 @@ fn whole_model_gradients_match_finite_differences() {
         let mut rng = Rng::new(5);
         let w = random(rows * ACTIONS, &mut rng);
         let u = random(rows, &mut rng);
-        let analytic: Vec<Tensor> = {
-            let mut t = Tape::new();
-            let (lg, v) = p.evaluate(&mut t, p.params(), &view(&s)).unwrap();
-            let wc = t.constant(Tensor::from_vec(&[rows, ACTIONS], w.clone()).unwrap());
-            let uc = t.constant(Tensor::from_vec(&[rows], u.clone()).unwrap());
-            let a = t.mul(lg, wc).unwrap();
-            let b = t.mul(v, uc).unwrap();
-            let (a, b) = (t.sum(a), t.sum(b));
-            let l = t.add(a, b).unwrap();
-            let grads = t.backward(l).unwrap();
-            let mut store = p.params().clone();
-            store.zero_grad();
-            grads.accumulate_into(&mut store);
-            store.ids().map(|id| store.grad(id).clone()).collect()
-        };
+        let (_, analytic) =
+            weighted_sum_gradients(p.as_ref(), &s, &w, &u, |t, p, seq| p.evaluate(t, p.params(), seq));
         let ids: Vec<_> = p.params().ids().collect();
         // AV-Nav is piecewise linear (ReLU): its loss has kinks close to any
         // point, so it needs a tiny plain central step (rounding ≈ 1e-7·|L|/eps
@@ -248,29 +262,10 @@ fn batched_mast_evaluate_matches_the_stepwise_unroll() {
         let mut rng = Rng::new(17);
         let w = random(rows * ACTIONS, &mut rng);
         let u = random(rows, &mut rng);
-        let run = |stepwise: bool| {
-            let mut t = Tape::new();
-            let (lg, v) = if stepwise {
-                p.evaluate_stepwise(&mut t, p.params(), &view(&s)).unwrap()
-            } else {
-                p.evaluate(&mut t, p.params(), &view(&s)).unwrap()
-            };
-            let outputs = (t.value(lg).clone(), t.value(v).clone());
-            let wc = t.constant(Tensor::from_vec(&[rows, ACTIONS], w.clone()).unwrap());
-            let uc = t.constant(Tensor::from_vec(&[rows], u.clone()).unwrap());
-            let a = t.mul(lg, wc).unwrap();
-            let b = t.mul(v, uc).unwrap();
-            let (a, b) = (t.sum(a), t.sum(b));
-            let l = t.add(a, b).unwrap();
-            let grads = t.backward(l).unwrap();
-            let mut store = p.params().clone();
-            store.zero_grad();
-            grads.accumulate_into(&mut store);
-            let g: Vec<Tensor> = store.ids().map(|id| store.grad(id).clone()).collect();
-            (outputs, g)
-        };
-        let ((lg_b, v_b), g_b) = run(false);
-        let ((lg_s, v_s), g_s) = run(true);
+        let ((lg_b, v_b), g_b) =
+            weighted_sum_gradients(&p, &s, &w, &u, |t, p, seq| p.evaluate(t, p.params(), seq));
+        let ((lg_s, v_s), g_s) =
+            weighted_sum_gradients(&p, &s, &w, &u, |t, p, seq| p.evaluate_stepwise(t, p.params(), seq));
         let close = |a: &[f32], b: &[f32], what: &str| {
             assert_eq!(a.len(), b.len(), "{variant:?} {what}");
             for (i, (x, y)) in a.iter().zip(b).enumerate() {
