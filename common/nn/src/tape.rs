@@ -35,6 +35,10 @@ struct Node<'a> {
 pub struct Tape<'a> {
     nodes: Vec<Node<'a>>,
     recording: bool,
+    /// The node of each parameter read so far, by [`ParamId`] index: a parameter read many
+    /// times (a recurrent layer unrolled over steps) is one node, so its gradient builds
+    /// up in one buffer instead of one zeroed buffer per read summed at the end.
+    param_nodes: Vec<Option<Var>>,
 }
 
 impl Default for Tape<'_> {
@@ -46,12 +50,12 @@ impl Default for Tape<'_> {
 impl<'a> Tape<'a> {
     /// A tape that records ops for [`Tape::backward`].
     pub fn new() -> Self {
-        Tape { nodes: Vec::new(), recording: true }
+        Tape { nodes: Vec::new(), recording: true, param_nodes: Vec::new() }
     }
 
     /// A tape for inference: nothing requires grad, no op is recorded.
     pub fn no_grad() -> Self {
-        Tape { nodes: Vec::new(), recording: false }
+        Tape { nodes: Vec::new(), recording: false, param_nodes: Vec::new() }
     }
 
     /// Whether this tape records ops.
@@ -81,10 +85,23 @@ impl<'a> Tape<'a> {
     }
 
     /// A parameter of `store`, read in place; its gradient goes back to the store through
-    /// [`Gradients::accumulate_into`].
+    /// [`Gradients::accumulate_into`]. Reading the same parameter again returns the same
+    /// node.
     pub fn param(&mut self, store: &'a ParamStore, id: ParamId) -> Var {
+        let value = store.value(id);
+        if let Some(Some(v)) = self.param_nodes.get(id.0) {
+            // The same store (the tape could in principle read two).
+            if matches!(self.nodes[v.0].value, Value::Param(t) if std::ptr::eq(t, value)) {
+                return *v;
+            }
+        }
         let rg = self.recording;
-        self.push_leaf(Value::Param(store.value(id)), rg, Some(id))
+        let v = self.push_leaf(Value::Param(value), rg, Some(id));
+        if self.param_nodes.len() <= id.0 {
+            self.param_nodes.resize(id.0 + 1, None);
+        }
+        self.param_nodes[id.0] = Some(v);
+        v
     }
 
     /// A named parameter of `store`.
@@ -268,6 +285,25 @@ mod tests {
         assert_eq!(store.grad(w).data(), &[8.0]);
         store.zero_grad();
         assert_eq!(store.grad(w).data(), &[0.0]);
+    }
+
+    #[test]
+    fn a_parameter_read_twice_is_one_node_with_the_summed_gradient() {
+        let mut store = ParamStore::new();
+        let w = store.insert("w", t(&[3.0, -1.0])).unwrap();
+        let mut tape = Tape::new();
+        let (w1, w2) = (tape.param(&store, w), tape.param(&store, w));
+        assert_eq!(w1, w2);
+        // L = Σ (2w) + Σ (w ⊙ w): dL/dw = 2 + 2w.
+        let a = tape.scale(w1, 2.0);
+        let b = tape.mul(w2, w2).unwrap();
+        let (sa, sb) = (tape.sum(a), tape.sum(b));
+        let l = tape.add(sa, sb).unwrap();
+        let g = tape.backward(l).unwrap();
+        assert_eq!(g.wrt(w1).unwrap().data(), &[8.0, 0.0]);
+        drop(tape);
+        g.accumulate_into(&mut store);
+        assert_eq!(store.grad(w).data(), &[8.0, 0.0]);
     }
 
     #[test]
