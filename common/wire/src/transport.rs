@@ -109,6 +109,26 @@ fn open_services(
     Ok((pubsub, ev))
 }
 
+/// Sleeps on `listener` until a notification arrives (draining them all) or `deadline`
+/// passes: `true` when notified, so that the caller looks again, `false` when the time is
+/// up. A signal (the daemon's SIGTERM) ends the wait early as if the time were up, so that
+/// the caller checks its stop flag.
+pub(crate) fn sleep_until_notified(
+    listener: &Listener<ipc::Service>,
+    deadline: Instant,
+    what: &'static str,
+) -> Result<bool, TransportError> {
+    let now = Instant::now();
+    if now >= deadline {
+        return Ok(false);
+    }
+    match listener.timed_wait(|_| {}, deadline - now) {
+        Ok(_) => Ok(true),
+        Err(ListenerWaitError::InterruptSignal) => Ok(false),
+        Err(e) => Err(ipc(what)(e)),
+    }
+}
+
 /// Nanoseconds since the Unix epoch.
 pub fn now_ns() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
@@ -357,17 +377,8 @@ impl RolloutReceiver {
                     Err(why) => *self.rejected.entry(why).or_insert(0) += 1,
                 }
             }
-            let now = Instant::now();
-            if now >= deadline {
+            if !sleep_until_notified(&self.listener, deadline, "wait for rollouts")? {
                 return Ok(None);
-            }
-            // Sleep until a sender notifies (draining the notifications).
-            // A signal (the daemon's SIGTERM) ends the wait early: the caller
-            // sees a timeout and checks its stop flag.
-            match self.listener.timed_wait(|_| {}, deadline - now) {
-                Ok(_) => {}
-                Err(ListenerWaitError::InterruptSignal) => return Ok(None),
-                Err(e) => return Err(ipc("wait for rollouts")(e)),
             }
         }
     }

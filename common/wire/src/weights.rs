@@ -38,7 +38,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::identifiers::UniqueSubscriberId;
 use iceoryx2::node::Node;
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -49,7 +49,7 @@ use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 
 use crate::layout::Reject;
 use crate::run_hash;
-use crate::transport::{ipc, now_ns, service_names, TransportError};
+use crate::transport::{ipc, now_ns, service_names, sleep_until_notified, TransportError};
 
 /// First field of every weights header: "MASTAVNW" in ASCII (a rollout's is
 /// [`crate::MAGIC`]).
@@ -472,17 +472,8 @@ impl WeightsSubscriber {
                     return Ok(Some(update));
                 }
             }
-            let now = Instant::now();
-            if now >= deadline {
+            if !sleep_until_notified(&self.listener, deadline, "wait for weights")? {
                 return Ok(None);
-            }
-            // Sleeps until the learner notifies, draining the notifications.
-            // A signal (the daemon's SIGTERM) ends the wait early: the caller
-            // sees a timeout and checks its stop flag.
-            match self.listener.timed_wait(|_| {}, deadline - now) {
-                Ok(_) => {}
-                Err(ListenerWaitError::InterruptSignal) => return Ok(None),
-                Err(e) => return Err(ipc("wait for weights")(e).into()),
             }
         }
     }
