@@ -304,6 +304,13 @@ mod tests {
         drop(tape);
         g.accumulate_into(&mut store);
         assert_eq!(store.grad(w).data(), &[8.0, 0.0]);
+
+        // The same id in another store is another parameter.
+        let mut other = ParamStore::new();
+        let w_other = other.insert("w", t(&[3.0, -1.0])).unwrap();
+        let mut tape = Tape::new();
+        let (a, b) = (tape.param(&store, w), tape.param(&other, w_other));
+        assert_ne!(a, b);
     }
 
     #[test]
