@@ -84,6 +84,9 @@ pub struct AudioSection {
     pub rir_cache_mb: usize,
     /// Megabytes of spectrograms cached per process.
     pub spectrogram_cache_mb: usize,
+    /// Megabytes of source-window spectra cached per process (by sound and
+    /// second; one is 560 KB at 44.1 kHz).
+    pub source_cache_mb: usize,
 }
 
 impl Default for AudioSection {
@@ -94,6 +97,7 @@ impl Default for AudioSection {
             image_order: 2,
             rir_cache_mb: 256,
             spectrogram_cache_mb: 512,
+            source_cache_mb: 128,
         }
     }
 }

@@ -123,6 +123,7 @@ pub fn build_world(cfg: &TrainConfig, extra: &[(Split, Sounds)]) -> Result<Arc<W
     let cache = CacheConfig {
         rir_bytes: cfg.audio.rir_cache_mb << 20,
         spectrogram_bytes: cfg.audio.spectrogram_cache_mb << 20,
+        source_bytes: cfg.audio.source_cache_mb << 20,
     };
     let engine = Arc::new(Acoustics::new(rir, set.len(), sounds, cache));
     let camera = Camera { width: cfg.env.image_size, height: cfg.env.image_size, ..Camera::default() };

@@ -76,10 +76,21 @@ impl Convolver {
     /// Writes output second `step` of `source` (looping) ⊛ `rir` into one
     /// slice per RIR channel.
     pub fn second(&mut self, source: &[f32], step: u64, rir: &Rir, out: &mut [&mut [f32]]) {
-        assert_eq!(rir.len, self.rir_len, "RIR length");
-        assert_eq!(out.len(), rir.channels, "one output per channel");
+        let mut x = std::mem::take(&mut self.x);
+        self.source_spectrum(source, step, &mut x);
+        self.second_from_spectrum(&x, rir, out);
+        self.x = x;
+    }
+
+    /// The spectrum (length [`Convolver::fft_len`]) of the source window
+    /// that output second `step` of `source` (looping) reads: it depends on
+    /// the source and the second only, not on the RIR, so a caller may keep
+    /// it for [`Convolver::second_from_spectrum`] with other RIRs.
+    pub fn source_spectrum(&mut self, source: &[f32], step: u64, spectrum: &mut Vec<Complex<f32>>) {
         assert!(!source.is_empty(), "empty source");
         let (n, l, w) = (self.n, self.rir_len, self.window);
+        spectrum.clear();
+        spectrum.resize(n, Complex::default());
         let len = source.len() as i64;
         let first = step as i64 * w as i64 - (l as i64 - 1);
         // Copy the cyclic window in runs up to the end of the source.
@@ -87,31 +98,39 @@ impl Convolver {
         let mut i = 0;
         while i < w + l - 1 {
             let run = (source.len() - pos).min(w + l - 1 - i);
-            for (v, &s) in self.x[i..i + run].iter_mut().zip(&source[pos..pos + run]) {
+            for (v, &s) in spectrum[i..i + run].iter_mut().zip(&source[pos..pos + run]) {
                 *v = Complex::new(s, 0.0);
             }
             i += run;
             pos = 0;
         }
-        self.x[w + l - 1..].iter_mut().for_each(|v| *v = Complex::default());
+        self.fft.process_with_scratch(spectrum, &mut self.scratch);
+    }
+
+    /// [`Convolver::second`] from the source window's spectrum (see
+    /// [`Convolver::source_spectrum`]).
+    pub fn second_from_spectrum(&mut self, spectrum: &[Complex<f32>], rir: &Rir, out: &mut [&mut [f32]]) {
+        assert_eq!(rir.len, self.rir_len, "RIR length");
+        assert_eq!(out.len(), rir.channels, "one output per channel");
+        assert_eq!(spectrum.len(), self.n, "spectrum length");
+        let (n, l, w) = (self.n, self.rir_len, self.window);
         for (i, v) in self.h.iter_mut().enumerate() {
             let re = if i < l { rir.data[i] } else { 0.0 };
             let im = if i < l && rir.channels == 2 { rir.data[l + i] } else { 0.0 };
             *v = Complex::new(re, im);
         }
-        self.fft.process_with_scratch(&mut self.x, &mut self.scratch);
         self.fft.process_with_scratch(&mut self.h, &mut self.scratch);
         // h = left + j·right. With X the (real) source spectrum,
         // X·H = X·Left + j·X·Right, whose inverse is (x⊛left) + j(x⊛right):
         // both outputs from one inverse FFT, no unpacking needed.
-        for (x, h) in self.x.iter_mut().zip(&self.h) {
-            *x *= *h;
+        for (h, x) in self.h.iter_mut().zip(spectrum) {
+            *h = *x * *h;
         }
-        self.ifft.process_with_scratch(&mut self.x, &mut self.scratch);
+        self.ifft.process_with_scratch(&mut self.h, &mut self.scratch);
         let scale = 1.0 / n as f32;
         for (c, o) in out.iter_mut().enumerate() {
             for (i, v) in o.iter_mut().enumerate().take(w) {
-                let z = self.x[l - 1 + i];
+                let z = self.h[l - 1 + i];
                 *v = if c == 0 { z.re } else { z.im } * scale;
             }
         }

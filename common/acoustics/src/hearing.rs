@@ -4,12 +4,16 @@
 //! An observation is keyed by (scene, source node, listener node, heading,
 //! sound, second): the **second** is the step index modulo the sound's
 //! length in whole seconds, since the source loops one second per step.
-//! Two bounded LRU caches, shared by every environment of the process, hold
-//! RIRs (by scene, source, listener node and heading) and finished
-//! spectrograms; both report hit rates. Per-scene acoustics (room RT60s,
+//! Three bounded LRU caches, shared by every environment of the process,
+//! hold RIRs (by scene, source, listener node and heading), finished
+//! spectrograms, and the spectra of the source windows the convolution
+//! reads (by sound and second: they do not depend on the listener); all
+//! report hit rates. Per-scene acoustics (room RT60s,
 //! door jambs) are computed once per scene.
 
 use std::sync::{Arc, Mutex, OnceLock};
+
+use rustfft::num_complex::Complex;
 
 use mastavn_sim::hearing::{Emission, Hearing};
 use mastavn_sim::nav::Pose;
@@ -30,11 +34,14 @@ pub struct CacheConfig {
     pub rir_bytes: usize,
     /// Bytes of spectrograms kept.
     pub spectrogram_bytes: usize,
+    /// Bytes of source-window spectra kept (one is 8 bytes per FFT point:
+    /// 560 KB at 44.1 kHz, 197 KB at 16 kHz with 0.5 s RIRs).
+    pub source_bytes: usize,
 }
 
 impl Default for CacheConfig {
     fn default() -> Self {
-        CacheConfig { rir_bytes: 256 << 20, spectrogram_bytes: 512 << 20 }
+        CacheConfig { rir_bytes: 256 << 20, spectrogram_bytes: 512 << 20, source_bytes: 128 << 20 }
     }
 }
 
@@ -70,6 +77,8 @@ pub struct Acoustics {
     tables: Arc<Tables>,
     rirs: ByteLru<RirKey, Rir>,
     spectrograms: ByteLru<SpecKey, Vec<f32>>,
+    /// Source-window spectra by (sound, second).
+    sources: ByteLru<(u32, u32), Vec<Complex<f32>>>,
     pool: Mutex<Vec<Workspace>>,
     shape: [usize; 3],
 }
@@ -87,6 +96,7 @@ impl Acoustics {
             tables: tables(cfg.sample_rate),
             rirs: ByteLru::new(cache.rir_bytes),
             spectrograms: ByteLru::new(cache.spectrogram_bytes),
+            sources: ByteLru::new(cache.source_bytes),
             pool: Mutex::new(Vec::new()),
             shape: shape(fs, 2),
         }
@@ -110,6 +120,11 @@ impl Acoustics {
     /// RIR and spectrogram cache counters.
     pub fn cache_stats(&self) -> (CacheStats, CacheStats) {
         (self.rirs.stats(), self.spectrograms.stats())
+    }
+
+    /// Source-window spectrum cache counters.
+    pub fn source_cache_stats(&self) -> CacheStats {
+        self.sources.stats()
     }
 
     fn workspace(&self) -> Workspace {
@@ -138,7 +153,7 @@ impl Acoustics {
         let mut ws = self.workspace();
         let mut rir = std::mem::replace(&mut ws.rir, Rir::zeros(self.cfg.sample_rate, 2, 0));
         self.synthesise(e.scene_index, e.scene, e.source, listener, &mut rir);
-        self.spectrogram_of(&mut ws, &rir, e.sound, e.step, out);
+        self.spectrogram_of(&mut ws, &rir, e.sound, e.step, false, out);
         ws.rir = rir;
         self.pool.lock().expect("pool lock").push(ws);
     }
@@ -149,11 +164,34 @@ impl Acoustics {
         step % secs as u32
     }
 
-    fn spectrogram_of(&self, ws: &mut Workspace, rir: &Rir, sound: u32, step: u32, out: &mut [f32]) {
+    /// The observation of `sound` at `step` through `rir`; with `cached`,
+    /// the source window's spectrum comes from (and goes to) the cache.
+    fn spectrogram_of(
+        &self,
+        ws: &mut Workspace,
+        rir: &Rir,
+        sound: u32,
+        step: u32,
+        cached: bool,
+        out: &mut [f32],
+    ) {
         let second = self.second_of(sound, step);
         let src = &self.sounds[sound as usize];
         let Workspace { conv, spec, left, right, .. } = ws;
-        conv.second(src, second as u64, rir, &mut [left.as_mut_slice(), right.as_mut_slice()]);
+        let outs = &mut [left.as_mut_slice(), right.as_mut_slice()];
+        if cached {
+            let key = (sound, second);
+            let x = self.sources.get(&key).unwrap_or_else(|| {
+                let mut x = Vec::new();
+                conv.source_spectrum(src, second as u64, &mut x);
+                let x = Arc::new(x);
+                self.sources.insert(key, x.clone(), x.len() * std::mem::size_of::<Complex<f32>>());
+                x
+            });
+            conv.second_from_spectrum(&x, rir, outs);
+        } else {
+            conv.second(src, second as u64, rir, outs);
+        }
         spec.compute(&[left, right], out);
     }
 }
@@ -187,7 +225,7 @@ impl Hearing for Acoustics {
             }
         };
         let mut ws = self.workspace();
-        self.spectrogram_of(&mut ws, &rir, sound, step, out);
+        self.spectrogram_of(&mut ws, &rir, sound, step, true, out);
         self.pool.lock().expect("pool lock").push(ws);
         self.spectrograms.insert(key, Arc::new(out.to_vec()), out.len() * 4);
     }
@@ -228,6 +266,16 @@ mod tests {
         eng.hear(&at(&scene, 40, 2), pose, &mut a);
         let (rir, _) = eng.cache_stats();
         assert_eq!((rir.hits, rir.misses), (1, 1));
+        // Another listener hearing second 1 reuses its source spectrum, and
+        // still gets exactly the uncached observation.
+        let other = Pose { node: 9, heading: Heading::from_index(2) };
+        let before = eng.source_cache_stats();
+        eng.hear(&at(&scene, 40, 1), other, &mut a);
+        eng.hear_uncached(&at(&scene, 40, 1), other, &mut c);
+        assert!(a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()));
+        let after = eng.source_cache_stats();
+        assert_eq!((after.hits - before.hits, after.misses - before.misses), (1, 0));
+        assert_eq!(after.entries, 2, "seconds 1 and 2 of the one sound");
     }
 
     #[test]

@@ -42,6 +42,9 @@ pub struct Spectrogram {
     buf: Vec<Complex<f32>>,
     scratch: Vec<Complex<f32>>,
     mags: Vec<f32>,
+    /// Spectrum bins 0..=N/2 and their mirrors N−k, split into planes
+    /// (re, im, mirrored re, mirrored im) so the magnitude loop vectorises.
+    planes: Box<[[f32; BINS]; 4]>,
 }
 
 impl Default for Spectrogram {
@@ -67,6 +70,7 @@ impl Spectrogram {
             buf: vec![Complex::default(); N_FFT],
             scratch,
             mags: Vec::new(),
+            planes: Box::new([[0.0; BINS]; 4]),
         }
     }
 
@@ -108,20 +112,9 @@ impl Spectrogram {
                 }
             }
             self.fft.process_with_scratch(&mut self.buf, &mut self.scratch);
-            // Two real signals packed as re + j·im: X[k] = (Z[k] + Z*[N−k])/2,
-            // Y[k] = (Z[k] − Z*[N−k])/(2j).
-            for k in 0..BINS {
-                let z = self.buf[k];
-                let zc = self.buf[(N_FFT - k) % N_FFT].conj();
-                // sqrt of the squared norm: `norm()` calls hypot, which is
-                // several times slower and guards a range we never reach.
-                if c == 2 {
-                    self.mags[t * BINS + k] = ((z + zc) * 0.5).norm_sqr().sqrt();
-                    self.mags[nf * BINS + t * BINS + k] = ((z - zc) * 0.5).norm_sqr().sqrt();
-                } else {
-                    self.mags[t * BINS + k] = z.norm_sqr().sqrt();
-                }
-            }
+            let (m0, m1) = self.mags.split_at_mut(nf * BINS);
+            let right = if c == 2 { Some(&mut m1[t * BINS..(t + 1) * BINS]) } else { None };
+            magnitudes(&self.buf, &mut self.planes, &mut m0[t * BINS..(t + 1) * BINS], right);
         }
         out.iter_mut().for_each(|v| *v = 0.0);
         for ch in 0..c {
@@ -141,9 +134,102 @@ impl Spectrogram {
     }
 }
 
+/// The magnitudes of one frame's bins 0..=N/2 from `z`, the FFT of
+/// `left + j·right` (or of `left` alone when `right` is `None`): two real
+/// signals packed as re + j·im give X[k] = (Z[k] + Z*[N−k])/2 and
+/// Y[k] = (Z[k] − Z*[N−k])/(2j). Runs an AVX2 build when the CPU has it;
+/// the same operations in the same order as the baseline build (sqrt is
+/// correctly rounded in both), so the results are bit-identical.
+fn magnitudes(
+    z: &[Complex<f32>],
+    planes: &mut [[f32; BINS]; 4],
+    left: &mut [f32],
+    right: Option<&mut [f32]>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { magnitudes_avx2(z, planes, left, right) };
+    }
+    magnitudes_body(z, planes, left, right)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn magnitudes_avx2(
+    z: &[Complex<f32>],
+    planes: &mut [[f32; BINS]; 4],
+    left: &mut [f32],
+    right: Option<&mut [f32]>,
+) {
+    magnitudes_body(z, planes, left, right)
+}
+
+#[inline(always)]
+fn magnitudes_body(
+    z: &[Complex<f32>],
+    planes: &mut [[f32; BINS]; 4],
+    left: &mut [f32],
+    right: Option<&mut [f32]>,
+) {
+    let [re, im, mre, mim] = planes;
+    for (k, v) in z[..BINS].iter().enumerate() {
+        (re[k], im[k]) = (v.re, v.im);
+    }
+    // The mirror bin N − k; bin 0 is its own.
+    (mre[0], mim[0]) = (z[0].re, z[0].im);
+    for (k, w) in (1..BINS).zip(z[N_FFT - (BINS - 1)..].iter().rev()) {
+        (mre[k], mim[k]) = (w.re, w.im);
+    }
+    let left = &mut left[..BINS];
+    match right {
+        Some(right) => {
+            let right = &mut right[..BINS];
+            for k in 0..BINS {
+                // (Z + Z*_mirror)/2 and (Z − Z*_mirror)/2, then |·| as √(re² + im²)
+                // (`norm()` calls hypot, several times slower, guarding a range we
+                // never reach).
+                let (a, b) = ((re[k] + mre[k]) * 0.5, (im[k] - mim[k]) * 0.5);
+                left[k] = (a * a + b * b).sqrt();
+                let (a, b) = ((re[k] - mre[k]) * 0.5, (im[k] + mim[k]) * 0.5);
+                right[k] = (a * a + b * b).sqrt();
+            }
+        }
+        None => {
+            for k in 0..BINS {
+                left[k] = (re[k] * re[k] + im[k] * im[k]).sqrt();
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The planar magnitude loop computes exactly what the packed complex
+    /// formula does, bin for bin and bit for bit, in both channel layouts.
+    #[test]
+    fn magnitudes_match_the_packed_complex_formula_bit_for_bit() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+        };
+        let z: Vec<Complex<f32>> = (0..N_FFT).map(|_| Complex::new(next() * 30.0, next() * 30.0)).collect();
+        let mut planes = Box::new([[0.0; BINS]; 4]);
+        let (mut l, mut r, mut mono) = (vec![0.0; BINS], vec![0.0; BINS], vec![0.0; BINS]);
+        magnitudes(&z, &mut planes, &mut l, Some(&mut r));
+        magnitudes(&z, &mut planes, &mut mono, None);
+        for k in 0..BINS {
+            let (a, b) = (z[k], z[(N_FFT - k) % N_FFT].conj());
+            assert_eq!(l[k].to_bits(), ((a + b) * 0.5).norm_sqr().sqrt().to_bits(), "left bin {k}");
+            assert_eq!(r[k].to_bits(), ((a - b) * 0.5).norm_sqr().sqrt().to_bits(), "right bin {k}");
+            assert_eq!(mono[k].to_bits(), a.norm_sqr().sqrt().to_bits(), "mono bin {k}");
+        }
+    }
 
     #[test]
     fn shapes_match_soundspaces() {

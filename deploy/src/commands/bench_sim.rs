@@ -46,7 +46,7 @@ pub fn run(a: BenchSimArgs) -> Result<()> {
     let lib = SoundLibrary::procedural();
     let sounds: Vec<Arc<[f32]>> = (0..lib.len()).map(|id| lib.samples(id, fs).into()).collect();
     let cfg = RirConfig::for_rate(fs);
-    let cache = CacheConfig { rir_bytes: 1 << 30, spectrogram_bytes: 2 << 30 };
+    let cache = CacheConfig { rir_bytes: 1 << 30, spectrogram_bytes: 2 << 30, source_bytes: 1 << 30 };
     let engine = Arc::new(Acoustics::new(cfg, set.len(), sounds, cache));
     let world = World::with_hearing(SceneStore::new(set), Camera::default(), engine.clone())?;
     let shard_cfg = ShardConfig {
