@@ -213,6 +213,12 @@ fn sync_runs_consume_every_rollout_once_and_reproduce() {
             let actor = json_file(&out.join(format!("actor-{i}.json")));
             assert_eq!(actor["weight_version"], l["weight_version"], "actor {i} on the final version");
             assert!(actor["sent"].as_u64().unwrap() >= 3);
+            // Every agent-step heard something: each spectrogram lookup is a
+            // hit or a miss, and the first ones cannot have hit.
+            let caches = actor["caches"].as_array().expect("cache counters");
+            let spec = caches.iter().find(|c| c["name"] == "spectrogram").expect("spectrogram cache");
+            let lookups = spec["hits"].as_u64().unwrap() + spec["misses"].as_u64().unwrap();
+            assert!(lookups >= 3 * 8 * 2 * 2 && spec["misses"].as_u64().unwrap() > 0, "{spec}");
         }
     }
     assert_ne!(ra["run_id"], rb["run_id"]);

@@ -20,6 +20,7 @@ use serde::Serialize;
 use mastavn_learner::checkpoint::obs_spec_for;
 use mastavn_learner::config::Mode;
 use mastavn_learner::train::{actor_collector, build_policy, build_world};
+use mastavn_sim::hearing::CacheCounts;
 use mastavn_wire::weights::{WeightsError, WeightsSubscriber};
 use mastavn_wire::{RolloutSender, SegmentStats, TransportError};
 
@@ -48,6 +49,10 @@ pub struct ActorReport {
     pub send_seconds: f64,
     /// Seconds spent waiting for and loading weights.
     pub weights_seconds: f64,
+    /// Hits and misses of the acoustics caches so far (a miss computes an
+    /// observation's RIR, convolution or spectrogram: the bulk of the
+    /// collect time until the caches are warm).
+    pub caches: Vec<CacheCounts>,
     /// Set in the report written when the actor stops on its own (its
     /// counts are final); a report without it is from an actor that was
     /// killed.
@@ -151,6 +156,7 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &Arc<AtomicBool>) -> Result
         }
         report.weight_version = version;
         report.weights_seconds += t3.elapsed().as_secs_f64();
+        report.caches = world.hearing().map(|h| h.cache_counts()).unwrap_or_default();
         // Kept current, so that an actor killed mid-run leaves its counts.
         write_json(&path, &report)?;
     }

@@ -15,7 +15,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use rustfft::num_complex::Complex;
 
-use mastavn_sim::hearing::{Emission, Hearing};
+use mastavn_sim::hearing::{CacheCounts, Emission, Hearing};
 use mastavn_sim::nav::Pose;
 use mastavn_sim::scene::Scene;
 
@@ -228,6 +228,14 @@ impl Hearing for Acoustics {
         self.spectrogram_of(&mut ws, &rir, sound, step, true, out);
         self.pool.lock().expect("pool lock").push(ws);
         self.spectrograms.insert(key, Arc::new(out.to_vec()), out.len() * 4);
+    }
+
+    fn cache_counts(&self) -> Vec<CacheCounts> {
+        let (rir, spec) = self.cache_stats();
+        let source = self.source_cache_stats();
+        [("spectrogram", spec), ("rir", rir), ("source_spectrum", source)]
+            .map(|(name, s)| CacheCounts { name, hits: s.hits, misses: s.misses })
+            .to_vec()
     }
 }
 

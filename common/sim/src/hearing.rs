@@ -21,6 +21,17 @@ pub struct Emission<'a> {
     pub step: u32,
 }
 
+/// Lookups of one cache of a [`Hearing`] implementation since it was made.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct CacheCounts {
+    /// Which cache.
+    pub name: &'static str,
+    /// Lookups that found their value.
+    pub hits: u64,
+    /// Lookups that did not (each one computed what it asked for).
+    pub misses: u64,
+}
+
 /// Produces the per-step audio observation of one agent.
 pub trait Hearing: Send + Sync {
     /// Shape of one agent's observation, e.g. `[65, 26, 2]`.
@@ -38,4 +49,9 @@ pub trait Hearing: Send + Sync {
 
     /// Writes what a listener at `listener` hears of `emission`.
     fn hear(&self, emission: &Emission<'_>, listener: Pose, out: &mut [f32]);
+
+    /// The counters of the caches behind [`Hearing::hear`] (none by default).
+    fn cache_counts(&self) -> Vec<CacheCounts> {
+        Vec::new()
+    }
 }

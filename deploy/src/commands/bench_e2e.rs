@@ -61,6 +61,13 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
         segments += 1;
     }
     let actor_rate = segments as f64 * per_segment / t.elapsed().as_secs_f64();
+    let standalone_hit_rates: serde_json::Map<String, serde_json::Value> = world
+        .hearing()
+        .map(|h| h.cache_counts())
+        .unwrap_or_default()
+        .into_iter()
+        .map(|c| (c.name.to_string(), json!(c.hits as f64 / (c.hits + c.misses).max(1) as f64)))
+        .collect();
 
     // 2. The learner alone, on K copies of the last segment.
     let one = collector.segment();
@@ -89,6 +96,7 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
             "actor_standalone_agent_steps_per_s": actor_rate,
             "actors_standalone_agent_steps_per_s": actor_rate * k as f64,
             "learner_standalone_agent_steps_per_s": learner_rate,
+            "actor_standalone_cache_hit_rates": standalone_hit_rates,
         });
         return print(&a, &report);
     }
@@ -119,12 +127,21 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
     let trained = f(&learner, "env_steps") * n as f64;
     let e2e = trained / loop_seconds.max(1e-9);
     let (mut send, mut busy, mut in_run) = (0.0, 0.0, 0.0);
+    // Hits and lookups per acoustics cache, summed over the actors.
+    let mut caches = std::collections::BTreeMap::<String, (f64, f64)>::new();
     for i in 0..k {
         let r = read(&format!("actor-{i}.json"))?;
         send += f(&r, "send_seconds");
         busy += f(&r, "collect_seconds") + f(&r, "send_seconds") + f(&r, "weights_seconds");
         in_run += f(&r, "sent") * per_segment / f(&r, "collect_seconds").max(1e-9);
+        for c in r["caches"].as_array().into_iter().flatten() {
+            let e = caches.entry(c["name"].as_str().unwrap_or("?").to_string()).or_default();
+            e.0 += f(c, "hits");
+            e.1 += f(c, "hits") + f(c, "misses");
+        }
     }
+    let hit_rates: serde_json::Map<String, serde_json::Value> =
+        caches.into_iter().map(|(name, (hits, lookups))| (name, json!(hits / lookups.max(1.0)))).collect();
     let _ = std::fs::remove_dir_all(&out);
     let slower = (actor_rate * k as f64).min(learner_rate);
     // Sync mode on a machine whose cores both sides use in turn: an update
@@ -149,6 +166,8 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
         "e2e_fraction_of_time_shared_bound_in_run": e2e / time_shared(in_run),
         "learner_busy_fraction": f(&learner, "train_seconds") / loop_seconds.max(1e-9),
         "actor_ipc_share": send / busy.max(1e-9),
+        "actor_standalone_cache_hit_rates": standalone_hit_rates,
+        "actor_cache_hit_rates": hit_rates,
         "restarts": launched.restarts,
         "leftover_services": launched.leftover_services,
     });
