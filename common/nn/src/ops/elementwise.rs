@@ -100,9 +100,7 @@ impl Tape<'_> {
         }
         let (av, bv) = (self.value(a).data(), self.value(b).data());
         let mut out = Vec::with_capacity(av.len());
-        for chunk in av.chunks_exact(bv.len().max(1)) {
-            out.extend(chunk.iter().zip(bv).map(|(&x, &y)| f(x, y)));
-        }
+        crate::fastmath::broadcast_into(&mut out, av, bv, f);
         Ok(Tensor::from_parts(sa, out))
     }
 
