@@ -114,26 +114,78 @@ impl Convolver {
         assert_eq!(out.len(), rir.channels, "one output per channel");
         assert_eq!(spectrum.len(), self.n, "spectrum length");
         let (n, l, w) = (self.n, self.rir_len, self.window);
-        for (i, v) in self.h.iter_mut().enumerate() {
-            let re = if i < l { rir.data[i] } else { 0.0 };
-            let im = if i < l && rir.channels == 2 { rir.data[l + i] } else { 0.0 };
-            *v = Complex::new(re, im);
-        }
+        let (head, tail) = self.h.split_at_mut(l);
+        let right = (rir.channels == 2).then(|| &rir.data[l..2 * l]);
+        pack(head, &rir.data[..l], right);
+        tail.fill(Complex::default());
         self.fft.process_with_scratch(&mut self.h, &mut self.scratch);
         // h = left + j·right. With X the (real) source spectrum,
         // X·H = X·Left + j·X·Right, whose inverse is (x⊛left) + j(x⊛right):
         // both outputs from one inverse FFT, no unpacking needed.
-        for (h, x) in self.h.iter_mut().zip(spectrum) {
-            *h = *x * *h;
-        }
+        multiply(&mut self.h, spectrum);
         self.ifft.process_with_scratch(&mut self.h, &mut self.scratch);
         let scale = 1.0 / n as f32;
+        let y = &self.h[l - 1..l - 1 + w];
         for (c, o) in out.iter_mut().enumerate() {
-            for (i, v) in o.iter_mut().enumerate().take(w) {
-                let z = self.h[l - 1 + i];
-                *v = if c == 0 { z.re } else { z.im } * scale;
+            let o = &mut o[..w];
+            if c == 0 {
+                o.iter_mut().zip(y).for_each(|(v, z)| *v = z.re * scale);
+            } else {
+                o.iter_mut().zip(y).for_each(|(v, z)| *v = z.im * scale);
             }
         }
+    }
+}
+
+/// `h = left + j·right` (`right` zero when `None`), in an AVX2 build when the CPU has it.
+fn pack(h: &mut [Complex<f32>], left: &[f32], right: Option<&[f32]>) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { pack_avx2(h, left, right) };
+    }
+    pack_body(h, left, right)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn pack_avx2(h: &mut [Complex<f32>], left: &[f32], right: Option<&[f32]>) {
+    pack_body(h, left, right)
+}
+
+#[inline(always)]
+fn pack_body(h: &mut [Complex<f32>], left: &[f32], right: Option<&[f32]>) {
+    match right {
+        Some(right) => {
+            for ((v, &re), &im) in h.iter_mut().zip(left).zip(right) {
+                *v = Complex::new(re, im);
+            }
+        }
+        None => h.iter_mut().zip(left).for_each(|(v, &re)| *v = Complex::new(re, 0.0)),
+    }
+}
+
+/// `h = x · h` elementwise (complex), in an AVX2 build when the CPU has it: the same
+/// products and sums as `Complex`'s `*`, so bit-identical.
+fn multiply(h: &mut [Complex<f32>], x: &[Complex<f32>]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { multiply_avx2(h, x) };
+    }
+    multiply_body(h, x)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn multiply_avx2(h: &mut [Complex<f32>], x: &[Complex<f32>]) {
+    multiply_body(h, x)
+}
+
+#[inline(always)]
+fn multiply_body(h: &mut [Complex<f32>], x: &[Complex<f32>]) {
+    for (h, x) in h.iter_mut().zip(x) {
+        *h = *x * *h;
     }
 }
 

@@ -101,16 +101,8 @@ impl Spectrogram {
         for t in 0..nf {
             let s = t * HOP;
             let left = &self.padded[0][s..s + N_FFT];
-            if c == 2 {
-                let right = &self.padded[1][s..s + N_FFT];
-                for (((b, &w), &l), &r) in self.buf.iter_mut().zip(&self.window).zip(left).zip(right) {
-                    *b = Complex::new(l * w, r * w);
-                }
-            } else {
-                for ((b, &w), &l) in self.buf.iter_mut().zip(&self.window).zip(left) {
-                    *b = Complex::new(l * w, 0.0);
-                }
-            }
+            let right = (c == 2).then(|| &self.padded[1][s..s + N_FFT]);
+            windowed(&mut self.buf, &self.window, left, right);
             self.fft.process_with_scratch(&mut self.buf, &mut self.scratch);
             let (m0, m1) = self.mags.split_at_mut(nf * BINS);
             let right = if c == 2 { Some(&mut m1[t * BINS..(t + 1) * BINS]) } else { None };
@@ -130,6 +122,40 @@ impl Spectrogram {
         let inv = 1.0 / (POOL * POOL) as f32;
         for v in out.iter_mut() {
             *v = (*v * inv).ln_1p();
+        }
+    }
+}
+
+/// `buf = window ⊙ (left + j·right)` (or `window ⊙ left` when `right` is `None`): two real
+/// frames packed into one complex FFT input, in an AVX2 build of the loop when the CPU has
+/// it (bit-identical: the same products).
+fn windowed(buf: &mut [Complex<f32>], window: &[f32], left: &[f32], right: Option<&[f32]>) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { windowed_avx2(buf, window, left, right) };
+    }
+    windowed_body(buf, window, left, right)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn windowed_avx2(buf: &mut [Complex<f32>], window: &[f32], left: &[f32], right: Option<&[f32]>) {
+    windowed_body(buf, window, left, right)
+}
+
+#[inline(always)]
+fn windowed_body(buf: &mut [Complex<f32>], window: &[f32], left: &[f32], right: Option<&[f32]>) {
+    match right {
+        Some(right) => {
+            for (((b, &w), &l), &r) in buf.iter_mut().zip(window).zip(left).zip(right) {
+                *b = Complex::new(l * w, r * w);
+            }
+        }
+        None => {
+            for ((b, &w), &l) in buf.iter_mut().zip(window).zip(left) {
+                *b = Complex::new(l * w, 0.0);
+            }
         }
     }
 }
