@@ -58,7 +58,9 @@ impl Unary {
 /// Adds `scale · Σ_reps g` (g viewed as [reps, dst.len()]) into `dst`: the adjoint of
 /// suffix broadcasting.
 fn add_reduced(dst: &mut [f32], g: &[f32], scale: f32) {
-    fastmath::add_rows_into(dst, g, scale);
+    for chunk in g.chunks_exact(dst.len().max(1)) {
+        dst.iter_mut().zip(chunk).for_each(|(d, v)| *d += scale * v);
+    }
 }
 
 /// Propagates `g` = ∂L/∂`out` through `op` into `slots`.

@@ -189,58 +189,6 @@ fn accumulate_body<F: Fn(f32, f32, f32) -> f32>(dst: &mut [f32], a: &[f32], b: &
     }
 }
 
-/// Appends `f(a[i], b[i mod b.len()])` for every element of `a` to `out` (a suffix
-/// broadcast: `a` is whole rows of `b.len()`), in an AVX2 build of the loop when the CPU has
-/// it, as [`map_in_place`].
-#[inline]
-pub(crate) fn broadcast_into<F: Fn(f32, f32) -> f32>(out: &mut Vec<f32>, a: &[f32], b: &[f32], f: F) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { broadcast_into_avx2(out, a, b, f) };
-    }
-    broadcast_body(out, a, b, f)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn broadcast_into_avx2<F: Fn(f32, f32) -> f32>(out: &mut Vec<f32>, a: &[f32], b: &[f32], f: F) {
-    broadcast_body(out, a, b, f)
-}
-
-#[inline(always)]
-fn broadcast_body<F: Fn(f32, f32) -> f32>(out: &mut Vec<f32>, a: &[f32], b: &[f32], f: F) {
-    for chunk in a.chunks_exact(b.len().max(1)) {
-        out.extend(chunk.iter().zip(b).map(|(&x, &y)| f(x, y)));
-    }
-}
-
-/// `dst[j] += scale · Σ_r g[r·dst.len() + j]` over the rows r of `g` (the adjoint of a
-/// suffix broadcast), row by row in order, in an AVX2 build of the loop when the CPU has it,
-/// as [`map_in_place`].
-#[inline]
-pub(crate) fn add_rows_into(dst: &mut [f32], g: &[f32], scale: f32) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { add_rows_into_avx2(dst, g, scale) };
-    }
-    add_rows_body(dst, g, scale)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn add_rows_into_avx2(dst: &mut [f32], g: &[f32], scale: f32) {
-    add_rows_body(dst, g, scale)
-}
-
-#[inline(always)]
-fn add_rows_body(dst: &mut [f32], g: &[f32], scale: f32) {
-    for chunk in g.chunks_exact(dst.len().max(1)) {
-        dst.iter_mut().zip(chunk).for_each(|(d, v)| *d += scale * v);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -391,34 +339,6 @@ mod tests {
             map_in_place(&mut fast, f);
             let base: Vec<f32> = xs.iter().map(|&x| f(x)).collect();
             assert!(fast.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()));
-        }
-    }
-
-    /// The dispatched broadcast and row-sum loops equal their scalar builds bit for bit
-    /// (odd widths leave remainders for the vector loops).
-    #[test]
-    fn the_broadcast_and_row_sum_loops_are_bit_identical_to_the_scalar_loops() {
-        let a: Vec<f32> = sweep(-3.0, 5.0, 7 * 13 - 1).map(|x| x.sin() * 1e3).collect();
-        let b: Vec<f32> = sweep(-1.0, 1.0, 12).map(|x| x.exp()).collect();
-        for f in [|x: f32, y: f32| x + y, |x, y| x - y, |x, y| x * y] {
-            let mut fast = Vec::new();
-            broadcast_into(&mut fast, &a, &b, f);
-            let mut base = Vec::new();
-            broadcast_body(&mut base, &a, &b, f);
-            assert_eq!(fast.len(), a.len());
-            assert!(fast.iter().zip(&base).all(|(x, y)| x.to_bits() == y.to_bits()));
-        }
-        for scale in [1.0, -1.0, 0.37] {
-            let (mut fast, mut base) = (b.clone(), b.clone());
-            add_rows_into(&mut fast, &a, scale);
-            add_rows_body(&mut base, &a, scale);
-            assert!(fast.iter().zip(&base).all(|(x, y)| x.to_bits() == y.to_bits()));
-            // Row by row in order, as a plain loop over the rows would add them.
-            let mut plain = b.clone();
-            for (i, v) in a.iter().enumerate() {
-                plain[i % b.len()] += scale * v;
-            }
-            assert!(base.iter().zip(&plain).all(|(x, y)| x.to_bits() == y.to_bits()));
         }
     }
 }

@@ -100,7 +100,9 @@ impl Tape<'_> {
         }
         let (av, bv) = (self.value(a).data(), self.value(b).data());
         let mut out = Vec::with_capacity(av.len());
-        crate::fastmath::broadcast_into(&mut out, av, bv, f);
+        for chunk in av.chunks_exact(bv.len().max(1)) {
+            out.extend(chunk.iter().zip(bv).map(|(&x, &y)| f(x, y)));
+        }
         Ok(Tensor::from_parts(sa, out))
     }
 
