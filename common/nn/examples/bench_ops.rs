@@ -13,6 +13,9 @@
 //!     fwd 16.8 → 22.5, fwd+bwd 20.1 → 23.4 GFLOP/s
 //!   conv stack fwd+bwd           27–41 GFLOP/s
 //! Attention at head width 32 is bound by softmax and per-head GEMM overhead, not flops.
+//!   broadcast add fwd+bwd (position embedding + bias over [64,46,64], idle machine):
+//!     8.2–8.5 ms per 20 passes, ~3.6 GB/s of outputs, the same with AVX2 builds of the
+//!     broadcast and row-sum loops (tried, not kept): allocation and zeroing, not lanes.
 
 use std::time::Instant;
 
@@ -102,4 +105,25 @@ fn main() {
         t.backward(l).unwrap();
     });
     println!("conv stack fwd+bwd: {:.1} GFLOP/s (approx. 3x forward flops)", 3.0 * flops / secs / 1e9);
+
+    // Broadcast adds as MAST training runs them: position embeddings [46, 64] and a bias
+    // [64] over 64 sequences of 46 tokens, forward and backward (gradients to both sides).
+    let x = randn(&[64, 46, 64], 9);
+    let (pos, bias) = (randn(&[46, 64], 10), randn(&[64], 11));
+    let secs = time(|| {
+        for _ in 0..20 {
+            let mut t = Tape::new();
+            let (xv, pv, bv) = (t.leaf(x.clone()), t.leaf(pos.clone()), t.leaf(bias.clone()));
+            let y = t.add(xv, pv).unwrap();
+            let y = t.add(y, bv).unwrap();
+            let l = t.sum(y);
+            t.backward(l).unwrap();
+        }
+    });
+    let bytes = 20.0 * 2.0 * 4.0 * x.numel() as f64;
+    println!(
+        "broadcast add fwd+bwd [64,46,64] + [46,64] + [64]: {:.2} ms per 20 ({:.1} GB/s of outputs)",
+        secs * 1e3,
+        bytes / secs / 1e9
+    );
 }
