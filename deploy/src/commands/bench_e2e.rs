@@ -82,11 +82,19 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
     let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
     let t = Instant::now();
     let mut updates = 0u64;
+    // A minibatch whose agents are all frozen (a wrong STOP) is skipped, so the rate
+    // depends on the segment: report how much of it was trained on.
+    let (mut skipped, mut steps) = (0usize, 0usize);
+    let mut active = 0.0;
     while t.elapsed() < part || updates == 0 {
-        learn(&cfg, policy.as_mut(), &mut adam, &batch, updates, u64::MAX)?;
+        let s = learn(&cfg, policy.as_mut(), &mut adam, &batch, updates, u64::MAX)?;
+        (skipped, steps) =
+            (skipped + s.skipped_minibatches, steps + s.optimizer_steps + s.skipped_minibatches);
+        active = s.active_agent_steps as f64 / s.agent_steps.max(1) as f64;
         updates += 1;
     }
     let learner_rate = updates as f64 * per_segment * k as f64 / t.elapsed().as_secs_f64();
+    let learner_skipped = skipped as f64 / steps.max(1) as f64;
     drop((collector, policy, world));
     if a.standalone {
         let report = json!({
@@ -96,6 +104,8 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
             "actor_standalone_agent_steps_per_s": actor_rate,
             "actors_standalone_agent_steps_per_s": actor_rate * k as f64,
             "learner_standalone_agent_steps_per_s": learner_rate,
+            "learner_standalone_active_fraction": active,
+            "learner_standalone_skipped_minibatch_fraction": learner_skipped,
             "actor_standalone_cache_hit_rates": standalone_hit_rates,
         });
         return print(&a, &report);
@@ -159,6 +169,8 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
         "actor_standalone_agent_steps_per_s": actor_rate,
         "actors_standalone_agent_steps_per_s": actor_rate * k as f64,
         "learner_standalone_agent_steps_per_s": learner_rate,
+        "learner_standalone_active_fraction": active,
+        "learner_standalone_skipped_minibatch_fraction": learner_skipped,
         "e2e_fraction_of_slower_standalone": e2e / slower,
         "actors_in_run_agent_steps_per_s": in_run,
         "time_shared_bound_agent_steps_per_s": time_shared(actor_rate * k as f64),
