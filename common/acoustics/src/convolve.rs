@@ -15,6 +15,7 @@ use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
 
 use crate::rir::Rir;
+use crate::simd::avx2_dispatch;
 
 /// The smallest 3-smooth number (2^a 3^b) ≥ `n`. Measured with rustfft on
 /// this machine, such sizes beat the nearest sizes with a factor 5 (69,984
@@ -137,20 +138,9 @@ impl Convolver {
     }
 }
 
-/// `h = left + j·right` (`right` zero when `None`), in an AVX2 build when the CPU has it.
-fn pack(h: &mut [Complex<f32>], left: &[f32], right: Option<&[f32]>) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { pack_avx2(h, left, right) };
-    }
-    pack_body(h, left, right)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn pack_avx2(h: &mut [Complex<f32>], left: &[f32], right: Option<&[f32]>) {
-    pack_body(h, left, right)
+avx2_dispatch! {
+    /// `h = left + j·right` (`right` zero when `None`), in an AVX2 build when the CPU has it.
+    fn pack(h: &mut [Complex<f32>], left: &[f32], right: Option<&[f32]>) => pack_body
 }
 
 #[inline(always)]
@@ -165,21 +155,10 @@ fn pack_body(h: &mut [Complex<f32>], left: &[f32], right: Option<&[f32]>) {
     }
 }
 
-/// `h = x · h` elementwise (complex), in an AVX2 build when the CPU has it: the same
-/// products and sums as `Complex`'s `*`, so bit-identical.
-fn multiply(h: &mut [Complex<f32>], x: &[Complex<f32>]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { multiply_avx2(h, x) };
-    }
-    multiply_body(h, x)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn multiply_avx2(h: &mut [Complex<f32>], x: &[Complex<f32>]) {
-    multiply_body(h, x)
+avx2_dispatch! {
+    /// `h = x · h` elementwise (complex), in an AVX2 build when the CPU has it: the same
+    /// products and sums as `Complex`'s `*`, so bit-identical.
+    fn multiply(h: &mut [Complex<f32>], x: &[Complex<f32>]) => multiply_body
 }
 
 #[inline(always)]

@@ -18,6 +18,7 @@ pub mod paths;
 pub mod rir;
 pub mod room;
 pub mod scene;
+mod simd;
 pub mod spectrogram;
 pub mod synth;
 

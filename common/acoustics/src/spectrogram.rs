@@ -11,6 +11,8 @@ use std::sync::Arc;
 use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
 
+use crate::simd::avx2_dispatch;
+
 /// FFT size.
 pub const N_FFT: usize = 512;
 /// Hop between frames.
@@ -126,22 +128,16 @@ impl Spectrogram {
     }
 }
 
-/// `buf = window ⊙ (left + j·right)` (or `window ⊙ left` when `right` is `None`): two real
-/// frames packed into one complex FFT input, in an AVX2 build of the loop when the CPU has
-/// it (bit-identical: the same products).
-fn windowed(buf: &mut [Complex<f32>], window: &[f32], left: &[f32], right: Option<&[f32]>) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { windowed_avx2(buf, window, left, right) };
-    }
-    windowed_body(buf, window, left, right)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn windowed_avx2(buf: &mut [Complex<f32>], window: &[f32], left: &[f32], right: Option<&[f32]>) {
-    windowed_body(buf, window, left, right)
+avx2_dispatch! {
+    /// `buf = window ⊙ (left + j·right)` (or `window ⊙ left` when `right` is `None`): two real
+    /// frames packed into one complex FFT input, in an AVX2 build of the loop when the CPU has
+    /// it (bit-identical: the same products).
+    fn windowed(
+        buf: &mut [Complex<f32>],
+        window: &[f32],
+        left: &[f32],
+        right: Option<&[f32]>,
+    ) => windowed_body
 }
 
 #[inline(always)]
@@ -160,35 +156,19 @@ fn windowed_body(buf: &mut [Complex<f32>], window: &[f32], left: &[f32], right: 
     }
 }
 
-/// The magnitudes of one frame's bins 0..=N/2 from `z`, the FFT of
-/// `left + j·right` (or of `left` alone when `right` is `None`): two real
-/// signals packed as re + j·im give X[k] = (Z[k] + Z*[N−k])/2 and
-/// Y[k] = (Z[k] − Z*[N−k])/(2j). Runs an AVX2 build when the CPU has it;
-/// the same operations in the same order as the baseline build (sqrt is
-/// correctly rounded in both), so the results are bit-identical.
-fn magnitudes(
-    z: &[Complex<f32>],
-    planes: &mut [[f32; BINS]; 4],
-    left: &mut [f32],
-    right: Option<&mut [f32]>,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { magnitudes_avx2(z, planes, left, right) };
-    }
-    magnitudes_body(z, planes, left, right)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn magnitudes_avx2(
-    z: &[Complex<f32>],
-    planes: &mut [[f32; BINS]; 4],
-    left: &mut [f32],
-    right: Option<&mut [f32]>,
-) {
-    magnitudes_body(z, planes, left, right)
+avx2_dispatch! {
+    /// The magnitudes of one frame's bins 0..=N/2 from `z`, the FFT of
+    /// `left + j·right` (or of `left` alone when `right` is `None`): two real
+    /// signals packed as re + j·im give X[k] = (Z[k] + Z*[N−k])/2 and
+    /// Y[k] = (Z[k] − Z*[N−k])/(2j). Runs an AVX2 build when the CPU has it;
+    /// the same operations in the same order as the baseline build (sqrt is
+    /// correctly rounded in both), so the results are bit-identical.
+    fn magnitudes(
+        z: &[Complex<f32>],
+        planes: &mut [[f32; BINS]; 4],
+        left: &mut [f32],
+        right: Option<&mut [f32]>,
+    ) => magnitudes_body
 }
 
 #[inline(always)]

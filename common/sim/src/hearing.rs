@@ -32,6 +32,13 @@ pub struct CacheCounts {
     pub misses: u64,
 }
 
+impl CacheCounts {
+    /// Hits over lookups (0 when none).
+    pub fn hit_rate(&self) -> f64 {
+        self.hits as f64 / (self.hits + self.misses).max(1) as f64
+    }
+}
+
 /// Produces the per-step audio observation of one agent.
 pub trait Hearing: Send + Sync {
     /// Shape of one agent's observation, e.g. `[65, 26, 2]`.

@@ -66,7 +66,7 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
         .map(|h| h.cache_counts())
         .unwrap_or_default()
         .into_iter()
-        .map(|c| (c.name.to_string(), json!(c.hits as f64 / (c.hits + c.misses).max(1) as f64)))
+        .map(|c| (c.name.to_string(), json!(c.hit_rate())))
         .collect();
 
     // 2. The learner alone, on K copies of the last segment.
