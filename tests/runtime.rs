@@ -226,14 +226,17 @@ fn sync_runs_consume_every_rollout_once_and_reproduce() {
 }
 
 /// One actor in sync mode is the single-process training loop split in two
-/// processes: same episodes, same actions, same updates, same weights.
+/// processes: same episodes, same actions, same updates, same weights. The
+/// actor steps its environments on 2 threads and the inline run on 1, which
+/// changes nothing either.
 #[test]
 fn one_sync_actor_trains_exactly_like_inline() {
     let dir = TempDir::new("inline");
-    let run = Run::start(&dir, "dist", &tiny(""), &["--actors", "1"]);
+    let threads = |k: usize| tiny("").replace("envs = 2\n", &format!("envs = 2\nthreads = {k}\n"));
+    let run = Run::start(&dir, "dist", &threads(2), &["--actors", "1"]);
     let dist = succeeded(run);
     let cfg = dir.path("inline.toml");
-    std::fs::write(&cfg, tiny("")).unwrap();
+    std::fs::write(&cfg, threads(1)).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_mastavn"))
         .args(["train", "--inline", "--config", cfg.to_str().unwrap()])
         .args(["--out", dir.path("inline").to_str().unwrap(), "--json"])

@@ -295,6 +295,7 @@ mod tests {
             rgb: false,
             scene_limit: 0,
             episode_limit: 0,
+            threads: 1,
         };
         Collector::new(Shards::new(world, cfg).unwrap(), 5, 1, 11)
     }

@@ -8,12 +8,18 @@
 //! usual vectorised-environment convention). Environment `g` of `total`
 //! (global index across actors) plays episode ids `g, g + total, g + 2·total,
 //! …` of the episode stream, so a run is the same however it is sharded.
+//!
+//! With `threads` > 1 the environments are cut into that many contiguous
+//! parts, stepped (and reset) each on its own thread. Every environment's
+//! work and its place in the buffers are the same as on one thread, and the
+//! world's caches give the same values hit or miss, so the batch is the same
+//! bit for bit whatever the thread count.
 
 use std::sync::Arc;
 
 use mastavn_sim::episode::EpisodeStream;
 use mastavn_sim::metrics::EpisodeMetrics;
-use mastavn_sim::{Action, Env, EnvConfig, EpisodeSpec, ObsMut, SimError, World};
+use mastavn_sim::{Action, Env, EnvConfig, Episode, EpisodeSpec, ObsMut, SimError, World};
 
 /// How the shards are set up.
 #[derive(Clone, Copy, Debug)]
@@ -35,6 +41,9 @@ pub struct ShardConfig {
     pub scene_limit: usize,
     /// Repeat the first this-many episodes of the stream (0 = never repeat).
     pub episode_limit: usize,
+    /// Threads the environments are stepped on (1 = the calling thread
+    /// only); results do not depend on it.
+    pub threads: usize,
 }
 
 /// Flat per-step outputs of the batch.
@@ -66,6 +75,8 @@ pub struct Shards {
     envs: Vec<Env>,
     /// Next episode round of each environment.
     rounds: Vec<u32>,
+    /// The next episode of each environment that finished in this step.
+    pending: Vec<Option<Episode>>,
     batch: Batch,
 }
 
@@ -86,7 +97,8 @@ impl Shards {
             dones: vec![0; cfg.envs],
             finished: Vec::with_capacity(cfg.envs),
         };
-        let mut shards = Shards { cfg, world, stream, envs, rounds: vec![0; cfg.envs], batch };
+        let pending = (0..cfg.envs).map(|_| None).collect();
+        let mut shards = Shards { cfg, world, stream, envs, rounds: vec![0; cfg.envs], pending, batch };
         for e in 0..cfg.envs {
             shards.start_next(e)?;
         }
@@ -110,12 +122,17 @@ impl Shards {
     }
 
     fn start_next(&mut self, e: usize) -> Result<(), SimError> {
-        let id = (self.cfg.first_env + e + self.rounds[e] as usize * self.cfg.total_envs) as u32;
-        self.rounds[e] += 1;
-        let episode = self.stream.episode(self.world.store(), id)?;
+        let episode = self.next_episode(e)?;
         let b = &mut self.batch;
         self.envs[e].reset(&episode, Self::obs_of(&mut b.depth, &mut b.rgb, &mut b.audio, e, self.cfg.envs));
         Ok(())
+    }
+
+    /// Draws environment `e`'s next episode of the stream.
+    fn next_episode(&mut self, e: usize) -> Result<Episode, SimError> {
+        let id = (self.cfg.first_env + e + self.rounds[e] as usize * self.cfg.total_envs) as u32;
+        self.rounds[e] += 1;
+        self.stream.episode(self.world.store(), id)
     }
 
     /// Steps every environment with its agents' actions (`envs × agents`),
@@ -124,23 +141,49 @@ impl Shards {
         let n = self.cfg.env.agents;
         assert_eq!(actions.len(), self.cfg.envs * n, "one action per agent of every env");
         self.batch.finished.clear();
-        for e in 0..self.cfg.envs {
-            for (flag, agent) in self.batch.active[e * n..(e + 1) * n].iter_mut().zip(self.envs[e].agents()) {
+        for (flags, env) in self.batch.active.chunks_mut(n).zip(&self.envs) {
+            for (flag, agent) in flags.iter_mut().zip(env.agents()) {
                 *flag = u8::from(!agent.frozen);
             }
-            let b = &mut self.batch;
-            let outcome = self.envs[e].step(
-                &actions[e * n..(e + 1) * n],
-                Self::obs_of(&mut b.depth, &mut b.rgb, &mut b.audio, e, self.cfg.envs),
-                &mut b.rewards[e * n..(e + 1) * n],
-            );
-            self.batch.dones[e] = u8::from(outcome.done());
-            if outcome.done() {
+        }
+        let threads = self.cfg.threads;
+        for_each_env(threads, self.parts(), |p| {
+            let outcome = p.env.step(&actions[p.index * n..(p.index + 1) * n], p.obs, p.rewards);
+            *p.done = u8::from(outcome.done());
+        });
+        // Episodes are drawn in environment order on this thread (the stream
+        // is not shared), then the finished environments reset in parallel.
+        let mut resets = 0;
+        for e in 0..self.cfg.envs {
+            if self.batch.dones[e] != 0 {
                 self.batch.finished.push(EpisodeMetrics::of(&self.envs[e]));
-                self.start_next(e)?;
+                self.pending[e] = Some(self.next_episode(e)?);
+                resets += 1;
             }
         }
+        if resets > 0 {
+            for_each_env(if resets > 1 { threads } else { 1 }, self.parts(), |p| {
+                if let Some(episode) = p.pending.take() {
+                    p.env.reset(&episode, p.obs);
+                }
+            });
+        }
         Ok(&self.batch)
+    }
+
+    /// Every environment with its parts of the batch buffers.
+    fn parts(&mut self) -> Parts<'_> {
+        let b = &mut self.batch;
+        Parts {
+            first: 0,
+            envs: &mut self.envs,
+            depth: &mut b.depth,
+            rgb: &mut b.rgb,
+            audio: &mut b.audio,
+            rewards: &mut b.rewards,
+            dones: &mut b.dones,
+            pending: &mut self.pending,
+        }
     }
 
     /// The current batch outputs (observations of the current step).
@@ -158,6 +201,92 @@ impl Shards {
     pub fn config(&self) -> &ShardConfig {
         &self.cfg
     }
+}
+
+/// One environment and its slices of the batch buffers.
+struct EnvSlot<'a> {
+    index: usize,
+    env: &'a mut Env,
+    obs: ObsMut<'a>,
+    rewards: &'a mut [f32],
+    done: &'a mut u8,
+    pending: &'a mut Option<Episode>,
+}
+
+/// A contiguous run of environments starting at `first`, with their parts of
+/// the batch buffers (each buffer holds equal parts per environment, or is
+/// empty).
+struct Parts<'a> {
+    first: usize,
+    envs: &'a mut [Env],
+    depth: &'a mut [f32],
+    rgb: &'a mut [u8],
+    audio: &'a mut [f32],
+    rewards: &'a mut [f32],
+    dones: &'a mut [u8],
+    pending: &'a mut [Option<Episode>],
+}
+
+impl<'a> Parts<'a> {
+    /// Cuts off the first `k` environments (all there are if fewer).
+    fn split_off_front(&mut self, k: usize) -> Parts<'a> {
+        fn cut<'b, T>(v: &mut &'b mut [T], k: usize, envs: usize) -> &'b mut [T] {
+            let per = v.len().checked_div(envs).unwrap_or(0);
+            let (front, back) = std::mem::take(v).split_at_mut(k * per);
+            *v = back;
+            front
+        }
+        let envs = self.envs.len();
+        let k = k.min(envs);
+        let front = Parts {
+            first: self.first,
+            depth: cut(&mut self.depth, k, envs),
+            rgb: cut(&mut self.rgb, k, envs),
+            audio: cut(&mut self.audio, k, envs),
+            rewards: cut(&mut self.rewards, k, envs),
+            dones: cut(&mut self.dones, k, envs),
+            pending: cut(&mut self.pending, k, envs),
+            envs: cut(&mut self.envs, k, envs),
+        };
+        self.first += k;
+        front
+    }
+
+    /// Calls `f` on each environment in order.
+    fn run(mut self, f: &(impl Fn(EnvSlot<'_>) + Sync)) {
+        while !self.envs.is_empty() {
+            let one = self.split_off_front(1);
+            f(EnvSlot {
+                index: one.first,
+                env: &mut one.envs[0],
+                obs: ObsMut { depth: one.depth, rgb: one.rgb, audio: one.audio },
+                rewards: one.rewards,
+                done: &mut one.dones[0],
+                pending: &mut one.pending[0],
+            });
+        }
+    }
+}
+
+/// Runs `f` on every environment of `parts`, cut into `threads` contiguous
+/// runs of environments each on its own thread (the calling thread takes
+/// the first).
+fn for_each_env(threads: usize, mut parts: Parts<'_>, f: impl Fn(EnvSlot<'_>) + Sync) {
+    let envs = parts.envs.len();
+    let threads = threads.clamp(1, envs.max(1));
+    if threads == 1 {
+        return parts.run(&f);
+    }
+    let per = envs.div_ceil(threads);
+    let first = parts.split_off_front(per);
+    std::thread::scope(|s| {
+        while !parts.envs.is_empty() {
+            let run = parts.split_off_front(per);
+            let f = &f;
+            s.spawn(move || run.run(f));
+        }
+        first.run(&f);
+    });
 }
 
 #[cfg(test)]
@@ -182,6 +311,7 @@ mod tests {
             rgb: false,
             scene_limit: 0,
             episode_limit: 0,
+            threads: 1,
         }
     }
 

@@ -43,6 +43,14 @@ pub struct EnvSection {
     pub agents: usize,
     /// Environments stepped together by the actor.
     pub envs: usize,
+    /// Threads an actor (or `train --inline`) steps its environments on:
+    /// the environments are cut into this many parts, rendered and heard
+    /// in parallel. Results do not depend on it. 0 = every core for
+    /// `train --inline`; the cores divided by the actors in sync mode
+    /// (actors and learner take turns on the cores); 1 in async mode (they
+    /// run at the same time) or when `runtime.pin` puts each actor on one
+    /// core.
+    pub threads: usize,
     /// Step limit per episode.
     pub max_steps: u32,
     /// Depth image side in pixels.
@@ -62,6 +70,7 @@ impl Default for EnvSection {
             episodes: 0,
             agents: 2,
             envs: 8,
+            threads: 0,
             max_steps: 500,
             image_size: 64,
             reward: RewardConfig::default(),
@@ -345,6 +354,13 @@ impl TrainConfig {
         if self.env.envs == 0 {
             return bad("env.envs", "0".into(), "must be at least 1");
         }
+        if self.env.threads > 256 {
+            return bad(
+                "env.threads",
+                self.env.threads.to_string(),
+                "must be in 0..=256 (0: cores / actors)",
+            );
+        }
         if self.env.max_steps == 0 {
             return bad("env.max_steps", "0".into(), "must be at least 1");
         }
@@ -396,6 +412,22 @@ impl TrainConfig {
             self.env.set.sample_rate()
         } else {
             self.audio.sample_rate
+        }
+    }
+
+    /// Threads an actor steps its environments on: `env.threads`, or when
+    /// it is 0, for `train --inline` (`actors` = None) every core, for one of
+    /// `actors` actor processes the cores divided by the actors in sync mode
+    /// and 1 in async mode or with `runtime.pin`.
+    pub fn env_threads(&self, actors: Option<usize>) -> usize {
+        if self.env.threads > 0 {
+            return self.env.threads;
+        }
+        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+        match actors {
+            None => cores,
+            Some(_) if self.runtime.pin || self.runtime.mode == Mode::Async => 1,
+            Some(k) => (cores / k.max(1)).max(1),
         }
     }
 

@@ -197,12 +197,12 @@ pub fn actor_seed(seed: u64, index: usize) -> u64 {
 /// The collector of actor `index` of `actors`: `env.envs` environments with
 /// global indices `index · envs ..`, drawing training episodes by global
 /// index so that the run's episodes do not depend on how they are spread
-/// over actors.
+/// over actors, stepped on `threads` threads.
 pub fn actor_collector(
     cfg: &TrainConfig,
     world: &Arc<World>,
-    index: usize,
-    actors: usize,
+    (index, actors): (usize, usize),
+    threads: usize,
     state_len: usize,
 ) -> Result<Collector, TrainError> {
     let shard_cfg = ShardConfig {
@@ -214,6 +214,7 @@ pub fn actor_collector(
         rgb: false,
         scene_limit: cfg.env.scenes,
         episode_limit: cfg.env.episodes,
+        threads,
     };
     let shards = Shards::new(world.clone(), shard_cfg)?;
     Ok(Collector::new(shards, cfg.rollout_steps, state_len, actor_seed(cfg.seed, index)))
@@ -348,7 +349,7 @@ pub fn train_inline(
 ) -> Result<(Box<dyn Policy>, TrainReport), TrainError> {
     let world = build_world(cfg, &[(cfg.eval.split, cfg.eval.sounds)])?;
     let mut policy = build_policy(cfg, obs_spec(&world))?;
-    let mut collector = actor_collector(cfg, &world, 0, 1, policy.state_len())?;
+    let mut collector = actor_collector(cfg, &world, (0, 1), cfg.env_threads(None), policy.state_len())?;
     let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
     let updates = cfg.updates_for(1);
     let start = Instant::now();
@@ -404,5 +405,38 @@ mod tests {
         let plays = [m(1, false, 0.0), m(0, true, 0.5), m(1, true, 1.0), m(0, true, 0.25), m(1, false, 0.0)];
         assert_eq!(per_episode(&plays), vec![(0, 2, 2, 0.75), (1, 3, 1, 1.0)]);
         assert!(per_episode(&[]).is_empty());
+    }
+
+    /// The threads an actor steps its environments on change nothing: the
+    /// segments collected on 1 and on 3 threads (observations heard through
+    /// caches that start cold, actions, rewards, episode ends and resets) and
+    /// the episodes that finished are the same bit for bit.
+    #[test]
+    fn segments_do_not_depend_on_env_threads() {
+        let text = "seed = 3\nrollout_steps = 12\n[env]\nset = \"mp3d-like\"\nscenes = 1\nenvs = 3\n\
+                    image_size = 32\nmax_steps = 9\n[model.mast]\nd_model = 16\nheads = 2\n\
+                    mlp_hidden = 16\ndepth_patch = 8\n";
+        let run = |threads: usize| {
+            let mut cfg = TrainConfig::parse(text, "test").unwrap();
+            cfg.env.threads = threads;
+            let world = build_world(&cfg, &[]).unwrap();
+            let policy = build_policy(&cfg, obs_spec(&world)).unwrap();
+            let mut collector = actor_collector(&cfg, &world, (0, 1), threads, policy.state_len()).unwrap();
+            let mut segments = Vec::new();
+            let mut finished = Vec::new();
+            for _ in 0..2 {
+                collector.collect(policy.as_ref()).unwrap();
+                let s = collector.segment().clone();
+                let bits: Vec<u32> = s.depth.iter().chain(&s.audio).map(|x| x.to_bits()).collect();
+                segments.push((s, bits));
+                finished.extend(collector.finished().iter().cloned());
+            }
+            (segments, finished)
+        };
+        let one = run(1);
+        // 24 steps with a 9-step limit: every environment was reset mid-segment.
+        assert!(one.1.len() >= 6, "{} episodes ended", one.1.len());
+        assert!(one.0[0].0.audio.iter().any(|&x| x != 0.0), "the world hears");
+        assert!(run(3) == one, "3 threads collected other segments than 1");
     }
 }

@@ -67,7 +67,8 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &Arc<AtomicBool>) -> Result
     let k = cfg.runtime.actors;
     let world = build_world(cfg, &[])?;
     let mut policy = build_policy(cfg, obs_spec_for(cfg))?;
-    let mut collector = actor_collector(cfg, &world, index, k, policy.state_len())?;
+    let mut collector =
+        actor_collector(cfg, &world, (index, k), cfg.env_threads(Some(k)), policy.state_len())?;
     let dims = actor_dims(spec, policy.state_len());
     // A predecessor killed with SIGKILL leaves its ports registered.
     mastavn_wire::admin::cleanup_dead_nodes()?;

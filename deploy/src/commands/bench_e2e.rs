@@ -51,7 +51,8 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
     // 1. One actor alone.
     let world = build_world(&cfg, &[])?;
     let mut policy = build_policy(&cfg, obs_spec(&world))?;
-    let mut collector = actor_collector(&cfg, &world, 0, k, policy.state_len())?;
+    let env_threads = cfg.env_threads(Some(k));
+    let mut collector = actor_collector(&cfg, &world, (0, k), env_threads, policy.state_len())?;
     collector.collect(policy.as_ref())?; // warm the caches of a first segment
     let per_segment = (cfg.rollout_steps * cfg.env.envs * n) as f64;
     let t = Instant::now();
@@ -101,6 +102,7 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
             "bench": "e2e",
             "config": a.config,
             "actors": k,
+            "actor_env_threads": env_threads,
             "actor_standalone_agent_steps_per_s": actor_rate,
             "actors_standalone_agent_steps_per_s": actor_rate * k as f64,
             "learner_standalone_agent_steps_per_s": learner_rate,
@@ -163,6 +165,7 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
         "mode": cfg.runtime.mode.to_string(),
         "actors": k,
         "cores": std::thread::available_parallelism().map_or(1, |c| c.get()),
+        "actor_env_threads": env_threads,
         "seconds": loop_seconds,
         "updates": learner["updates"],
         "e2e_agent_steps_per_s": e2e,

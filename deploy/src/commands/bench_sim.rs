@@ -58,6 +58,8 @@ pub fn run(a: BenchSimArgs) -> Result<()> {
         rgb: false,
         scene_limit: 0,
         episode_limit: 0,
+        // Per-core figures.
+        threads: 1,
     };
 
     let mut cases = Vec::new();
