@@ -63,6 +63,70 @@ pub struct Collector {
     rng: Rng,
     finished: Vec<EpisodeMetrics>,
     state_len: usize,
+    /// One per thread the policy acts on (the shards' thread count).
+    parts: Vec<ActPart>,
+}
+
+/// The outputs of `act` on one contiguous part of the environments.
+struct ActPart {
+    out: ActOut,
+    result: mastavn_model::Result<()>,
+}
+
+impl Default for ActPart {
+    fn default() -> Self {
+        ActPart { out: ActOut::default(), result: Ok(()) }
+    }
+}
+
+/// `policy.act` on the batch `obs`, its environments cut into `parts.len()`
+/// contiguous runs each on its own thread (the calling thread takes the
+/// last); `out` gets the outputs in environment order. An environment's
+/// agents only attend to each other, and a row's products come out the same
+/// in a batch of any size (the learner test
+/// `segments_do_not_depend_on_env_threads` checks whole segments), so this
+/// is `policy.act(obs, state, out)`, bit for bit.
+fn act_in_parts(
+    policy: &dyn Policy,
+    obs: &StepObs<'_>,
+    state: &mut [f32],
+    parts: &mut [ActPart],
+    out: &mut ActOut,
+) -> mastavn_model::Result<()> {
+    let e = obs.envs;
+    if parts.len() <= 1 || e <= 1 {
+        return policy.act(obs, state, out);
+    }
+    let per = e.div_ceil(parts.len());
+    let used = e.div_ceil(per);
+    let (dl, al, sl) = (obs.depth.len() / e, obs.audio.len() / e, state.len() / e);
+    std::thread::scope(|s| {
+        let mut rest = state;
+        for (i, part) in parts[..used].iter_mut().enumerate() {
+            let (first, envs) = (i * per, per.min(e - i * per));
+            let (st, tail) = std::mem::take(&mut rest).split_at_mut(envs * sl);
+            rest = tail;
+            let sub = StepObs {
+                envs,
+                depth: &obs.depth[first * dl..(first + envs) * dl],
+                audio: &obs.audio[first * al..(first + envs) * al],
+            };
+            let mut run = move || part.result = policy.act(&sub, st, &mut part.out);
+            if i + 1 == used {
+                run();
+            } else {
+                s.spawn(run);
+            }
+        }
+    });
+    out.logits.clear();
+    out.values.clear();
+    for part in &mut parts[..used] {
+        std::mem::replace(&mut part.result, Ok(()))?;
+        out.logits.extend_from_slice(&part.out.logits);
+        out.values.extend_from_slice(&part.out.values);
+    }
+    Ok(())
 }
 
 impl Collector {
@@ -89,6 +153,7 @@ impl Collector {
             rng: Rng::new(seed),
             finished: Vec::new(),
             state_len,
+            parts: (0..shards.config().threads.max(1)).map(|_| ActPart::default()).collect(),
             shards,
         }
     }
@@ -150,7 +215,7 @@ impl Collector {
             depth_out[t * dl..(t + 1) * dl].copy_from_slice(&b.depth);
             audio_out[t * al..(t + 1) * al].copy_from_slice(&b.audio);
             let obs = StepObs { envs: e, depth: &b.depth, audio: &b.audio };
-            policy.act(&obs, &mut self.state, &mut self.out)?;
+            act_in_parts(policy, &obs, &mut self.state, &mut self.parts, &mut self.out)?;
             for i in 0..e * n {
                 let (a, lp) = sample(&self.out.logits[i * ACTIONS..(i + 1) * ACTIONS], &mut self.rng);
                 self.indices[i] = a;
@@ -187,7 +252,8 @@ impl Collector {
         // advanced: the next segment starts from it).
         let b = self.shards.batch();
         let mut probe = self.state.clone();
-        policy.act(&StepObs { envs: e, depth: &b.depth, audio: &b.audio }, &mut probe, &mut self.out)?;
+        let obs = StepObs { envs: e, depth: &b.depth, audio: &b.audio };
+        act_in_parts(policy, &obs, &mut probe, &mut self.parts, &mut self.out)?;
         for (env, shard) in self.shards.envs().iter().enumerate() {
             for (agent, a) in shard.agents().iter().enumerate() {
                 self.segment.rollout.set_bootstrap(env, agent, self.out.values[env * n + agent], !a.frozen);

@@ -5,8 +5,6 @@
 //! weights are shared and the agents do not interact: each row of the batch
 //! is one agent on its own.
 
-use std::sync::{Mutex, TryLockError};
-
 use mastavn_nn::infer::{self, Buffer};
 use mastavn_nn::init::orthogonal;
 use mastavn_nn::{Conv2dConfig, ParamId, ParamStore, Rng, Tape, Tensor, Var};
@@ -14,7 +12,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::layers::{Gru, Linear};
 use crate::{
-    act_once, check_len, unroll, ActOut, ModelError, ObsSpec, Policy, Result, SeqObs, StepObs, ACTIONS,
+    act_once, check_len, unroll, ActOut, ModelError, ObsSpec, Policy, Result, SeqObs, StepObs, WorkspacePool,
+    ACTIONS,
 };
 
 /// AV-Nav hyper-parameters.
@@ -168,7 +167,7 @@ pub struct AvNav {
     critic: Linear,
     /// Buffers of [`Policy::act`]'s tape-free step (a call that finds them in
     /// use by another thread works on buffers of its own).
-    workspace: Mutex<Workspace>,
+    workspaces: WorkspacePool<Workspace>,
 }
 
 impl AvNav {
@@ -198,7 +197,18 @@ impl AvNav {
         let gru = Gru::new(s, "temporal.gru", 2 * h, h, &mut rng)?;
         let actor = Linear::new(s, "head.actor", h, ACTIONS, 0.01, &mut rng)?;
         let critic = Linear::new(s, "head.critic", h, 1, 1.0, &mut rng)?;
-        Ok(AvNav { cfg, spec, agents, store, visual, audio, gru, actor, critic, workspace: Mutex::default() })
+        Ok(AvNav {
+            cfg,
+            spec,
+            agents,
+            store,
+            visual,
+            audio,
+            gru,
+            actor,
+            critic,
+            workspaces: WorkspacePool::default(),
+        })
     }
 
     fn step<'a>(
@@ -299,12 +309,7 @@ impl Policy for AvNav {
 
     /// The tape-free step (`act_on_tape` computes the same).
     fn act(&self, obs: &StepObs<'_>, state: &mut [f32], out: &mut ActOut) -> Result<()> {
-        match self.workspace.try_lock() {
-            Ok(mut ws) => self.infer_step(&mut ws, obs, state, out),
-            // Buffers are overwritten before every read.
-            Err(TryLockError::Poisoned(p)) => self.infer_step(&mut p.into_inner(), obs, state, out),
-            Err(TryLockError::WouldBlock) => self.infer_step(&mut Workspace::default(), obs, state, out),
-        }
+        self.workspaces.with(|ws| self.infer_step(ws, obs, state, out))
     }
 
     fn evaluate<'a>(&self, t: &mut Tape<'a>, store: &'a ParamStore, seq: &SeqObs<'_>) -> Result<(Var, Var)> {

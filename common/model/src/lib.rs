@@ -132,6 +132,31 @@ pub trait Policy: Send + Sync {
     ) -> Result<(Var, Var)>;
 }
 
+/// Workspaces of the tape-free step for callers on several threads at once
+/// (an actor acting on parts of its batch in parallel): a call takes one,
+/// a fresh one only if every pooled one is in use, and gives it back, so
+/// once each thread's has grown to its batch nothing is allocated.
+/// Buffers are overwritten before every read, so a workspace left by a
+/// panic (a poisoned lock) is still fine to use.
+#[derive(Debug, Default)]
+pub(crate) struct WorkspacePool<W>(std::sync::Mutex<Vec<W>>);
+
+impl<W: Default> WorkspacePool<W> {
+    pub(crate) fn with<R>(&self, f: impl FnOnce(&mut W) -> R) -> R {
+        let taken = self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner).pop();
+        let mut ws = taken.unwrap_or_default();
+        let r = f(&mut ws);
+        self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner).push(ws);
+        r
+    }
+
+    /// `f` of every pooled workspace, summed.
+    #[cfg(test)]
+    pub(crate) fn sum(&self, f: impl Fn(&W) -> usize) -> usize {
+        self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner).iter().map(f).sum()
+    }
+}
+
 pub(crate) fn check_len(what: &'static str, expected: usize, got: usize) -> Result<()> {
     if expected != got {
         return Err(ModelError::Size { what, expected, got });

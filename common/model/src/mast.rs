@@ -21,8 +21,6 @@
 //! decoder; `NoDecoder` replaces the decoder by an MLP from the joint
 //! observation (each agent's mean token, concatenated) to per-agent inputs.
 
-use std::sync::{Mutex, TryLockError};
-
 use mastavn_nn::{Mask, ParamId, ParamStore, Rng, Tape, Tensor, Var};
 use serde::{Deserialize, Serialize};
 
@@ -33,7 +31,8 @@ use infer::Workspace;
 use crate::layers::{Attention, EncoderBlock, Gru, LayerNorm, Linear, Mlp};
 use crate::patches::{audio_grid, audio_patches, depth_grid, depth_patches, PatchGrid};
 use crate::{
-    act_once, check_len, unroll, ActOut, ModelError, ObsSpec, Policy, Result, SeqObs, StepObs, ACTIONS,
+    act_once, check_len, unroll, ActOut, ModelError, ObsSpec, Policy, Result, SeqObs, StepObs, WorkspacePool,
+    ACTIONS,
 };
 
 /// Which MAST.
@@ -128,7 +127,7 @@ pub struct Mast {
     token_agent: Vec<usize>,
     /// Buffers of [`Policy::act`]'s tape-free step; a call that finds them
     /// in use by another thread works on buffers of its own.
-    workspace: Mutex<Workspace>,
+    workspaces: WorkspacePool<Workspace>,
 }
 
 impl Mast {
@@ -241,7 +240,7 @@ impl Mast {
             self_mask,
             cross_mask,
             token_agent,
-            workspace: Mutex::default(),
+            workspaces: WorkspacePool::default(),
         })
     }
 
@@ -479,7 +478,7 @@ impl Mast {
     /// batch).
     #[cfg(test)]
     pub(crate) fn act_buffer_capacity(&self) -> usize {
-        self.workspace.lock().map(|ws| ws.capacity()).unwrap_or(0)
+        self.workspaces.sum(Workspace::capacity)
     }
 
     /// Like [`Policy::act`], also returning the last decoder block's
@@ -520,13 +519,7 @@ impl Policy for Mast {
 
     /// The tape-free step of `mast::infer` (`act_on_tape` computes the same).
     fn act(&self, obs: &StepObs<'_>, state: &mut [f32], out: &mut ActOut) -> Result<()> {
-        match self.workspace.try_lock() {
-            Ok(mut ws) => self.infer_step(&mut ws, obs, state, out),
-            // Buffers are overwritten before every read, so a panic elsewhere
-            // leaves nothing behind that matters.
-            Err(TryLockError::Poisoned(p)) => self.infer_step(&mut p.into_inner(), obs, state, out),
-            Err(TryLockError::WouldBlock) => self.infer_step(&mut Workspace::default(), obs, state, out),
-        }
+        self.workspaces.with(|ws| self.infer_step(ws, obs, state, out))
     }
 
     /// Everything that does not depend on the temporal state (patches,

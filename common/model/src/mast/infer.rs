@@ -231,6 +231,55 @@ mod tests {
         }
     }
 
+    /// The actor's parallel `act` cuts the batch into runs of environments;
+    /// that is only the same function if every output of a part equals the
+    /// whole batch's bit for bit. Checked at the smoke config's size (d 64,
+    /// 64×64 depth, 65×69×2 spectrograms in 13×23 patches) and a small one,
+    /// for the cuts 8 = 4 + 4, 3 + 3 + 2 and 1 × 8, each part on its own
+    /// thread.
+    #[test]
+    fn act_on_parts_of_a_batch_is_act_on_the_batch_bit_for_bit() {
+        let smoke = MastConfig { audio_patch: [13, 23], seed: 3, ..MastConfig::default() };
+        let smoke_spec = ObsSpec { depth_rows: 64, depth_cols: 64, audio: [65, 69, 2] };
+        let mut rng = Rng::new(8);
+        for (p, spec) in
+            [(Mast::new(smoke, smoke_spec, 2).unwrap(), smoke_spec), (model(Variant::Full, false, 2), SPEC)]
+        {
+            let (envs, n, sl) = (8, 2, p.state_len());
+            let (dl, al) = (n * spec.depth_len(), n * spec.audio_len());
+            let (depth, audio) = (random(envs * dl, &mut rng), random(envs * al, &mut rng));
+            let start = random(envs * n * sl, &mut rng);
+            let mut whole_state = start.clone();
+            let mut whole = ActOut::default();
+            p.act(&StepObs { envs, depth: &depth, audio: &audio }, &mut whole_state, &mut whole).unwrap();
+            for cut in [&[4, 4][..], &[3, 3, 2], &[1; 8]] {
+                let mut state = start.clone();
+                let mut outs = vec![ActOut::default(); cut.len()];
+                std::thread::scope(|s| {
+                    let (mut rest, mut first) = (&mut state[..], 0);
+                    for (&k, out) in cut.iter().zip(&mut outs) {
+                        let (st, tail) = std::mem::take(&mut rest).split_at_mut(k * n * sl);
+                        rest = tail;
+                        let obs = StepObs {
+                            envs: k,
+                            depth: &depth[first * dl..(first + k) * dl],
+                            audio: &audio[first * al..(first + k) * al],
+                        };
+                        let p = &p;
+                        s.spawn(move || p.act(&obs, st, out).unwrap());
+                        first += k;
+                    }
+                });
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                let cat =
+                    |f: fn(&ActOut) -> &Vec<f32>| bits(&outs.iter().flat_map(f).copied().collect::<Vec<_>>());
+                assert_eq!(cat(|o| &o.logits), bits(&whole.logits), "logits, cut {cut:?}");
+                assert_eq!(cat(|o| &o.values), bits(&whole.values), "values, cut {cut:?}");
+                assert_eq!(bits(&state), bits(&whole_state), "state, cut {cut:?}");
+            }
+        }
+    }
+
     #[test]
     fn act_with_attention_agrees_with_act() {
         let p = model(Variant::Full, false, 3);
