@@ -83,9 +83,10 @@ impl Default for ActPart {
 /// contiguous runs each on its own thread (the calling thread takes the
 /// last); `out` gets the outputs in environment order. An environment's
 /// agents only attend to each other, and a row's products come out the same
-/// in a batch of any size (the learner test
-/// `segments_do_not_depend_on_env_threads` checks whole segments), so this
-/// is `policy.act(obs, state, out)`, bit for bit.
+/// in a batch of any size, so this is `policy.act(obs, state, out)` bit for
+/// bit: the model test `act_on_parts_of_a_batch_is_act_on_the_batch_bit_for_bit`
+/// checks it at the smoke config's size, the learner test
+/// `segments_do_not_depend_on_env_threads` on whole segments.
 fn act_in_parts(
     policy: &dyn Policy,
     obs: &StepObs<'_>,

@@ -41,8 +41,9 @@ pub struct ShardConfig {
     pub scene_limit: usize,
     /// Repeat the first this-many episodes of the stream (0 = never repeat).
     pub episode_limit: usize,
-    /// Threads the environments are stepped on (1 = the calling thread
-    /// only); results do not depend on it.
+    /// Threads the environments are stepped on, and the policy acts on in a
+    /// [`crate::collect::Collector`] (1 = the calling thread only); results
+    /// do not depend on it.
     pub threads: usize,
 }
 

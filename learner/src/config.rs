@@ -43,9 +43,10 @@ pub struct EnvSection {
     pub agents: usize,
     /// Environments stepped together by the actor.
     pub envs: usize,
-    /// Threads an actor (or `train --inline`) steps its environments on:
-    /// the environments are cut into this many parts, rendered and heard
-    /// in parallel. Results do not depend on it. 0 = every core for
+    /// Threads an actor (or `train --inline`) steps its environments and
+    /// runs the policy's `act` on: the environments are cut into this many
+    /// runs, rendered, heard and acted for in parallel. Results do not
+    /// depend on it. 0 = every core for
     /// `train --inline`; the cores divided by the actors in sync mode
     /// (actors and learner take turns on the cores); 1 in async mode (they
     /// run at the same time) or when `runtime.pin` puts each actor on one
