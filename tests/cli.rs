@@ -431,6 +431,7 @@ fn bad_training_configs_name_the_key_and_start_nothing() {
         ("[ppo]\nlr = -0.001\n", "lr"),
         ("[env]\nagents = 0\n", "env.agents"),
         ("[env]\nenvs = 0\n", "env.envs"),
+        ("[env]\nthreads = 1000\n", "env.threads"),
         ("total_env_steps = \"many\"\n", "total_env_steps"),
     ];
     for (i, (text, key)) in cases.iter().enumerate() {
