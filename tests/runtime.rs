@@ -233,6 +233,7 @@ fn sync_runs_consume_every_rollout_once_and_reproduce() {
 fn one_sync_actor_trains_exactly_like_inline() {
     let dir = TempDir::new("inline");
     let threads = |k: usize| tiny("").replace("envs = 2\n", &format!("envs = 2\nthreads = {k}\n"));
+    assert!(threads(2).contains("threads = 2"), "the tiny config sets env.envs");
     let run = Run::start(&dir, "dist", &threads(2), &["--actors", "1"]);
     let dist = succeeded(run);
     let cfg = dir.path("inline.toml");

@@ -407,7 +407,7 @@ mod tests {
         assert!(per_episode(&[]).is_empty());
     }
 
-    /// The threads an actor steps its environments on change nothing: the
+    /// The threads an actor steps its environments and acts on change nothing: the
     /// segments collected on 1 and on 3 threads (observations heard through
     /// caches that start cold, actions, rewards, episode ends and resets) and
     /// the episodes that finished are the same bit for bit.
@@ -417,8 +417,7 @@ mod tests {
                     image_size = 32\nmax_steps = 9\n[model.mast]\nd_model = 16\nheads = 2\n\
                     mlp_hidden = 16\ndepth_patch = 8\n";
         let run = |threads: usize| {
-            let mut cfg = TrainConfig::parse(text, "test").unwrap();
-            cfg.env.threads = threads;
+            let cfg = TrainConfig::parse(text, "test").unwrap();
             let world = build_world(&cfg, &[]).unwrap();
             let policy = build_policy(&cfg, obs_spec(&world)).unwrap();
             let mut collector = actor_collector(&cfg, &world, (0, 1), threads, policy.state_len()).unwrap();

@@ -165,8 +165,8 @@ pub struct AvNav {
     gru: Gru,
     actor: Linear,
     critic: Linear,
-    /// Buffers of [`Policy::act`]'s tape-free step (a call that finds them in
-    /// use by another thread works on buffers of its own).
+    /// Buffers of [`Policy::act`]'s tape-free step, one per thread acting at
+    /// once.
     workspaces: WorkspacePool<Workspace>,
 }
 

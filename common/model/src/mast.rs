@@ -125,8 +125,8 @@ pub struct Mast {
     self_mask: Mask,
     cross_mask: Mask,
     token_agent: Vec<usize>,
-    /// Buffers of [`Policy::act`]'s tape-free step; a call that finds them
-    /// in use by another thread works on buffers of its own.
+    /// Buffers of [`Policy::act`]'s tape-free step, one per thread acting at
+    /// once.
     workspaces: WorkspacePool<Workspace>,
 }
 
