@@ -4,9 +4,11 @@
 //! loop over a slice vectorises (no calls, no data-dependent branches), and each one is
 //! held to an f64 reference by the tests below.
 //!
-//! [`map_in_place`] runs such a loop in an AVX2 build when the CPU has it. Rust never fuses
-//! a multiply and an add unless asked to, so the AVX2 build is bit-identical to the baseline
-//! one: results do not depend on the machine.
+//! [`map_in_place`] runs such a loop in an AVX2 build when the CPU has it (AVX-512, AVX2 or
+//! the baseline), all bit-identical: results do not depend on the machine (see
+//! [`crate::simd`]).
+
+use crate::simd::simd_dispatch;
 
 const LOG2E: f32 = std::f32::consts::LOG2_E;
 const LN2_HI: f32 = 0.693_145_75;
@@ -134,52 +136,27 @@ pub(crate) fn max8(row: &[f32]) -> f32 {
     acc.iter().copied().fold(tail, f32::max)
 }
 
-/// `x ← f(x)` for every element, in an AVX2 build of the loop when the CPU has it (eight
-/// lanes instead of the baseline target's four; bit-identical, see the module header).
-#[inline]
-pub(crate) fn map_in_place<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { map_in_place_avx2(xs, f) };
-    }
+simd_dispatch! {
+    /// `x ← f(x)` for every element, in an AVX2 build when the CPU has it (bit-identical,
+    /// see [`crate::simd`]).
+    pub(crate) fn map_in_place<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) => map_body
+}
+
+#[inline(always)]
+fn map_body<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) {
     xs.iter_mut().for_each(|x| *x = f(*x));
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn map_in_place_avx2<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) {
-    xs.iter_mut().for_each(|x| *x = f(*x));
-}
-
-/// `dst += f(a, b, c)` elementwise (a backward rule's accumulation), in an AVX2 build of the
-/// loop when the CPU has it, as [`map_in_place`].
-#[inline]
-pub(crate) fn accumulate_in_place<F: Fn(f32, f32, f32) -> f32>(
-    dst: &mut [f32],
-    a: &[f32],
-    b: &[f32],
-    c: &[f32],
-    f: F,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { accumulate_in_place_avx2(dst, a, b, c, f) };
-    }
-    accumulate_body(dst, a, b, c, f)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn accumulate_in_place_avx2<F: Fn(f32, f32, f32) -> f32>(
-    dst: &mut [f32],
-    a: &[f32],
-    b: &[f32],
-    c: &[f32],
-    f: F,
-) {
-    accumulate_body(dst, a, b, c, f)
+simd_dispatch! {
+    /// `dst += f(a, b, c)` elementwise (a backward rule's accumulation), in an AVX2 build
+    /// when the CPU has it, as [`map_in_place`].
+    pub(crate) fn accumulate_in_place<F: Fn(f32, f32, f32) -> f32>(
+        dst: &mut [f32],
+        a: &[f32],
+        b: &[f32],
+        c: &[f32],
+        f: F,
+    ) => accumulate_body
 }
 
 #[inline(always)]

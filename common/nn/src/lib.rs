@@ -41,6 +41,7 @@ pub mod optim;
 pub mod params;
 pub mod rng;
 pub mod shape;
+mod simd;
 pub mod tape;
 pub mod tensor;
 

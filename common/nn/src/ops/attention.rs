@@ -13,6 +13,7 @@ use crate::gemm::{gemm, View};
 use crate::op::Op;
 use crate::ops::softmax::softmax_in_place;
 use crate::shape::Shape;
+use crate::simd::simd_dispatch;
 use crate::tape::{Tape, Var};
 use crate::tensor::Tensor;
 
@@ -180,23 +181,11 @@ pub(crate) fn backward(
     }
 }
 
-/// Scores to weights, in place: adds the additive `mask` rows (if any) to the [tq, tk]
-/// block `p`, then softmax per row of width `tk`. Runs an AVX2 build of the loops when the
-/// CPU has it (eight lanes instead of the baseline target's four; elementwise, so the
-/// results are bit-identical to the baseline build).
-fn masked_softmax_rows(p: &mut [f32], tk: usize, mask: Option<&[f32]>) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { masked_softmax_rows_avx2(p, tk, mask) };
-    }
-    masked_softmax_rows_body(p, tk, mask)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn masked_softmax_rows_avx2(p: &mut [f32], tk: usize, mask: Option<&[f32]>) {
-    masked_softmax_rows_body(p, tk, mask)
+simd_dispatch! {
+    /// Scores to weights, in place: adds the additive `mask` rows (if any) to the [tq, tk]
+    /// block `p`, then softmax per row of width `tk`. In an AVX2 build when the CPU has it
+    /// (bit-identical, see [`crate::simd`]).
+    fn masked_softmax_rows(p: &mut [f32], tk: usize, mask: Option<&[f32]>) => masked_softmax_rows_body
 }
 
 #[inline(always)]
@@ -209,21 +198,11 @@ fn masked_softmax_rows_body(p: &mut [f32], tk: usize, mask: Option<&[f32]>) {
     }
 }
 
-/// The softmax backward per row of width `tk`, in place on `ds` (holding dP on entry):
-/// dS = P ⊙ (dP − rowsum(dP ⊙ P)). AVX2 build when available, as [`masked_softmax_rows`].
-fn softmax_backward_rows(ds: &mut [f32], p: &[f32], tk: usize) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { softmax_backward_rows_avx2(ds, p, tk) };
-    }
-    softmax_backward_rows_body(ds, p, tk)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn softmax_backward_rows_avx2(ds: &mut [f32], p: &[f32], tk: usize) {
-    softmax_backward_rows_body(ds, p, tk)
+simd_dispatch! {
+    /// The softmax backward per row of width `tk`, in place on `ds` (holding dP on entry):
+    /// dS = P ⊙ (dP − rowsum(dP ⊙ P)). AVX2 build when available, as
+    /// [`masked_softmax_rows`].
+    fn softmax_backward_rows(ds: &mut [f32], p: &[f32], tk: usize) => softmax_backward_rows_body
 }
 
 #[inline(always)]

@@ -10,6 +10,7 @@ use crate::error::{NnError, Result};
 use crate::fastmath::{sigmoid, tanh};
 use crate::gemm::{gemm, View};
 use crate::op::Op;
+use crate::simd::simd_dispatch;
 use crate::tape::{Tape, Var};
 use crate::tensor::Tensor;
 
@@ -57,38 +58,20 @@ pub(crate) fn add_rows(m: &mut [f32], bias: &[f32]) {
     }
 }
 
-/// The gate arithmetic of one GRU step, shared by the tape op and the inference path: from
-/// the pre-activations gx = x W_ih + b_ih and gh = h W_hh + b_hh ([b, 3·hd] each), the
-/// state h [b, hd] → h' into `out`; with `gates` ([b, 4·hd]) also keeps r, z, n and
-/// gh_n per row for backward. Runs an AVX2 build when the CPU has it (bit-identical, see
-/// [`crate::fastmath`]).
-pub(crate) fn gru_gates(
-    hd: usize,
-    gx: &[f32],
-    gh: &[f32],
-    h: &[f32],
-    out: &mut [f32],
-    gates: Option<&mut [f32]>,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { gru_gates_avx2(hd, gx, gh, h, out, gates) };
-    }
-    gru_gates_body(hd, gx, gh, h, out, gates)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn gru_gates_avx2(
-    hd: usize,
-    gx: &[f32],
-    gh: &[f32],
-    h: &[f32],
-    out: &mut [f32],
-    gates: Option<&mut [f32]>,
-) {
-    gru_gates_body(hd, gx, gh, h, out, gates)
+simd_dispatch! {
+    /// The gate arithmetic of one GRU step, shared by the tape op and the inference path:
+    /// from the pre-activations gx = x W_ih + b_ih and gh = h W_hh + b_hh ([b, 3·hd] each),
+    /// the state h [b, hd] → h' into `out`; with `gates` ([b, 4·hd]) also keeps r, z, n and
+    /// gh_n per row for backward. Runs an AVX2 build when the CPU has it (bit-identical,
+    /// see [`crate::simd`]).
+    pub(crate) fn gru_gates(
+        hd: usize,
+        gx: &[f32],
+        gh: &[f32],
+        h: &[f32],
+        out: &mut [f32],
+        gates: Option<&mut [f32]>,
+    ) => gru_gates_body
 }
 
 #[inline(always)]

@@ -5,6 +5,7 @@
 use crate::error::{NnError, Result};
 use crate::fastmath::sum8;
 use crate::op::Op;
+use crate::simd::simd_dispatch;
 use crate::tape::{Tape, Var};
 use crate::tensor::Tensor;
 
@@ -27,23 +28,18 @@ impl Tape<'_> {
     }
 }
 
-/// LayerNorm of every row (of width `gain.len()`) of `x`, in place: the kernel of the tape op
-/// and of the inference path. With a non-empty `stats` (2 per row) it keeps (μ, 1/σ) per
-/// row for backward. Sums run over eight partial accumulators, in an AVX2 build when the CPU
-/// has it (bit-identical, see [`crate::fastmath`]).
-pub(crate) fn layer_norm_rows(x: &mut [f32], gain: &[f32], bias: &[f32], eps: f32, stats: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { layer_norm_rows_avx2(x, gain, bias, eps, stats) };
-    }
-    layer_norm_rows_body(x, gain, bias, eps, stats)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn layer_norm_rows_avx2(x: &mut [f32], gain: &[f32], bias: &[f32], eps: f32, stats: &mut [f32]) {
-    layer_norm_rows_body(x, gain, bias, eps, stats)
+simd_dispatch! {
+    /// LayerNorm of every row (of width `gain.len()`) of `x`, in place: the kernel of the
+    /// tape op and of the inference path. With a non-empty `stats` (2 per row) it keeps
+    /// (μ, 1/σ) per row for backward. Sums run over eight partial accumulators, in an AVX2
+    /// build when the CPU has it (bit-identical, see [`crate::simd`]).
+    pub(crate) fn layer_norm_rows(
+        x: &mut [f32],
+        gain: &[f32],
+        bias: &[f32],
+        eps: f32,
+        stats: &mut [f32],
+    ) => layer_norm_rows_body
 }
 
 #[inline(always)]
@@ -70,37 +66,19 @@ fn layer_norm_rows_body(x: &mut [f32], gain: &[f32], bias: &[f32], eps: f32, sta
     }
 }
 
-/// Backward of [`Tape::layer_norm`], accumulating into whichever gradients are wanted:
-/// dβ = Σ_rows g, dγ = Σ_rows g ⊙ x̂, dx = rstd · (ĝ − mean(ĝ) − x̂ · mean(ĝ ⊙ x̂)), ĝ = g ⊙ γ.
-pub(crate) fn layer_norm_backward(
-    x: &[f32],
-    gain: &[f32],
-    stats: &[f32],
-    g: &[f32],
-    dx: Option<&mut [f32]>,
-    dgain: Option<&mut [f32]>,
-    dbias: Option<&mut [f32]>,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { layer_norm_backward_avx2(x, gain, stats, g, dx, dgain, dbias) };
-    }
-    layer_norm_backward_body(x, gain, stats, g, dx, dgain, dbias)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn layer_norm_backward_avx2(
-    x: &[f32],
-    gain: &[f32],
-    stats: &[f32],
-    g: &[f32],
-    dx: Option<&mut [f32]>,
-    dgain: Option<&mut [f32]>,
-    dbias: Option<&mut [f32]>,
-) {
-    layer_norm_backward_body(x, gain, stats, g, dx, dgain, dbias)
+simd_dispatch! {
+    /// Backward of [`Tape::layer_norm`], accumulating into whichever gradients are wanted:
+    /// dβ = Σ_rows g, dγ = Σ_rows g ⊙ x̂, dx = rstd · (ĝ − mean(ĝ) − x̂ · mean(ĝ ⊙ x̂)),
+    /// ĝ = g ⊙ γ. AVX2 build when available, as [`layer_norm_rows`].
+    pub(crate) fn layer_norm_backward(
+        x: &[f32],
+        gain: &[f32],
+        stats: &[f32],
+        g: &[f32],
+        dx: Option<&mut [f32]>,
+        dgain: Option<&mut [f32]>,
+        dbias: Option<&mut [f32]>,
+    ) => layer_norm_backward_body
 }
 
 /// One loop per output, so that each vectorises; the two row means run over eight partial
