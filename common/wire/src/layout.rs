@@ -171,10 +171,19 @@ pub fn validate(
     if header.payload_len as usize != layout.len || payload.len() != layout.len {
         return Err(Reject::Length);
     }
-    if !payload.iter().all(|v| v.is_finite()) {
+    if !all_finite(payload) {
         return Err(Reject::NonFinite);
     }
     Ok(())
+}
+
+/// Whether no element is NaN or ±∞: those are the floats whose exponent bits are all set.
+/// Runs over chunks with a branch-free maximum of the exponent bits (which vectorises,
+/// unlike `iter().all(is_finite)`, whose early exit keeps it scalar: that took ~6 ms of
+/// the learner's serial time per 15 MB rollout), stopping at the first bad chunk.
+fn all_finite(xs: &[f32]) -> bool {
+    const EXP: u32 = 0x7f80_0000;
+    xs.chunks(4096).all(|c| c.iter().fold(0u32, |m, v| m.max(v.to_bits() & EXP)) < EXP)
 }
 
 #[cfg(test)]
@@ -196,6 +205,23 @@ mod tests {
         assert_eq!(l.dones, l.active + steps);
         assert_eq!(l.len, l.bootstrap_active + 4);
         assert_eq!(l.bytes(), 4 * l.len);
+    }
+
+    #[test]
+    fn non_finite_values_are_found_anywhere_and_extreme_finite_ones_pass() {
+        let n = 3 * 4096 + 17;
+        let finite = [0.0, -0.0, f32::MAX, f32::MIN, f32::MIN_POSITIVE, 1e-45, -1e-45];
+        let mut xs: Vec<f32> = (0..n).map(|i| finite[i % finite.len()]).collect();
+        assert!(all_finite(&xs));
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -f32::NAN] {
+            for at in [0, 4095, 4096, n / 2, n - 17, n - 1] {
+                let keep = xs[at];
+                xs[at] = bad;
+                assert!(!all_finite(&xs), "{bad} at {at}");
+                xs[at] = keep;
+            }
+        }
+        assert!(all_finite(&[]));
     }
 
     #[test]
