@@ -269,24 +269,36 @@ impl<'a> Parts<'a> {
     }
 }
 
-/// Runs `f` on every environment of `parts`, cut into `threads` contiguous
-/// runs of environments each on its own thread (the calling thread takes
-/// the first).
+/// Runs `f` on every environment of `parts` on `threads` threads (the calling
+/// thread is one): each takes the next environment not yet taken, so a thread
+/// that meets a slow step (an uncached observation costs ~0.4 ms of impulse
+/// response and spectrogram, a cached one a few µs) does not hold the others
+/// idle behind a fixed share. Environments are independent, so which thread
+/// steps one changes nothing in the results.
 fn for_each_env(threads: usize, mut parts: Parts<'_>, f: impl Fn(EnvSlot<'_>) + Sync) {
     let envs = parts.envs.len();
     let threads = threads.clamp(1, envs.max(1));
     if threads == 1 {
         return parts.run(&f);
     }
-    let per = envs.div_ceil(threads);
-    let first = parts.split_off_front(per);
-    std::thread::scope(|s| {
-        while !parts.envs.is_empty() {
-            let run = parts.split_off_front(per);
-            let f = &f;
-            s.spawn(move || run.run(f));
+    let mut queue = Vec::with_capacity(envs);
+    while !parts.envs.is_empty() {
+        queue.push(parts.split_off_front(1));
+    }
+    let queue = std::sync::Mutex::new(queue.into_iter());
+    let work = || loop {
+        // The lock is held only to take the next environment.
+        let next = queue.lock().unwrap_or_else(|e| e.into_inner()).next();
+        match next {
+            Some(one) => one.run(&f),
+            None => break,
         }
-        first.run(&f);
+    };
+    std::thread::scope(|s| {
+        for _ in 1..threads {
+            s.spawn(work);
+        }
+        work();
     });
 }
 
