@@ -9,8 +9,8 @@
 //! (global index across actors) plays episode ids `g, g + total, g + 2·total,
 //! …` of the episode stream, so a run is the same however it is sharded.
 //!
-//! With `threads` > 1 the environments are cut into that many contiguous
-//! parts, stepped (and reset) each on its own thread. Every environment's
+//! With `threads` > 1 the environments are stepped (and reset) on that many
+//! threads, each taking the next environment not yet taken. Every environment's
 //! work and its place in the buffers are the same as on one thread, and the
 //! world's caches give the same values hit or miss, so the batch is the same
 //! bit for bit whatever the thread count.
