@@ -4,9 +4,8 @@
 //! loop over a slice vectorises (no calls, no data-dependent branches), and each one is
 //! held to an f64 reference by the tests below.
 //!
-//! [`map_in_place`] runs such a loop in an AVX2 build when the CPU has it (AVX-512, AVX2 or
-//! the baseline), all bit-identical: results do not depend on the machine (see
-//! [`crate::simd`]).
+//! [`map_in_place`] runs such a loop in an AVX2 build when the CPU has it, bit-identical to
+//! the baseline one: results do not depend on the machine (see [`crate::simd`]).
 
 use crate::simd::simd_dispatch;
 
