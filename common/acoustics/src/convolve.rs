@@ -15,7 +15,7 @@ use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
 
 use crate::rir::Rir;
-use crate::simd::avx2_dispatch;
+use mastavn_simd::simd_dispatch;
 
 /// The smallest 3-smooth number (2^a 3^b) ≥ `n`. Measured with rustfft on
 /// this machine, such sizes beat the nearest sizes with a factor 5 (69,984
@@ -138,7 +138,7 @@ impl Convolver {
     }
 }
 
-avx2_dispatch! {
+simd_dispatch! {
     /// `h = left + j·right` (`right` zero when `None`), in an AVX2 build when the CPU has it.
     fn pack(h: &mut [Complex<f32>], left: &[f32], right: Option<&[f32]>) => pack_body
 }
@@ -155,7 +155,7 @@ fn pack_body(h: &mut [Complex<f32>], left: &[f32], right: Option<&[f32]>) {
     }
 }
 
-avx2_dispatch! {
+simd_dispatch! {
     /// `h = x · h` elementwise (complex), in an AVX2 build when the CPU has it: the same
     /// products and sums as `Complex`'s `*`, so bit-identical.
     fn multiply(h: &mut [Complex<f32>], x: &[Complex<f32>]) => multiply_body

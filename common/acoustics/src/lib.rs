@@ -18,7 +18,6 @@ pub mod paths;
 pub mod rir;
 pub mod room;
 pub mod scene;
-mod simd;
 pub mod spectrogram;
 pub mod synth;
 

@@ -11,7 +11,7 @@ use std::sync::Arc;
 use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
 
-use crate::simd::avx2_dispatch;
+use mastavn_simd::simd_dispatch;
 
 /// FFT size.
 pub const N_FFT: usize = 512;
@@ -128,7 +128,7 @@ impl Spectrogram {
     }
 }
 
-avx2_dispatch! {
+simd_dispatch! {
     /// `buf = window ⊙ (left + j·right)` (or `window ⊙ left` when `right` is `None`): two real
     /// frames packed into one complex FFT input, in an AVX2 build of the loop when the CPU has
     /// it (bit-identical: the same products).
@@ -156,7 +156,7 @@ fn windowed_body(buf: &mut [Complex<f32>], window: &[f32], left: &[f32], right: 
     }
 }
 
-avx2_dispatch! {
+simd_dispatch! {
     /// The magnitudes of one frame's bins 0..=N/2 from `z`, the FFT of
     /// `left + j·right` (or of `left` alone when `right` is `None`): two real
     /// signals packed as re + j·im give X[k] = (Z[k] + Z*[N−k])/2 and

@@ -5,9 +5,9 @@
 //! held to an f64 reference by the tests below.
 //!
 //! [`map_in_place`] runs such a loop in an AVX2 build when the CPU has it, bit-identical to
-//! the baseline one: results do not depend on the machine (see [`crate::simd`]).
+//! the baseline one: results do not depend on the machine (see [`mastavn_simd`]).
 
-use crate::simd::simd_dispatch;
+use mastavn_simd::simd_dispatch;
 
 const LOG2E: f32 = std::f32::consts::LOG2_E;
 const LN2_HI: f32 = 0.693_145_75;
@@ -137,7 +137,7 @@ pub(crate) fn max8(row: &[f32]) -> f32 {
 
 simd_dispatch! {
     /// `x ← f(x)` for every element, in an AVX2 build when the CPU has it (bit-identical,
-    /// see [`crate::simd`]).
+    /// see [`mastavn_simd`]).
     pub(crate) fn map_in_place<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) => map_body
 }
 

@@ -41,7 +41,6 @@ pub mod optim;
 pub mod params;
 pub mod rng;
 pub mod shape;
-mod simd;
 pub mod tape;
 pub mod tensor;
 

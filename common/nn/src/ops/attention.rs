@@ -13,9 +13,9 @@ use crate::gemm::{gemm, View};
 use crate::op::Op;
 use crate::ops::softmax::softmax_in_place;
 use crate::shape::Shape;
-use crate::simd::simd_dispatch;
 use crate::tape::{Tape, Var};
 use crate::tensor::Tensor;
+use mastavn_simd::simd_dispatch;
 
 /// Which keys each query may see.
 #[derive(Clone, Debug, PartialEq)]
@@ -184,7 +184,7 @@ pub(crate) fn backward(
 simd_dispatch! {
     /// Scores to weights, in place: adds the additive `mask` rows (if any) to the [tq, tk]
     /// block `p`, then softmax per row of width `tk`. In an AVX2 build when the CPU has it
-    /// (bit-identical, see [`crate::simd`]).
+    /// (bit-identical, see [`mastavn_simd`]).
     fn masked_softmax_rows(p: &mut [f32], tk: usize, mask: Option<&[f32]>) => masked_softmax_rows_body
 }
 

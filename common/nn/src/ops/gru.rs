@@ -10,9 +10,9 @@ use crate::error::{NnError, Result};
 use crate::fastmath::{sigmoid, tanh};
 use crate::gemm::{gemm, View};
 use crate::op::Op;
-use crate::simd::simd_dispatch;
 use crate::tape::{Tape, Var};
 use crate::tensor::Tensor;
+use mastavn_simd::simd_dispatch;
 
 /// The six inputs of a GRU cell.
 #[derive(Clone, Copy, Debug)]
@@ -63,7 +63,7 @@ simd_dispatch! {
     /// from the pre-activations gx = x W_ih + b_ih and gh = h W_hh + b_hh ([b, 3·hd] each),
     /// the state h [b, hd] → h' into `out`; with `gates` ([b, 4·hd]) also keeps r, z, n and
     /// gh_n per row for backward. Runs an AVX2 build when the CPU has it (bit-identical,
-    /// see [`crate::simd`]).
+    /// see [`mastavn_simd`]).
     pub(crate) fn gru_gates(
         hd: usize,
         gx: &[f32],

@@ -5,9 +5,9 @@
 use crate::error::{NnError, Result};
 use crate::fastmath::sum8;
 use crate::op::Op;
-use crate::simd::simd_dispatch;
 use crate::tape::{Tape, Var};
 use crate::tensor::Tensor;
+use mastavn_simd::simd_dispatch;
 
 impl Tape<'_> {
     /// LayerNorm of x [.., d] with gain γ [d] and bias β [d].
@@ -32,7 +32,7 @@ simd_dispatch! {
     /// LayerNorm of every row (of width `gain.len()`) of `x`, in place: the kernel of the
     /// tape op and of the inference path. With a non-empty `stats` (2 per row) it keeps
     /// (μ, 1/σ) per row for backward. Sums run over eight partial accumulators, in an AVX2
-    /// build when the CPU has it (bit-identical, see [`crate::simd`]).
+    /// build when the CPU has it (bit-identical, see [`mastavn_simd`]).
     pub(crate) fn layer_norm_rows(
         x: &mut [f32],
         gain: &[f32],

@@ -1,5 +1,6 @@
-//! The one SIMD dispatch of the crate's elementwise loops (fast transcendental maps,
-//! softmax rows, LayerNorm, GRU gates).
+//! The one SIMD dispatch of the workspace's elementwise loops: the acoustics crate's
+//! (FFT-input packing, spectrum products, spectrogram windowing and magnitudes) and the
+//! nn crate's (fast transcendental maps, softmax rows, LayerNorm, GRU gates).
 //!
 //! `simd_dispatch!(fn name(args) => body)` defines `fn name(args)` that runs `body(args)`
 //! (an `#[inline(always)]` function, so that its loops are compiled for the chosen build)
@@ -13,6 +14,7 @@
 //! elements it was no faster overall (`mastavn bench model`, three interleaved pairs: the
 //! GELU map and the softmax rows gained, the GRU gates and LayerNorm backward lost).
 
+#[macro_export]
 macro_rules! simd_dispatch {
     (
         $(#[$meta:meta])*
@@ -34,5 +36,3 @@ macro_rules! simd_dispatch {
         }
     };
 }
-
-pub(crate) use simd_dispatch;
