@@ -14,7 +14,7 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-use crate::gemm::{gemm, View};
+use crate::gemm::{faer_gemm, gemm, View};
 
 /// Floating-point operations of one (m×k)·(k×n) product: 2·m·k·n.
 pub fn gemm_flops(m: usize, k: usize, n: usize) -> f64 {
@@ -41,6 +41,38 @@ pub fn gemm_peak_gflops(m: usize, k: usize, n: usize, seconds: f64) -> f64 {
         black_box(&mut c);
     };
     calls_per_second(seconds, &mut product) * gemm_flops(m, k, n) / 1e9
+}
+
+/// GFLOP/s of a weight gradient dW += Xᵀ G (X [rows, m], G [rows, n], row-major, as a
+/// dense layer's backward forms it) on operands that are not in cache: each call takes
+/// the next of enough copies to fill 64 MB. Returns (faer on the product as written, the
+/// crate's `gemm`, which computes a wide one as `(Gᵀ X)ᵀ`; see the `gemm` module).
+pub fn weight_gradient_gflops(rows: usize, m: usize, n: usize, seconds: f64) -> (f64, f64) {
+    if rows == 0 || m == 0 || n == 0 {
+        return (0.0, 0.0);
+    }
+    let fill = |len: usize, salt: usize| -> Vec<f32> {
+        (0..len).map(|i| ((i * 7 + salt) % 13) as f32 / 13.0 - 0.5).collect()
+    };
+    let copies = ((64 << 20) / (4 * rows * (m + n))).max(2);
+    let xs: Vec<Vec<f32>> = (0..copies).map(|c| fill(rows * m, c)).collect();
+    let gs: Vec<Vec<f32>> = (0..copies).map(|c| fill(rows * n, c + 3)).collect();
+    let mut dw = vec![0.0f32; m * n];
+    let mut rate = |wrapper: bool| {
+        let mut c = 0;
+        calls_per_second(seconds, || {
+            c = (c + 1) % copies;
+            let (x, g) = (View::new(&xs[c], rows, m).t(), View::new(&gs[c], rows, n));
+            if wrapper {
+                gemm(&mut dw, n, true, x, g, 1.0);
+            } else {
+                faer_gemm(&mut dw, n, true, x, g, 1.0);
+            }
+            black_box(&mut dw);
+        }) * gemm_flops(m, rows, n)
+            / 1e9
+    };
+    (rate(false), rate(true))
 }
 
 /// Calls `f` repeatedly for at least `seconds` of wall time (after a warm-up of about a
@@ -92,5 +124,13 @@ mod tests {
         assert!(g.is_finite() && g > 0.0, "{g}");
         assert_eq!(gemm_peak_gflops(0, 16, 8, 0.01), 0.0);
         assert_eq!(gemm_flops(1024, 256, 256), 134_217_728.0);
+    }
+
+    #[test]
+    fn weight_gradient_rates_are_positive_for_both_forms() {
+        // 400 wide: the wrapper takes the transposed form.
+        let (faer, wrapper) = weight_gradient_gflops(8, 400, 4, 0.01);
+        assert!(faer.is_finite() && faer > 0.0 && wrapper.is_finite() && wrapper > 0.0, "{faer} {wrapper}");
+        assert_eq!(weight_gradient_gflops(0, 400, 4, 0.01), (0.0, 0.0));
     }
 }

@@ -4,9 +4,21 @@
 //!
 //! A *view* is (slice, rows, cols, row stride, transposed?): row-major storage whose element
 //! (i, j) sits at `i * stride + j`; `transposed` reads it as its transpose without copying.
+//!
+//! One kind of product does not go to faer as it comes: a **wide weight gradient** `Xᵀ G`
+//! with X [rows, m] and m ≥ [`WIDE_TRANSPOSED`] (the 598-wide audio patch embedding's) is
+//! computed as `(Gᵀ X)ᵀ` into a scratch block and added transposed. On an X that is not in
+//! cache (as in backward, long after the forward pass made it) faer ran the first form at
+//! ~45–50 GFLOP/s and the second at ~90
+//! (`cargo run --release -p mastavn-nn --example gemm_peak`, the "weight gradient" rows).
+
+use std::cell::RefCell;
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
+
+/// `Xᵀ G` products whose output has at least this many rows run as `(Gᵀ X)ᵀ`.
+pub(crate) const WIDE_TRANSPOSED: usize = 384;
 
 /// A read-only row-major matrix view, optionally read transposed.
 #[derive(Clone, Copy)]
@@ -34,6 +46,24 @@ impl<'a> View<'a> {
         View { trans: !self.trans, ..self }
     }
 
+    /// Rows of the matrix as read (after the optional transpose).
+    fn out_rows(&self) -> usize {
+        if self.trans {
+            self.cols
+        } else {
+            self.rows
+        }
+    }
+
+    /// Columns of the matrix as read.
+    fn out_cols(&self) -> usize {
+        if self.trans {
+            self.rows
+        } else {
+            self.cols
+        }
+    }
+
     fn as_faer(&self) -> MatRef<'a, f32> {
         let m = MatRef::from_row_major_slice_with_stride(self.data, self.rows, self.cols, self.stride);
         if self.trans {
@@ -54,10 +84,43 @@ pub(crate) fn gemm(
     b: View<'_>,
     alpha: f32,
 ) {
+    let (m, n) = (a.out_rows(), b.out_cols());
+    debug_assert_eq!(a.out_cols(), b.out_rows(), "gemm inner dimensions");
+    if a.trans && !b.trans && m >= WIDE_TRANSPOSED {
+        SCRATCH.with_borrow_mut(|t| {
+            t.clear();
+            t.resize(n * m, 0.0);
+            faer_gemm(t, m, false, b.t(), a.t(), alpha);
+            for i in 0..m {
+                let row = &mut dst[i * dst_stride..i * dst_stride + n];
+                for (j, d) in row.iter_mut().enumerate() {
+                    let v = t[j * m + i];
+                    *d = if accumulate { *d + v } else { v };
+                }
+            }
+        });
+        return;
+    }
+    faer_gemm(dst, dst_stride, accumulate, a, b, alpha);
+}
+
+thread_local! {
+    /// The transposed block of a wide weight gradient, reused across calls.
+    static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// [`gemm`]'s product on faer exactly as given.
+pub(crate) fn faer_gemm(
+    dst: &mut [f32],
+    dst_stride: usize,
+    accumulate: bool,
+    a: View<'_>,
+    b: View<'_>,
+    alpha: f32,
+) {
     let a = a.as_faer();
     let b = b.as_faer();
     let (m, n) = (a.nrows(), b.ncols());
-    debug_assert_eq!(a.ncols(), b.nrows(), "gemm inner dimensions");
     // Not `MatMut::from_row_major_slice_with_stride_mut`: in faer 0.24.4 it passes the
     // strides swapped (a column-major view); the test below pins this workaround.
     let dst = MatMut::from_column_major_slice_with_stride_mut(dst, n, m, dst_stride).transpose_mut();
@@ -106,6 +169,34 @@ mod tests {
                 assert_eq!(dst[i * 6 + j], 1.0 + 2.0 * s, "({i},{j})");
             }
             assert_eq!(&dst[i * 6 + 4..i * 6 + 6], &[1.0, 1.0]);
+        }
+    }
+
+    #[test]
+    fn wide_weight_gradients_take_the_transposed_form_and_match_loops() {
+        // X [rows, m] read transposed times G [rows, n], m at and past the threshold, into a
+        // strided dst whose spare columns must stay untouched; set and accumulate, alpha ≠ 1.
+        let (rows, n) = (7, 3);
+        for m in [WIDE_TRANSPOSED - 1, WIDE_TRANSPOSED, WIDE_TRANSPOSED + 5] {
+            let x: Vec<f32> = (0..rows * m).map(|i| ((i * 37 % 101) as f32 - 50.0) * 0.01).collect();
+            let g: Vec<f32> = (0..rows * n).map(|i| ((i * 53 % 97) as f32 - 48.0) * 0.1).collect();
+            for accumulate in [false, true] {
+                let stride = n + 2;
+                let mut dst = vec![0.5f32; m * stride];
+                gemm(&mut dst, stride, accumulate, View::new(&x, rows, m).t(), View::new(&g, rows, n), -1.5);
+                for i in 0..m {
+                    for j in 0..n {
+                        let s: f32 = (0..rows).map(|r| x[r * m + i] * g[r * n + j]).sum();
+                        let want = if accumulate { 0.5 - 1.5 * s } else { -1.5 * s };
+                        let got = dst[i * stride + j];
+                        assert!(
+                            (got - want).abs() < 1e-5 * (1.0 + want.abs()),
+                            "m {m} ({i},{j}): {got} vs {want}"
+                        );
+                    }
+                    assert_eq!(&dst[i * stride + n..(i + 1) * stride], &[0.5, 0.5], "m {m} row {i}");
+                }
+            }
         }
     }
 }
