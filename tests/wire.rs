@@ -303,3 +303,21 @@ fn undelivered_and_abandoned_sends_are_reported() {
         "the abandoned one never arrives"
     );
 }
+
+/// A loan zeroed on several threads is all zeros, also when its sample last
+/// carried another rollout.
+#[test]
+fn loans_zeroed_on_threads_hold_only_zeros() {
+    let _guard = Watchdog::start("loans_zeroed_on_threads_hold_only_zeros", Duration::from_secs(60));
+    let run = format!("wirezero-{}", std::process::id());
+    let mut tx = RolloutSender::create(&run, 0, dims(), 1, 1).unwrap();
+    let mut rx = RolloutReceiver::create(&run, dims(), 1, 1).unwrap();
+    for round in 0..3 {
+        assert_eq!(tx.send(1, SegmentStats::default(), |p| p.fill(7.0)).unwrap(), Some(round));
+        let mut filled = false;
+        let got = rx.receive(Duration::from_secs(5), |_, p| filled = p.iter().all(|&v| v == 7.0)).unwrap();
+        assert!(got.is_some() && filled, "round {round}: the filled rollout arrives");
+        let mut loan = tx.loan_on(round as usize + 2).unwrap();
+        assert!(loan.payload_mut().iter().all(|&v| v == 0.0), "round {round}: a fresh loan is zeroed");
+    }
+}

@@ -86,21 +86,32 @@ impl Default for ActPart {
 /// in a batch of any size, so this is `policy.act(obs, state, out)` bit for
 /// bit: the model test `act_on_parts_of_a_batch_is_act_on_the_batch_bit_for_bit`
 /// checks it at the smoke config's size, the learner test
-/// `segments_do_not_depend_on_env_threads` on whole segments.
+/// `segments_do_not_depend_on_env_threads` on whole segments. With `record`,
+/// each part's thread also copies its share of the observations into
+/// `record`'s (depth, audio) slices, laid out as `obs`.
 fn act_in_parts(
     policy: &dyn Policy,
     obs: &StepObs<'_>,
     state: &mut [f32],
     parts: &mut [ActPart],
     out: &mut ActOut,
+    record: Option<(&mut [f32], &mut [f32])>,
 ) -> mastavn_model::Result<()> {
     let e = obs.envs;
     if parts.len() <= 1 || e <= 1 {
+        if let Some((depth, audio)) = record {
+            depth.copy_from_slice(obs.depth);
+            audio.copy_from_slice(obs.audio);
+        }
         return policy.act(obs, state, out);
     }
     let per = e.div_ceil(parts.len());
     let used = e.div_ceil(per);
     let (dl, al, sl) = (obs.depth.len() / e, obs.audio.len() / e, state.len() / e);
+    let (mut depth_rest, mut audio_rest) = match record {
+        Some((d, a)) => (Some(d), Some(a)),
+        None => (None, None),
+    };
     std::thread::scope(|s| {
         let mut rest = state;
         for (i, part) in parts[..used].iter_mut().enumerate() {
@@ -112,7 +123,23 @@ fn act_in_parts(
                 depth: &obs.depth[first * dl..(first + envs) * dl],
                 audio: &obs.audio[first * al..(first + envs) * al],
             };
-            let mut run = move || part.result = policy.act(&sub, st, &mut part.out);
+            let depth_to = depth_rest.take().map(|d| {
+                let (mine, tail) = d.split_at_mut(envs * dl);
+                depth_rest = Some(tail);
+                mine
+            });
+            let audio_to = audio_rest.take().map(|a| {
+                let (mine, tail) = a.split_at_mut(envs * al);
+                audio_rest = Some(tail);
+                mine
+            });
+            let run = move || {
+                if let (Some(d), Some(a)) = (depth_to, audio_to) {
+                    d.copy_from_slice(sub.depth);
+                    a.copy_from_slice(sub.audio);
+                }
+                part.result = policy.act(&sub, st, &mut part.out);
+            };
             if i + 1 == used {
                 run();
             } else {
@@ -213,10 +240,9 @@ impl Collector {
         let (dl, al) = (depth_out.len() / steps.max(1), audio_out.len() / steps.max(1));
         for t in 0..steps {
             let b = self.shards.batch();
-            depth_out[t * dl..(t + 1) * dl].copy_from_slice(&b.depth);
-            audio_out[t * al..(t + 1) * al].copy_from_slice(&b.audio);
             let obs = StepObs { envs: e, depth: &b.depth, audio: &b.audio };
-            act_in_parts(policy, &obs, &mut self.state, &mut self.parts, &mut self.out)?;
+            let record = (&mut depth_out[t * dl..(t + 1) * dl], &mut audio_out[t * al..(t + 1) * al]);
+            act_in_parts(policy, &obs, &mut self.state, &mut self.parts, &mut self.out, Some(record))?;
             for i in 0..e * n {
                 let (a, lp) = sample(&self.out.logits[i * ACTIONS..(i + 1) * ACTIONS], &mut self.rng);
                 self.indices[i] = a;
@@ -254,7 +280,7 @@ impl Collector {
         let b = self.shards.batch();
         let mut probe = self.state.clone();
         let obs = StepObs { envs: e, depth: &b.depth, audio: &b.audio };
-        act_in_parts(policy, &obs, &mut probe, &mut self.parts, &mut self.out)?;
+        act_in_parts(policy, &obs, &mut probe, &mut self.parts, &mut self.out, None)?;
         for (env, shard) in self.shards.envs().iter().enumerate() {
             for (agent, a) in shard.agents().iter().enumerate() {
                 self.segment.rollout.set_bootstrap(env, agent, self.out.values[env * n + agent], !a.frozen);

@@ -44,8 +44,9 @@ pub struct ActorReport {
     /// Seconds spent collecting (acting, stepping environments and writing
     /// the segment into the loaned sample as it is collected).
     pub collect_seconds: f64,
-    /// Seconds spent loaning samples (iceoryx2 hands them out zeroed) and
-    /// sending them, including waiting for room in the learner's queue.
+    /// Seconds spent loaning samples (zeroed on the actor's environment
+    /// threads) and sending them, including waiting for room in the
+    /// learner's queue.
     pub send_seconds: f64,
     /// Seconds spent waiting for and loading weights.
     pub weights_seconds: f64,
@@ -67,8 +68,8 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &Arc<AtomicBool>) -> Result
     let k = cfg.runtime.actors;
     let world = build_world(cfg, &[])?;
     let mut policy = build_policy(cfg, obs_spec_for(cfg))?;
-    let mut collector =
-        actor_collector(cfg, &world, (index, k), cfg.env_threads(Some(k)), policy.state_len())?;
+    let env_threads = cfg.env_threads(Some(k));
+    let mut collector = actor_collector(cfg, &world, (index, k), env_threads, policy.state_len())?;
     let dims = actor_dims(spec, policy.state_len());
     // A predecessor killed with SIGKILL leaves its ports registered.
     mastavn_wire::admin::cleanup_dead_nodes()?;
@@ -110,7 +111,7 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &Arc<AtomicBool>) -> Result
     while !stop.load(Ordering::Relaxed) {
         let layout = *sender.layout();
         let t0 = std::time::Instant::now();
-        let mut loan = sender.loan()?;
+        let mut loan = sender.loan_on(env_threads)?;
         let t1 = std::time::Instant::now();
         collector.collect_into(policy.as_ref(), &layout, loan.payload_mut())?;
         let t2 = std::time::Instant::now();

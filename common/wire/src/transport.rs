@@ -14,6 +14,7 @@
 //! samples are received.
 
 use std::collections::HashMap;
+use std::mem::MaybeUninit;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -233,8 +234,19 @@ impl RolloutSender {
     /// example by collecting a segment straight into it, and then sent with
     /// [`RolloutLoan::send`]. Dropping the loan returns the sample unsent.
     pub fn loan(&mut self) -> Result<RolloutLoan<'_>, TransportError> {
-        let sample = self.publisher.loan_slice_uninit(self.layout.len).map_err(ipc("loan rollout sample"))?;
-        let sample = sample.write_from_fn(|_| 0.0);
+        self.loan_on(1)
+    }
+
+    /// [`RolloutSender::loan`] with the payload zeroed on `threads` threads
+    /// (the calling one and `threads − 1` scoped ones, each a contiguous
+    /// share): a default rollout is ~15 MB, and zeroing it on one thread
+    /// leaves an actor's other cores idle for milliseconds.
+    pub fn loan_on(&mut self, threads: usize) -> Result<RolloutLoan<'_>, TransportError> {
+        let mut sample =
+            self.publisher.loan_slice_uninit(self.layout.len).map_err(ipc("loan rollout sample"))?;
+        zero_on(sample.payload_mut(), threads);
+        // SAFETY: `zero_on` wrote every element of the payload.
+        let sample = unsafe { sample.assume_init() };
         Ok(RolloutLoan { sender: self, sample })
     }
 
@@ -265,6 +277,22 @@ impl RolloutSender {
         fill(loan.payload_mut());
         loan.send_edited(edit)
     }
+}
+
+/// Writes 0.0 into every element of `payload`, cut into `threads`
+/// contiguous shares done at once (the first on this thread).
+fn zero_on(payload: &mut [MaybeUninit<f32>], threads: usize) {
+    let share = payload.len().div_ceil(threads.max(1)).max(1);
+    std::thread::scope(|s| {
+        let mut shares = payload.chunks_mut(share);
+        let first = shares.next();
+        for rest in shares {
+            s.spawn(move || rest.fill(MaybeUninit::new(0.0)));
+        }
+        if let Some(first) = first {
+            first.fill(MaybeUninit::new(0.0));
+        }
+    });
 }
 
 /// A loaned rollout sample being filled ([`RolloutSender::loan`]).
@@ -386,5 +414,22 @@ impl RolloutReceiver {
     /// Rejected samples by reason.
     pub fn rejected(&self) -> &HashMap<Reject, u64> {
         &self.rejected
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zero_on_writes_every_element_for_any_thread_count() {
+        for len in [0, 1, 5, 4096, 10_001] {
+            for threads in [0, 1, 2, 3, 7, 20_000] {
+                let mut v = vec![MaybeUninit::new(f32::NAN); len];
+                zero_on(&mut v, threads);
+                // SAFETY: every element was initialised by `vec!` (and then by `zero_on`).
+                assert!(v.iter().all(|x| unsafe { x.assume_init() } == 0.0), "len {len}, threads {threads}");
+            }
+        }
     }
 }
