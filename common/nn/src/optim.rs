@@ -2,6 +2,8 @@
 //! global gradient-norm clipping. Optimiser *state* (step count, first and second moments
 //! per parameter) is exposed for checkpoints.
 
+use mastavn_simd::simd_dispatch;
+
 use crate::error::{NnError, Result};
 use crate::params::ParamStore;
 
@@ -80,24 +82,45 @@ impl Adam {
         let c2 = (1.0 - (b2 as f64).powi(t)) as f32;
         let step_size = lr / c1;
         let c2_sqrt = c2.sqrt();
+        let k = AdamStep { b1, b2, step_size, c2_sqrt, eps };
         for id in store.ids() {
             let (p, g) = store.value_and_grad_mut(id);
-            let (m, v) = (&mut self.m[id.index()], &mut self.v[id.index()]);
-            for (((p, &g), m), v) in p.data_mut().iter_mut().zip(g.data()).zip(m.iter_mut()).zip(v.iter_mut())
-            {
-                *m = b1 * *m + (1.0 - b1) * g;
-                *v = b2 * *v + (1.0 - b2) * g * g;
-                *p -= step_size * *m / (v.sqrt() / c2_sqrt + eps);
-            }
+            adam_update(p.data_mut(), g.data(), &mut self.m[id.index()], &mut self.v[id.index()], k);
         }
         Ok(())
+    }
+}
+
+/// The constants of one Adam step.
+#[derive(Clone, Copy)]
+struct AdamStep {
+    b1: f32,
+    b2: f32,
+    step_size: f32,
+    c2_sqrt: f32,
+    eps: f32,
+}
+
+simd_dispatch! {
+    /// One parameter tensor's Adam update, elementwise, in an AVX2 build when the CPU has
+    /// it (square root and division are correctly rounded in both: bit-identical).
+    fn adam_update(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], k: AdamStep) => adam_update_body
+}
+
+#[inline(always)]
+fn adam_update_body(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], k: AdamStep) {
+    let AdamStep { b1, b2, step_size, c2_sqrt, eps } = k;
+    for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+        *m = b1 * *m + (1.0 - b1) * g;
+        *v = b2 * *v + (1.0 - b2) * g * g;
+        *p -= step_size * *m / (v.sqrt() / c2_sqrt + eps);
     }
 }
 
 /// Scales all gradients so that their global L2 norm is at most `max_norm`; returns the
 /// norm before clipping (as PyTorch's `clip_grad_norm_`, coefficient max_norm/(norm + 1e-6)).
 pub fn clip_grad_norm(store: &mut ParamStore, max_norm: f32) -> f32 {
-    let sq: f64 = store.ids().flat_map(|id| store.grad(id).data().iter().map(|&g| g as f64 * g as f64)).sum();
+    let sq: f64 = store.ids().map(|id| sum_of_squares(store.grad(id).data())).sum();
     let norm = sq.sqrt() as f32;
     let coef = max_norm / (norm + 1e-6);
     if coef < 1.0 {
@@ -106,6 +129,25 @@ pub fn clip_grad_norm(store: &mut ParamStore, max_norm: f32) -> f32 {
         }
     }
     norm
+}
+
+simd_dispatch! {
+    /// Σ x² in f64 over eight partial sums (lane l takes the indices ≡ l mod 8) added in
+    /// order, then the tail: a vector build when the CPU has AVX2, with the same bits.
+    fn sum_of_squares(xs: &[f32]) -> f64 => sum_of_squares_body
+}
+
+#[inline(always)]
+fn sum_of_squares_body(xs: &[f32]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let chunks = xs.chunks_exact(8);
+    let tail: f64 = chunks.remainder().iter().map(|&x| x as f64 * x as f64).sum();
+    for c in chunks {
+        for l in 0..8 {
+            acc[l] += c[l] as f64 * c[l] as f64;
+        }
+    }
+    acc.iter().sum::<f64>() + tail
 }
 
 #[cfg(test)]
@@ -173,5 +215,25 @@ mod tests {
         assert!((s.grad(b).data()[0] - 0.8).abs() < 1e-5);
         s.zero_grad();
         assert_eq!(clip_grad_norm(&mut s, 1.0), 0.0);
+    }
+
+    #[test]
+    fn vector_builds_of_the_adam_update_and_the_norm_are_bit_identical_to_the_baseline() {
+        // Lengths with and without a tail past the last multiple of eight.
+        for len in [1, 7, 8, 61, 4099] {
+            let val = |i: usize, salt: usize| ((i * 2654435761 + salt) % 2001) as f32 / 1000.0 - 1.0;
+            let g: Vec<f32> = (0..len).map(|i| val(i, 3) * 1e-2).collect();
+            let start: Vec<Vec<f32>> = (0..3).map(|s| (0..len).map(|i| val(i, s).abs()).collect()).collect();
+            let k = AdamStep { b1: 0.9, b2: 0.999, step_size: 3e-4 / 0.19, c2_sqrt: 0.0447, eps: 1e-5 };
+            let [mut p1, mut m1, mut v1] = start.clone().try_into().unwrap();
+            let [mut p2, mut m2, mut v2] = start.try_into().unwrap();
+            adam_update(&mut p1, &g, &mut m1, &mut v1, k);
+            adam_update_body(&mut p2, &g, &mut m2, &mut v2, k);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!((bits(&p1), bits(&m1), bits(&v1)), (bits(&p2), bits(&m2), bits(&v2)), "len {len}");
+            assert_eq!(sum_of_squares(&g).to_bits(), sum_of_squares_body(&g).to_bits(), "len {len}");
+            let plain: f64 = g.iter().map(|&x| x as f64 * x as f64).sum();
+            assert!((sum_of_squares(&g) - plain).abs() <= 1e-12 * plain, "len {len}");
+        }
     }
 }
