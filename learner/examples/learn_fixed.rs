@@ -1,0 +1,43 @@
+//! A fixed amount of learner work for profiling and A/B timing: one segment of the
+//! config's actor (collected once, with the initial weights), then `N` PPO updates on it
+//! after one warm-up update. Prints the wall time and the agent-steps trained per second.
+//!
+//! ```bash
+//! cargo build --release -p mastavn-learner --example learn_fixed
+//! GLIBC_TUNABLES=glibc.malloc.mmap_threshold=33554432:glibc.malloc.trim_threshold=2147483647 \
+//!     target/release/examples/learn_fixed 20 smoke
+//! ```
+//!
+//! The malloc settings stand in for those `mastavn` sets for itself (`keep_freed_memory`
+//! in `deploy/src/main.rs`: never return freed memory; the tunable caps the mmap
+//! threshold at 32 MiB): without them freshly mapped buffers page-fault on every update
+//! and the profile is not the binary's. Only interleaved runs compare two builds; the
+//! machine's speed drifts.
+
+use std::time::Instant;
+
+use mastavn_learner::config::TrainConfig;
+use mastavn_learner::train::{actor_collector, build_policy, build_world, learn, obs_spec};
+use mastavn_nn::optim::Adam;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let mut args = std::env::args().skip(1);
+    let updates: u64 = args.next().map(|s| s.parse()).transpose()?.unwrap_or(20);
+    let config = args.next().unwrap_or_else(|| "smoke".into());
+    let cfg = TrainConfig::load(&config)?;
+    let world = build_world(&cfg, &[])?;
+    let mut policy = build_policy(&cfg, obs_spec(&world))?;
+    let mut collector = actor_collector(&cfg, &world, (0, 1), 1, policy.state_len())?;
+    collector.collect(policy.as_ref())?;
+    let segment = collector.segment();
+    let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
+    learn(&cfg, policy.as_mut(), &mut adam, segment, 0, u64::MAX)?; // warm-up
+    let t = Instant::now();
+    for u in 0..updates {
+        learn(&cfg, policy.as_mut(), &mut adam, segment, u + 1, u64::MAX)?;
+    }
+    let s = t.elapsed().as_secs_f64();
+    let steps = updates as f64 * (cfg.rollout_steps * cfg.env.envs * cfg.env.agents) as f64;
+    println!("{updates} updates in {s:.3} s: {:.0} agent-steps/s", steps / s);
+    Ok(())
+}
