@@ -45,8 +45,9 @@ pub fn gemm_peak_gflops(m: usize, k: usize, n: usize, seconds: f64) -> f64 {
 
 /// GFLOP/s of a weight gradient dW += Xᵀ G (X [rows, m], G [rows, n], row-major, as a
 /// dense layer's backward forms it) on operands that are not in cache: each call takes
-/// the next of enough copies to fill 64 MB. Returns (faer on the product as written, the
-/// crate's `gemm`, which computes a wide one as `(Gᵀ X)ᵀ`; see the `gemm` module).
+/// the next of as many copies as fit in 64 MB (at least 2, at most 64). Returns (faer on
+/// the product as written, the crate's `gemm`, which computes a wide one as `(Gᵀ X)ᵀ`;
+/// see the `gemm` module).
 pub fn weight_gradient_gflops(rows: usize, m: usize, n: usize, seconds: f64) -> (f64, f64) {
     if rows == 0 || m == 0 || n == 0 {
         return (0.0, 0.0);
@@ -54,7 +55,7 @@ pub fn weight_gradient_gflops(rows: usize, m: usize, n: usize, seconds: f64) -> 
     let fill = |len: usize, salt: usize| -> Vec<f32> {
         (0..len).map(|i| ((i * 7 + salt) % 13) as f32 / 13.0 - 0.5).collect()
     };
-    let copies = ((64 << 20) / (4 * rows * (m + n))).max(2);
+    let copies = ((64 << 20) / (4 * rows * (m + n))).clamp(2, 64);
     let xs: Vec<Vec<f32>> = (0..copies).map(|c| fill(rows * m, c)).collect();
     let gs: Vec<Vec<f32>> = (0..copies).map(|c| fill(rows * n, c + 3)).collect();
     let mut dw = vec![0.0f32; m * n];
