@@ -421,6 +421,24 @@ fn train_inline_runs_end_to_end_on_a_tiny_config() {
     assert!(err.contains("was trained for 2 agents on mp3d-like"), "{err}");
     let err = fails(&["eval", "--policy", "nonsense.safetensors", "--episodes", "1"]);
     assert!(err.contains("no such checkpoint file"), "{err}");
+    // `--resume` with a checkpoint of another model (this run's, under the default
+    // config) or with a file that is no checkpoint: refused before anything starts, the
+    // run's files as they were.
+    let config_before = std::fs::read(format!("{out_dir}/config.toml")).unwrap();
+    let err = fails(&["train", "--resume", "--out", &out_dir]);
+    assert!(
+        err.contains("--resume: cannot continue") && err.contains("in the file but the model expects"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(format!("{out_dir}/config.toml")).unwrap(), config_before);
+    assert!(!Path::new(&format!("{out_dir}/actor-0.json")).exists(), "no actor started");
+    let broken = dir.file("broken");
+    std::fs::create_dir_all(&broken).unwrap();
+    std::fs::write(format!("{broken}/checkpoint.safetensors"), b"garbage\n").unwrap();
+    let err = fails(&["train", "--resume", "--config", &cfg, "--out", &broken]);
+    assert!(err.contains("not a valid safetensors checkpoint"), "{err}");
+    assert_eq!(std::fs::read(format!("{broken}/checkpoint.safetensors")).unwrap(), b"garbage\n");
+    assert!(!Path::new(&format!("{broken}/config.toml")).exists(), "nothing written");
 }
 
 #[test]

@@ -5,8 +5,10 @@ use std::io::Write;
 use anyhow::{Context, Result};
 use serde_json::json;
 
+use mastavn_learner::checkpoint::obs_spec_for;
 use mastavn_learner::config::{Mode, TrainConfig};
-use mastavn_learner::train::{train_inline, UpdateLog};
+use mastavn_learner::train::{build_policy, train_inline, UpdateLog};
+use mastavn_nn::optim::Adam;
 use mastavn_runtime::launcher::{launch, LaunchOptions};
 use mastavn_runtime::spec::new_run_id;
 use mastavn_runtime::RunSpec;
@@ -108,12 +110,24 @@ pub fn run(a: TrainArgs) -> Result<()> {
     run_distributed(&a, cfg)
 }
 
+/// Loads `ckpt` into a fresh policy and optimiser of `cfg`, as the learner will on
+/// `--resume`: a file that is not a checkpoint, or one of another model, is refused
+/// before any process starts and before the run's `config.toml` is rewritten.
+fn check_resumable(cfg: &TrainConfig, ckpt: &std::path::Path) -> Result<()> {
+    let mut policy = build_policy(cfg, obs_spec_for(cfg))?;
+    let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
+    mastavn_nn::checkpoint::load(ckpt, policy.params_mut(), Some(&mut adam))
+        .context("--resume: cannot continue")?;
+    Ok(())
+}
+
 fn run_distributed(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create output directory {}", a.out.display()))?;
     if a.resume {
         let ckpt = a.out.join("checkpoint.safetensors");
         anyhow::ensure!(ckpt.exists(), "--resume: no checkpoint at {}", ckpt.display());
+        check_resumable(&cfg, &ckpt)?;
     }
     std::fs::write(a.out.join("config.toml"), toml_of(&cfg)).context("cannot write config.toml")?;
     let run_id = a.run_id.clone().unwrap_or_else(new_run_id);
