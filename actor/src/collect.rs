@@ -14,7 +14,7 @@ use mastavn_wire::{RolloutDims, RolloutLayout};
 
 use crate::segment::Segment;
 pub use crate::segment::SeqBuffers;
-use crate::shards::Shards;
+use crate::shards::{Group, Shards};
 
 /// Errors of the actor loop.
 #[derive(Debug, thiserror::Error)]
@@ -29,10 +29,15 @@ pub enum CollectError {
 
 /// Samples an action from one row of logits; returns it with its log-prob.
 pub fn sample(logits: &[f32], rng: &mut Rng) -> (usize, f32) {
+    sample_at(logits, rng.unit())
+}
+
+/// [`sample`] with the uniform draw `u` ∈ [0, 1) given.
+pub fn sample_at(logits: &[f32], u: f64) -> (usize, f32) {
     let max = logits.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
     let z: f32 = logits.iter().map(|&v| (v - max).exp()).sum();
     let log_z = max + z.ln();
-    let u = rng.unit() as f32 * z;
+    let u = u as f32 * z;
     let mut acc = 0.0;
     let mut pick = logits.len() - 1;
     for (i, &v) in logits.iter().enumerate() {
@@ -56,103 +61,114 @@ pub struct Collector {
     shards: Shards,
     segment: Segment,
     state: Vec<f32>,
-    out: ActOut,
-    actions: Vec<Action>,
-    indices: Vec<usize>,
-    log_probs: Vec<f32>,
     rng: Rng,
+    /// The segment's uniform draws, one per agent and step in `[t][env][agent]`
+    /// order: the order one thread stepping every environment would take them.
+    draws: Vec<f64>,
     finished: Vec<EpisodeMetrics>,
     state_len: usize,
-    /// One per thread the policy acts on (the shards' thread count).
-    parts: Vec<ActPart>,
+    /// One per thread the environments are collected on (the shards' thread
+    /// count).
+    parts: Vec<GroupPart>,
 }
 
-/// The outputs of `act` on one contiguous part of the environments.
-struct ActPart {
+/// What one thread collected for its [`Group`] of environments over a
+/// segment, laid out as the rollout's buffers restricted to the group.
+struct GroupPart {
     out: ActOut,
-    result: mastavn_model::Result<()>,
+    actions: Vec<Action>,
+    /// `[t][env of the group][agent]`.
+    steps: Vec<AgentStep>,
+    /// `[t][env of the group]`.
+    dones: Vec<bool>,
+    /// Episodes that ended, with the step they ended in, in (step, env) order.
+    finished: Vec<(usize, EpisodeMetrics)>,
+    /// Bootstrap value and activity, `[env of the group][agent]`.
+    bootstrap: Vec<(f32, bool)>,
+    probe: Vec<f32>,
+    result: Result<(), CollectError>,
 }
 
-impl Default for ActPart {
+impl Default for GroupPart {
     fn default() -> Self {
-        ActPart { out: ActOut::default(), result: Ok(()) }
+        GroupPart {
+            out: ActOut::default(),
+            actions: Vec::new(),
+            steps: Vec::new(),
+            dones: Vec::new(),
+            finished: Vec::new(),
+            bootstrap: Vec::new(),
+            probe: Vec::new(),
+            result: Ok(()),
+        }
     }
 }
 
-/// `policy.act` on the batch `obs`, its environments cut into `parts.len()`
-/// contiguous runs each on its own thread (the calling thread takes the
-/// last); `out` gets the outputs in environment order. An environment's
-/// agents only attend to each other, and a row's products come out the same
-/// in a batch of any size, so this is `policy.act(obs, state, out)` bit for
-/// bit: the model test `act_on_parts_of_a_batch_is_act_on_the_batch_bit_for_bit`
-/// checks it at the smoke config's size, the learner test
-/// `segments_do_not_depend_on_env_threads` on whole segments. With `record`,
-/// each part's thread also copies its share of the observations into
-/// `record`'s (depth, audio) slices, laid out as `obs`.
-fn act_in_parts(
+/// The segment of `group` (its environments stepped alone on this thread, no
+/// barrier with the other groups): `steps` times act on the group's
+/// observations from `state` (its environments' rows), sample each agent's
+/// action with its draw of `draws` (`[t][env][agent]` over all `envs`
+/// environments of `agents` agents), step; each step's observations are
+/// copied into `depth_to[t]` and `audio_to[t]` first. An environment's agents
+/// only attend to each other and a row's products come out the same in a
+/// batch of any size (the model test
+/// `act_on_parts_of_a_batch_is_act_on_the_batch_bit_for_bit`), so with the
+/// draws fixed a group's rows are those of one thread acting on the whole
+/// batch, bit for bit (the learner test `segments_do_not_depend_on_env_threads`).
+#[allow(clippy::too_many_arguments)]
+fn collect_group(
     policy: &dyn Policy,
-    obs: &StepObs<'_>,
+    group: &mut Group<'_>,
     state: &mut [f32],
-    parts: &mut [ActPart],
-    out: &mut ActOut,
-    record: Option<(&mut [f32], &mut [f32])>,
-) -> mastavn_model::Result<()> {
-    let e = obs.envs;
-    if parts.len() <= 1 || e <= 1 {
-        if let Some((depth, audio)) = record {
-            depth.copy_from_slice(obs.depth);
-            audio.copy_from_slice(obs.audio);
+    depth_to: Vec<&mut [f32]>,
+    audio_to: Vec<&mut [f32]>,
+    draws: &[f64],
+    (envs, agents): (usize, usize),
+    part: &mut GroupPart,
+) -> Result<(), CollectError> {
+    let (k, n, first) = (group.len(), agents, group.first());
+    let per_env = state.len() / k.max(1);
+    part.steps.clear();
+    part.dones.clear();
+    part.finished.clear();
+    part.bootstrap.clear();
+    part.actions.resize(k * n, Action::Stop);
+    for (t, (depth_to, audio_to)) in depth_to.into_iter().zip(audio_to).enumerate() {
+        let (depth, audio) = group.obs();
+        depth_to.copy_from_slice(depth);
+        audio_to.copy_from_slice(audio);
+        policy.act(&StepObs { envs: k, depth, audio }, state, &mut part.out)?;
+        let draws = &draws[(t * envs + first) * n..][..k * n];
+        let start = part.steps.len();
+        for (i, &u) in draws.iter().enumerate() {
+            let (a, log_prob) = sample_at(&part.out.logits[i * ACTIONS..(i + 1) * ACTIONS], u);
+            part.actions[i] = Action::from_index(a);
+            let value = part.out.values[i];
+            part.steps.push(AgentStep { action: a, log_prob, value, reward: 0.0, active: false });
         }
-        return policy.act(obs, state, out);
-    }
-    let per = e.div_ceil(parts.len());
-    let used = e.div_ceil(per);
-    let (dl, al, sl) = (obs.depth.len() / e, obs.audio.len() / e, state.len() / e);
-    let (mut depth_rest, mut audio_rest) = match record {
-        Some((d, a)) => (Some(d), Some(a)),
-        None => (None, None),
-    };
-    std::thread::scope(|s| {
-        let mut rest = state;
-        for (i, part) in parts[..used].iter_mut().enumerate() {
-            let (first, envs) = (i * per, per.min(e - i * per));
-            let (st, tail) = std::mem::take(&mut rest).split_at_mut(envs * sl);
-            rest = tail;
-            let sub = StepObs {
-                envs,
-                depth: &obs.depth[first * dl..(first + envs) * dl],
-                audio: &obs.audio[first * al..(first + envs) * al],
-            };
-            let depth_to = depth_rest.take().map(|d| {
-                let (mine, tail) = d.split_at_mut(envs * dl);
-                depth_rest = Some(tail);
-                mine
-            });
-            let audio_to = audio_rest.take().map(|a| {
-                let (mine, tail) = a.split_at_mut(envs * al);
-                audio_rest = Some(tail);
-                mine
-            });
-            let run = move || {
-                if let (Some(d), Some(a)) = (depth_to, audio_to) {
-                    d.copy_from_slice(sub.depth);
-                    a.copy_from_slice(sub.audio);
-                }
-                part.result = policy.act(&sub, st, &mut part.out);
-            };
-            if i + 1 == used {
-                run();
-            } else {
-                s.spawn(run);
+        group.step(&part.actions)?;
+        for ((s, &reward), &active) in part.steps[start..].iter_mut().zip(group.rewards()).zip(group.active())
+        {
+            (s.reward, s.active) = (reward, active != 0);
+        }
+        for (j, &done) in group.dones().iter().enumerate() {
+            part.dones.push(done != 0);
+            if done != 0 {
+                state[j * per_env..(j + 1) * per_env].fill(0.0);
             }
         }
-    });
-    out.logits.clear();
-    out.values.clear();
-    for part in &mut parts[..used] {
-        std::mem::replace(&mut part.result, Ok(()))?;
-        out.logits.extend_from_slice(&part.out.logits);
-        out.values.extend_from_slice(&part.out.values);
+        part.finished.extend(group.finished().iter().map(|m| (t, m.clone())));
+    }
+    // Bootstrap values of the step after the segment (the state is not
+    // advanced: the next segment starts from it).
+    part.probe.clear();
+    part.probe.extend_from_slice(state);
+    let (depth, audio) = group.obs();
+    policy.act(&StepObs { envs: k, depth, audio }, &mut part.probe, &mut part.out)?;
+    for (j, env) in group.envs().iter().enumerate() {
+        for (a, agent) in env.agents().iter().enumerate() {
+            part.bootstrap.push((part.out.values[j * n + a], !agent.frozen));
+        }
     }
     Ok(())
 }
@@ -174,14 +190,11 @@ impl Collector {
         Collector {
             segment: Segment::new(dims),
             state: vec![0.0; e * n * state_len],
-            out: ActOut::default(),
-            actions: vec![Action::Stop; e * n],
-            indices: vec![0; e * n],
-            log_probs: vec![0.0; e * n],
             rng: Rng::new(seed),
+            draws: Vec::with_capacity(steps * e * n),
             finished: Vec::new(),
             state_len,
-            parts: (0..shards.config().threads.max(1)).map(|_| ActPart::default()).collect(),
+            parts: (0..shards.config().threads.max(1)).map(|_| GroupPart::default()).collect(),
             shards,
         }
     }
@@ -226,7 +239,10 @@ impl Collector {
     }
 
     /// The collection loop; observations go to `depth_out` and `audio_out`
-    /// (`[t][e][n][..]`, a whole segment each).
+    /// (`[t][e][n][..]`, a whole segment each). The environments are cut
+    /// into one contiguous group per thread, each collected on its thread
+    /// for the whole segment ([`collect_group`]); the groups' records are
+    /// then put in place.
     fn run(
         &mut self,
         policy: &dyn Policy,
@@ -237,53 +253,78 @@ impl Collector {
         let steps = self.segment.rollout.steps();
         self.segment.state_start.copy_from_slice(&self.state);
         self.finished.clear();
-        let (dl, al) = (depth_out.len() / steps.max(1), audio_out.len() / steps.max(1));
-        for t in 0..steps {
-            let b = self.shards.batch();
-            let obs = StepObs { envs: e, depth: &b.depth, audio: &b.audio };
-            let record = (&mut depth_out[t * dl..(t + 1) * dl], &mut audio_out[t * al..(t + 1) * al]);
-            act_in_parts(policy, &obs, &mut self.state, &mut self.parts, &mut self.out, Some(record))?;
-            for i in 0..e * n {
-                let (a, lp) = sample(&self.out.logits[i * ACTIONS..(i + 1) * ACTIONS], &mut self.rng);
-                self.indices[i] = a;
-                self.log_probs[i] = lp;
-                self.actions[i] = Action::from_index(a);
-            }
-            let b = self.shards.step(&self.actions)?;
-            let rollout = &mut self.segment.rollout;
-            for env in 0..e {
-                for agent in 0..n {
-                    let i = env * n + agent;
-                    rollout.record(
-                        t,
-                        env,
-                        agent,
-                        AgentStep {
-                            action: self.indices[i],
-                            log_prob: self.log_probs[i],
-                            value: self.out.values[i],
-                            reward: b.rewards[i],
-                            active: b.active[i] != 0,
-                        },
-                    );
-                }
-                let done = b.dones[env] != 0;
-                rollout.set_done(t, env, done);
-                if done {
-                    self.state[env * n * self.state_len..(env + 1) * n * self.state_len].fill(0.0);
-                }
-            }
-            self.finished.extend(b.finished.iter().cloned());
+        self.draws.clear();
+        for _ in 0..steps * e * n {
+            self.draws.push(self.rng.unit());
         }
-        // Bootstrap values of the step after the segment (the state is not
-        // advanced: the next segment starts from it).
-        let b = self.shards.batch();
-        let mut probe = self.state.clone();
-        let obs = StepObs { envs: e, depth: &b.depth, audio: &b.audio };
-        act_in_parts(policy, &obs, &mut probe, &mut self.parts, &mut self.out, None)?;
-        for (env, shard) in self.shards.envs().iter().enumerate() {
-            for (agent, a) in shard.agents().iter().enumerate() {
-                self.segment.rollout.set_bootstrap(env, agent, self.out.values[env * n + agent], !a.frozen);
+        let per = e.div_ceil(self.parts.len().clamp(1, e.max(1)));
+        let mut groups = self.shards.groups(per)?;
+        let used = groups.len();
+        // Each group's share of every step's observations in the output.
+        let (dl, al) = (depth_out.len() / (steps * e).max(1), audio_out.len() / (steps * e).max(1));
+        let mut depth_to: Vec<Vec<&mut [f32]>> = (0..used).map(|_| Vec::with_capacity(steps)).collect();
+        let mut audio_to: Vec<Vec<&mut [f32]>> = (0..used).map(|_| Vec::with_capacity(steps)).collect();
+        let (mut d, mut a) = (depth_out, audio_out);
+        for _ in 0..steps {
+            for (g, group) in groups.iter().enumerate() {
+                let (mine, rest) = std::mem::take(&mut d).split_at_mut(group.len() * dl);
+                depth_to[g].push(mine);
+                d = rest;
+                let (mine, rest) = std::mem::take(&mut a).split_at_mut(group.len() * al);
+                audio_to[g].push(mine);
+                a = rest;
+            }
+        }
+        let per_env = n * self.state_len;
+        let draws = &self.draws;
+        std::thread::scope(|s| {
+            let mut state = &mut self.state[..];
+            let jobs = groups.iter_mut().zip(&mut self.parts).zip(depth_to.into_iter().zip(audio_to));
+            for (g, ((group, part), (depth_to, audio_to))) in jobs.enumerate() {
+                let (st, rest) = std::mem::take(&mut state).split_at_mut(group.len() * per_env);
+                state = rest;
+                let job = move || {
+                    part.result = collect_group(policy, group, st, depth_to, audio_to, draws, (e, n), part);
+                };
+                if g + 1 == used {
+                    job();
+                } else {
+                    s.spawn(job);
+                }
+            }
+        });
+        for part in &mut self.parts[..used] {
+            std::mem::replace(&mut part.result, Ok(()))?;
+        }
+        drop(groups);
+        // Group g holds environments g·per .. g·per + k (k = per but for the last).
+        let spans = |g: usize| (g * per, per.min(e - g * per));
+        let rollout = &mut self.segment.rollout;
+        let mut cursors = vec![0; used];
+        for t in 0..steps {
+            for (g, part) in self.parts[..used].iter().enumerate() {
+                let (first, k) = spans(g);
+                for j in 0..k {
+                    for agent in 0..n {
+                        rollout.record(t, first + j, agent, part.steps[(t * k + j) * n + agent]);
+                    }
+                    rollout.set_done(t, first + j, part.dones[t * k + j]);
+                }
+                // Episodes in (step, environment) order, as one thread would end them.
+                while let Some((at, m)) = part.finished.get(cursors[g]).filter(|f| f.0 == t) {
+                    debug_assert_eq!(*at, t);
+                    self.finished.push(m.clone());
+                    cursors[g] += 1;
+                }
+            }
+        }
+        for (g, part) in self.parts[..used].iter().enumerate() {
+            let (first, k) = spans(g);
+            for j in 0..k {
+                for agent in 0..n {
+                    let (value, active) = part.bootstrap[j * n + agent];
+                    rollout.set_bootstrap(first + j, agent, value, active);
+                }
             }
         }
         Ok(())

@@ -9,9 +9,11 @@
 //! (global index across actors) plays episode ids `g, g + total, g + 2·total,
 //! …` of the episode stream, so a run is the same however it is sharded.
 //!
-//! With `threads` > 1 the environments are stepped (and reset) on that many
-//! threads, each taking the next environment not yet taken. Every environment's
-//! work and its place in the buffers are the same as on one thread, and the
+//! With `threads` > 1 [`Shards::step`] steps (and resets) the environments on
+//! that many threads, each taking the next environment not yet taken; a
+//! collector instead cuts them into [`Group`]s that each step alone on one
+//! thread for a whole segment ([`Shards::groups`]). Every environment's work
+//! and its place in the buffers are the same as on one thread, and the
 //! world's caches give the same values hit or miss, so the batch is the same
 //! bit for bit whatever the thread count.
 
@@ -72,7 +74,10 @@ pub struct Batch {
 pub struct Shards {
     cfg: ShardConfig,
     world: Arc<World>,
-    stream: EpisodeStream,
+    /// One episode stream per [`Group`] stepped at once (the first also serves
+    /// [`Shards::step`]): a stream's draw depends only on the episode id, the
+    /// stream holds scratch buffers.
+    streams: Vec<EpisodeStream>,
     envs: Vec<Env>,
     /// Next episode round of each environment.
     rounds: Vec<u32>,
@@ -85,8 +90,7 @@ impl Shards {
     /// Creates the environments and resets each to its first episode.
     pub fn new(world: Arc<World>, cfg: ShardConfig) -> Result<Shards, SimError> {
         let n = cfg.env.agents;
-        let stream = EpisodeStream::limited(EpisodeSpec { agents: n, ..cfg.episodes }, cfg.scene_limit)?
-            .cycling(cfg.episode_limit);
+        let stream = Self::new_stream(&cfg)?;
         let envs = (0..cfg.envs).map(|_| Env::new(world.clone(), cfg.env)).collect::<Result<_, _>>()?;
         let px = world.camera().pixels();
         let batch = Batch {
@@ -99,7 +103,8 @@ impl Shards {
             finished: Vec::with_capacity(cfg.envs),
         };
         let pending = (0..cfg.envs).map(|_| None).collect();
-        let mut shards = Shards { cfg, world, stream, envs, rounds: vec![0; cfg.envs], pending, batch };
+        let mut shards =
+            Shards { cfg, world, streams: vec![stream], envs, rounds: vec![0; cfg.envs], pending, batch };
         for e in 0..cfg.envs {
             shards.start_next(e)?;
         }
@@ -129,11 +134,14 @@ impl Shards {
         Ok(())
     }
 
+    fn new_stream(cfg: &ShardConfig) -> Result<EpisodeStream, SimError> {
+        let spec = EpisodeSpec { agents: cfg.env.agents, ..cfg.episodes };
+        Ok(EpisodeStream::limited(spec, cfg.scene_limit)?.cycling(cfg.episode_limit))
+    }
+
     /// Draws environment `e`'s next episode of the stream.
     fn next_episode(&mut self, e: usize) -> Result<Episode, SimError> {
-        let id = (self.cfg.first_env + e + self.rounds[e] as usize * self.cfg.total_envs) as u32;
-        self.rounds[e] += 1;
-        self.stream.episode(self.world.store(), id)
+        next_episode(&self.cfg, &self.world, &mut self.streams[0], e, &mut self.rounds[e])
     }
 
     /// Steps every environment with its agents' actions (`envs × agents`),
@@ -172,6 +180,46 @@ impl Shards {
         Ok(&self.batch)
     }
 
+    /// The environments cut into contiguous runs of `per` (the last may be
+    /// shorter), each with its parts of the batch buffers and an episode
+    /// stream of its own, to be stepped for a whole segment on a thread of
+    /// its own ([`Group::step`]) with no barrier between the groups'
+    /// steps. Stepping every group once is [`Shards::step`], bit for bit.
+    pub fn groups(&mut self, per: usize) -> Result<Vec<Group<'_>>, SimError> {
+        let per = per.clamp(1, self.cfg.envs.max(1));
+        let count = self.cfg.envs.div_ceil(per);
+        while self.streams.len() < count {
+            self.streams.push(Self::new_stream(&self.cfg)?);
+        }
+        let (cfg, world) = (&self.cfg, &*self.world);
+        let b = &mut self.batch;
+        let mut envs = &mut self.envs[..];
+        let mut rounds = &mut self.rounds[..];
+        let (mut depth, mut rgb, mut audio) = (&mut b.depth[..], &mut b.rgb[..], &mut b.audio[..]);
+        let (mut rewards, mut active, mut dones) = (&mut b.rewards[..], &mut b.active[..], &mut b.dones[..]);
+        let mut groups = Vec::with_capacity(count);
+        for (g, stream) in self.streams[..count].iter_mut().enumerate() {
+            let k = per.min(envs.len());
+            let left = envs.len();
+            groups.push(Group {
+                first: g * per,
+                cfg,
+                world,
+                stream,
+                depth: cut(&mut depth, k, left),
+                rgb: cut(&mut rgb, k, left),
+                audio: cut(&mut audio, k, left),
+                rewards: cut(&mut rewards, k, left),
+                active: cut(&mut active, k, left),
+                dones: cut(&mut dones, k, left),
+                rounds: cut(&mut rounds, k, left),
+                envs: cut(&mut envs, k, left),
+                finished: Vec::new(),
+            });
+        }
+        Ok(groups)
+    }
+
     /// Every environment with its parts of the batch buffers.
     fn parts(&mut self) -> Parts<'_> {
         let b = &mut self.batch;
@@ -204,6 +252,125 @@ impl Shards {
     }
 }
 
+/// Environment `e`'s next episode of the stream (episode ids `g, g + total,
+/// g + 2·total, …` for global index `g`), counting its round.
+fn next_episode(
+    cfg: &ShardConfig,
+    world: &World,
+    stream: &mut EpisodeStream,
+    e: usize,
+    round: &mut u32,
+) -> Result<Episode, SimError> {
+    let id = (cfg.first_env + e + *round as usize * cfg.total_envs) as u32;
+    *round += 1;
+    stream.episode(world.store(), id)
+}
+
+/// Cuts the front `k` of `len` equal parts off `v` (the whole of `v` holds
+/// `len` parts of equal size, or is empty).
+fn cut<'b, T>(v: &mut &'b mut [T], k: usize, len: usize) -> &'b mut [T] {
+    let per = v.len().checked_div(len).unwrap_or(0);
+    let (front, back) = std::mem::take(v).split_at_mut(k * per);
+    *v = back;
+    front
+}
+
+/// A contiguous run of a batch's environments that steps on its own (see
+/// [`Shards::groups`]): its parts of the batch buffers hold its environments'
+/// observations and last-step outputs, laid out as the batch's.
+pub struct Group<'a> {
+    first: usize,
+    cfg: &'a ShardConfig,
+    world: &'a World,
+    stream: &'a mut EpisodeStream,
+    envs: &'a mut [Env],
+    rounds: &'a mut [u32],
+    depth: &'a mut [f32],
+    rgb: &'a mut [u8],
+    audio: &'a mut [f32],
+    rewards: &'a mut [f32],
+    active: &'a mut [u8],
+    dones: &'a mut [u8],
+    finished: Vec<EpisodeMetrics>,
+}
+
+impl Group<'_> {
+    /// Index of the group's first environment in the batch.
+    pub fn first(&self) -> usize {
+        self.first
+    }
+
+    /// Environments in the group.
+    pub fn len(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// Whether the group has no environment.
+    pub fn is_empty(&self) -> bool {
+        self.envs.is_empty()
+    }
+
+    /// The group's environments.
+    pub fn envs(&self) -> &[Env] {
+        self.envs
+    }
+
+    /// The current depth and audio observations of the group's agents.
+    pub fn obs(&self) -> (&[f32], &[f32]) {
+        (self.depth, self.audio)
+    }
+
+    /// Rewards of the last step, one per agent.
+    pub fn rewards(&self) -> &[f32] {
+        self.rewards
+    }
+
+    /// 1 where the agent acted in the last step, one per agent.
+    pub fn active(&self) -> &[u8] {
+        self.active
+    }
+
+    /// 1 where the environment's episode ended in the last step.
+    pub fn dones(&self) -> &[u8] {
+        self.dones
+    }
+
+    /// Metrics of the episodes that ended in the last step, in environment
+    /// order.
+    pub fn finished(&self) -> &[EpisodeMetrics] {
+        &self.finished
+    }
+
+    /// [`Shards::step`] for the group's environments alone, on this thread:
+    /// `actions` holds one per agent of the group.
+    pub fn step(&mut self, actions: &[Action]) -> Result<(), SimError> {
+        let n = self.cfg.env.agents;
+        let k = self.envs.len();
+        assert_eq!(actions.len(), k * n, "one action per agent of every env of the group");
+        self.finished.clear();
+        for (flags, env) in self.active.chunks_mut(n).zip(self.envs.iter()) {
+            for (flag, agent) in flags.iter_mut().zip(env.agents()) {
+                *flag = u8::from(!agent.frozen);
+            }
+        }
+        for j in 0..k {
+            let obs = Shards::obs_of(self.depth, self.rgb, self.audio, j, k);
+            let outcome =
+                self.envs[j].step(&actions[j * n..(j + 1) * n], obs, &mut self.rewards[j * n..(j + 1) * n]);
+            self.dones[j] = u8::from(outcome.done());
+        }
+        for j in 0..k {
+            if self.dones[j] != 0 {
+                self.finished.push(EpisodeMetrics::of(&self.envs[j]));
+                let episode =
+                    next_episode(self.cfg, self.world, self.stream, self.first + j, &mut self.rounds[j])?;
+                self.envs[j].reset(&episode, Shards::obs_of(self.depth, self.rgb, self.audio, j, k));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// One environment and its slices of the batch buffers.
 struct EnvSlot<'a> {
     index: usize,
@@ -231,12 +398,6 @@ struct Parts<'a> {
 impl<'a> Parts<'a> {
     /// Cuts off the first `k` environments (all there are if fewer).
     fn split_off_front(&mut self, k: usize) -> Parts<'a> {
-        fn cut<'b, T>(v: &mut &'b mut [T], k: usize, envs: usize) -> &'b mut [T] {
-            let per = v.len().checked_div(envs).unwrap_or(0);
-            let (front, back) = std::mem::take(v).split_at_mut(k * per);
-            *v = back;
-            front
-        }
         let envs = self.envs.len();
         let k = k.min(envs);
         let front = Parts {
@@ -335,6 +496,48 @@ mod tests {
                 out.push(env.goal().best_action(env.scene(), a.pose));
             }
         }
+    }
+
+    /// Stepping every group of a batch once is one [`Shards::step`] of the
+    /// batch, bit for bit: observations, rewards, activity, ends and the
+    /// episodes drawn after them, with an uneven cut (2 + 1 environments),
+    /// RGB on, and wrong STOPs that freeze agents and end episodes early.
+    #[test]
+    fn stepping_every_group_once_is_one_step_of_the_batch() {
+        let world = World::new(SceneSet::ReplicaLike, Camera::default()).unwrap();
+        let cfg = ShardConfig { rgb: true, ..config(3, 0, 3) };
+        let n = cfg.env.agents;
+        let mut whole = Shards::new(world.clone(), cfg).unwrap();
+        let mut grouped = Shards::new(world, cfg).unwrap();
+        let mut actions = Vec::new();
+        let (mut ended, mut frozen) = (0, 0);
+        for step in 0..400 {
+            oracle_actions(&whole, &mut actions);
+            for (i, a) in actions.iter_mut().enumerate() {
+                if (step * 5 + i) % 37 == 0 {
+                    *a = Action::Stop;
+                }
+            }
+            let mut finished = Vec::new();
+            for mut g in grouped.groups(2).unwrap() {
+                let (first, k) = (g.first(), g.len());
+                g.step(&actions[first * n..(first + k) * n]).unwrap();
+                assert_eq!(g.dones().iter().map(|&d| d as usize).sum::<usize>(), g.finished().len());
+                finished.extend(g.finished().iter().cloned());
+            }
+            let b = whole.step(&actions).unwrap();
+            let g = grouped.batch();
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&g.depth), bits(&b.depth), "step {step}");
+            assert_eq!(g.rgb, b.rgb);
+            assert_eq!(bits(&g.audio), bits(&b.audio));
+            assert_eq!(bits(&g.rewards), bits(&b.rewards));
+            assert_eq!((&g.active, &g.dones), (&b.active, &b.dones));
+            assert_eq!(finished, b.finished);
+            ended += b.finished.len();
+            frozen += b.active.iter().filter(|&&a| a == 0).count();
+        }
+        assert!(ended >= 6 && frozen > 0, "{ended} episodes ended, {frozen} frozen agent-steps");
     }
 
     /// Oracle play through the shards: every episode succeeds, episodes are

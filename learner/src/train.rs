@@ -436,6 +436,8 @@ mod tests {
         // 24 steps with a 9-step limit: every environment was reset mid-segment.
         assert!(one.1.len() >= 6, "{} episodes ended", one.1.len());
         assert!(one.0[0].0.audio.iter().any(|&x| x != 0.0), "the world hears");
+        // Groups of one environment each, then an uneven cut (2 + 1).
         assert!(run(3) == one, "3 threads collected other segments than 1");
+        assert!(run(2) == one, "2 threads collected other segments than 1");
     }
 }
