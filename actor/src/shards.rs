@@ -150,11 +150,7 @@ impl Shards {
         let n = self.cfg.env.agents;
         assert_eq!(actions.len(), self.cfg.envs * n, "one action per agent of every env");
         self.batch.finished.clear();
-        for (flags, env) in self.batch.active.chunks_mut(n).zip(&self.envs) {
-            for (flag, agent) in flags.iter_mut().zip(env.agents()) {
-                *flag = u8::from(!agent.frozen);
-            }
-        }
+        mark_active(&mut self.batch.active, &self.envs, n);
         let threads = self.cfg.threads;
         for_each_env(threads, self.parts(), |p| {
             let outcome = p.env.step(&actions[p.index * n..(p.index + 1) * n], p.obs, p.rewards);
@@ -192,46 +188,44 @@ impl Shards {
             self.streams.push(Self::new_stream(&self.cfg)?);
         }
         let (cfg, world) = (&self.cfg, &*self.world);
-        let b = &mut self.batch;
-        let mut envs = &mut self.envs[..];
-        let mut rounds = &mut self.rounds[..];
-        let (mut depth, mut rgb, mut audio) = (&mut b.depth[..], &mut b.rgb[..], &mut b.audio[..]);
-        let (mut rewards, mut active, mut dones) = (&mut b.rewards[..], &mut b.active[..], &mut b.dones[..]);
-        let mut groups = Vec::with_capacity(count);
-        for (g, stream) in self.streams[..count].iter_mut().enumerate() {
-            let k = per.min(envs.len());
-            let left = envs.len();
-            groups.push(Group {
-                first: g * per,
+        let mut parts = Self::parts_of(&mut self.envs, &mut self.rounds, &mut self.batch, &mut self.pending);
+        let groups = self.streams[..count]
+            .iter_mut()
+            .map(|stream| Group {
+                parts: parts.split_off_front(per),
                 cfg,
                 world,
                 stream,
-                depth: cut(&mut depth, k, left),
-                rgb: cut(&mut rgb, k, left),
-                audio: cut(&mut audio, k, left),
-                rewards: cut(&mut rewards, k, left),
-                active: cut(&mut active, k, left),
-                dones: cut(&mut dones, k, left),
-                rounds: cut(&mut rounds, k, left),
-                envs: cut(&mut envs, k, left),
                 finished: Vec::new(),
-            });
-        }
+            })
+            .collect();
         Ok(groups)
     }
 
     /// Every environment with its parts of the batch buffers.
     fn parts(&mut self) -> Parts<'_> {
-        let b = &mut self.batch;
+        Self::parts_of(&mut self.envs, &mut self.rounds, &mut self.batch, &mut self.pending)
+    }
+
+    /// [`Shards::parts`] from the fields it borrows (so that the other
+    /// fields stay free).
+    fn parts_of<'a>(
+        envs: &'a mut [Env],
+        rounds: &'a mut [u32],
+        b: &'a mut Batch,
+        pending: &'a mut [Option<Episode>],
+    ) -> Parts<'a> {
         Parts {
             first: 0,
-            envs: &mut self.envs,
+            envs,
+            rounds,
             depth: &mut b.depth,
             rgb: &mut b.rgb,
             audio: &mut b.audio,
             rewards: &mut b.rewards,
+            active: &mut b.active,
             dones: &mut b.dones,
-            pending: &mut self.pending,
+            pending,
         }
     }
 
@@ -279,60 +273,52 @@ fn cut<'b, T>(v: &mut &'b mut [T], k: usize, len: usize) -> &'b mut [T] {
 /// [`Shards::groups`]): its parts of the batch buffers hold its environments'
 /// observations and last-step outputs, laid out as the batch's.
 pub struct Group<'a> {
-    first: usize,
+    parts: Parts<'a>,
     cfg: &'a ShardConfig,
     world: &'a World,
     stream: &'a mut EpisodeStream,
-    envs: &'a mut [Env],
-    rounds: &'a mut [u32],
-    depth: &'a mut [f32],
-    rgb: &'a mut [u8],
-    audio: &'a mut [f32],
-    rewards: &'a mut [f32],
-    active: &'a mut [u8],
-    dones: &'a mut [u8],
     finished: Vec<EpisodeMetrics>,
 }
 
 impl Group<'_> {
     /// Index of the group's first environment in the batch.
     pub fn first(&self) -> usize {
-        self.first
+        self.parts.first
     }
 
     /// Environments in the group.
     pub fn len(&self) -> usize {
-        self.envs.len()
+        self.parts.envs.len()
     }
 
     /// Whether the group has no environment.
     pub fn is_empty(&self) -> bool {
-        self.envs.is_empty()
+        self.parts.envs.is_empty()
     }
 
     /// The group's environments.
     pub fn envs(&self) -> &[Env] {
-        self.envs
+        self.parts.envs
     }
 
     /// The current depth and audio observations of the group's agents.
     pub fn obs(&self) -> (&[f32], &[f32]) {
-        (self.depth, self.audio)
+        (self.parts.depth, self.parts.audio)
     }
 
     /// Rewards of the last step, one per agent.
     pub fn rewards(&self) -> &[f32] {
-        self.rewards
+        self.parts.rewards
     }
 
     /// 1 where the agent acted in the last step, one per agent.
     pub fn active(&self) -> &[u8] {
-        self.active
+        self.parts.active
     }
 
     /// 1 where the environment's episode ended in the last step.
     pub fn dones(&self) -> &[u8] {
-        self.dones
+        self.parts.dones
     }
 
     /// Metrics of the episodes that ended in the last step, in environment
@@ -345,29 +331,35 @@ impl Group<'_> {
     /// `actions` holds one per agent of the group.
     pub fn step(&mut self, actions: &[Action]) -> Result<(), SimError> {
         let n = self.cfg.env.agents;
-        let k = self.envs.len();
+        let p = &mut self.parts;
+        let k = p.envs.len();
         assert_eq!(actions.len(), k * n, "one action per agent of every env of the group");
         self.finished.clear();
-        for (flags, env) in self.active.chunks_mut(n).zip(self.envs.iter()) {
-            for (flag, agent) in flags.iter_mut().zip(env.agents()) {
-                *flag = u8::from(!agent.frozen);
-            }
-        }
+        mark_active(p.active, p.envs, n);
         for j in 0..k {
-            let obs = Shards::obs_of(self.depth, self.rgb, self.audio, j, k);
+            let obs = Shards::obs_of(p.depth, p.rgb, p.audio, j, k);
             let outcome =
-                self.envs[j].step(&actions[j * n..(j + 1) * n], obs, &mut self.rewards[j * n..(j + 1) * n]);
-            self.dones[j] = u8::from(outcome.done());
+                p.envs[j].step(&actions[j * n..(j + 1) * n], obs, &mut p.rewards[j * n..(j + 1) * n]);
+            p.dones[j] = u8::from(outcome.done());
         }
         for j in 0..k {
-            if self.dones[j] != 0 {
-                self.finished.push(EpisodeMetrics::of(&self.envs[j]));
-                let episode =
-                    next_episode(self.cfg, self.world, self.stream, self.first + j, &mut self.rounds[j])?;
-                self.envs[j].reset(&episode, Shards::obs_of(self.depth, self.rgb, self.audio, j, k));
+            if p.dones[j] != 0 {
+                self.finished.push(EpisodeMetrics::of(&p.envs[j]));
+                let episode = next_episode(self.cfg, self.world, self.stream, p.first + j, &mut p.rounds[j])?;
+                p.envs[j].reset(&episode, Shards::obs_of(p.depth, p.rgb, p.audio, j, k));
             }
         }
         Ok(())
+    }
+}
+
+/// Sets each agent's flag to 1 where it is not frozen (it acts in the step
+/// about to be taken), else 0.
+fn mark_active(active: &mut [u8], envs: &[Env], agents: usize) {
+    for (flags, env) in active.chunks_mut(agents).zip(envs) {
+        for (flag, agent) in flags.iter_mut().zip(env.agents()) {
+            *flag = u8::from(!agent.frozen);
+        }
     }
 }
 
@@ -387,11 +379,15 @@ struct EnvSlot<'a> {
 struct Parts<'a> {
     first: usize,
     envs: &'a mut [Env],
+    /// Episode rounds (how many each environment has drawn).
+    rounds: &'a mut [u32],
     depth: &'a mut [f32],
     rgb: &'a mut [u8],
     audio: &'a mut [f32],
     rewards: &'a mut [f32],
+    active: &'a mut [u8],
     dones: &'a mut [u8],
+    /// [`Shards::step`]'s episodes drawn for the environments that finished.
     pending: &'a mut [Option<Episode>],
 }
 
@@ -402,10 +398,12 @@ impl<'a> Parts<'a> {
         let k = k.min(envs);
         let front = Parts {
             first: self.first,
+            rounds: cut(&mut self.rounds, k, envs),
             depth: cut(&mut self.depth, k, envs),
             rgb: cut(&mut self.rgb, k, envs),
             audio: cut(&mut self.audio, k, envs),
             rewards: cut(&mut self.rewards, k, envs),
+            active: cut(&mut self.active, k, envs),
             dones: cut(&mut self.dones, k, envs),
             pending: cut(&mut self.pending, k, envs),
             envs: cut(&mut self.envs, k, envs),
