@@ -12,34 +12,11 @@
 //! [`Segment::read_payload`] copies a received sample into environment
 //! slots of the batch — the one copy on the learner side.
 
-use mastavn_model::SeqObs;
+use mastavn_model::SegmentInputs;
 use mastavn_ppo::Rollout;
 use mastavn_wire::{RolloutDims, RolloutLayout};
 
-/// Observations and state of some environments over a segment, owned (what
-/// the policy's `evaluate` reads for one PPO minibatch).
-pub struct SeqBuffers {
-    steps: usize,
-    envs: usize,
-    depth: Vec<f32>,
-    audio: Vec<f32>,
-    state: Vec<f32>,
-    dones: Vec<u8>,
-}
-
-impl SeqBuffers {
-    /// As the policy reads it.
-    pub fn view(&self) -> SeqObs<'_> {
-        SeqObs {
-            steps: self.steps,
-            envs: self.envs,
-            depth: &self.depth,
-            audio: &self.audio,
-            state: &self.state,
-            dones: &self.dones,
-        }
-    }
-}
+pub use mastavn_model::SeqBuffers;
 
 /// The buffers of one segment; lengths fixed at creation.
 #[derive(Clone, Debug, PartialEq)]
@@ -73,34 +50,20 @@ impl Segment {
         self.dims
     }
 
+    /// Every environment of the segment as the policy trains on it.
+    pub fn inputs(&self) -> SegmentInputs<'_> {
+        let d = self.dims;
+        let (steps, envs) = (d.steps as usize, d.envs as usize);
+        let dones =
+            (0..steps).flat_map(|t| (0..envs).map(move |e| u8::from(self.rollout.done(t, e)))).collect();
+        SegmentInputs::new(steps, envs, &self.depth, &self.audio, &self.state_start, dones)
+            .expect("a segment's buffers have the lengths of its dims")
+    }
+
     /// The observations, start state and dones of environments `envs` (in
     /// that order) over the segment.
     pub fn seq(&self, envs: &[usize]) -> SeqBuffers {
-        let d = self.dims;
-        let (steps, e) = (d.steps as usize, d.envs as usize);
-        let n = d.agents as usize;
-        let (dl, al) = (n * d.depth_len as usize, n * d.audio_len as usize);
-        let s = n * d.state_len as usize;
-        let mut out = SeqBuffers {
-            steps,
-            envs: envs.len(),
-            depth: Vec::with_capacity(steps * envs.len() * dl),
-            audio: Vec::with_capacity(steps * envs.len() * al),
-            state: Vec::with_capacity(envs.len() * s),
-            dones: Vec::with_capacity(steps * envs.len()),
-        };
-        for t in 0..steps {
-            for &env in envs {
-                let k = t * e + env;
-                out.depth.extend_from_slice(&self.depth[k * dl..(k + 1) * dl]);
-                out.audio.extend_from_slice(&self.audio[k * al..(k + 1) * al]);
-                out.dones.push(u8::from(self.rollout.done(t, env)));
-            }
-        }
-        for &env in envs {
-            out.state.extend_from_slice(&self.state_start[env * s..(env + 1) * s]);
-        }
-        out
+        self.inputs().select(envs)
     }
 
     /// Lays the whole segment out as a rollout payload (`layout` must be

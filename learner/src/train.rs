@@ -234,16 +234,16 @@ pub fn learn(
     let mut store = std::mem::take(policy.params_mut());
     let result = {
         let p: &dyn Policy = policy;
+        // One per update: the policy's parameter-free work on each environment
+        // (MAST's patches) is done in the first epoch and shared by the others.
+        let inputs = segment.inputs();
         update(
             &cfg.ppo,
             &mut store,
             adam,
             &segment.rollout,
             cfg.seed ^ u.wrapping_mul(0x9E37_79B9),
-            |t, s, envs| {
-                let seq = segment.seq(envs);
-                p.evaluate(t, s, &seq.view()).map_err(as_nn)
-            },
+            |t, s, envs| p.evaluate_envs(t, s, &inputs, envs).map_err(as_nn),
         )
     };
     *policy.params_mut() = store;

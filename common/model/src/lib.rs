@@ -11,11 +11,14 @@
 //!   evaluated with back-propagation through time for training.
 
 pub mod avnav;
+pub mod inputs;
 pub mod layers;
 pub mod mast;
 pub mod patches;
 
 use mastavn_nn::{ParamStore, Tape, Tensor, Var};
+
+pub use inputs::{SegmentInputs, SeqBuffers};
 
 /// Number of actions (STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT).
 pub const ACTIONS: usize = 4;
@@ -130,6 +133,24 @@ pub trait Policy: Send + Sync {
         store: &'a ParamStore,
         seq: &SeqObs<'_>,
     ) -> Result<(Var, Var)>;
+    /// [`Policy::evaluate`] of environments `envs` (indices into `inputs`, in that
+    /// order) of a whole segment: the same outputs, bit for bit. The learner calls it
+    /// for every part of every minibatch of an update with one `inputs`, so a policy
+    /// may keep what it derives from an environment's observations alone in `inputs`'
+    /// cache (MAST: its patch matrices, cut once per update instead of once per
+    /// epoch). The default copies the environments out ([`SegmentInputs::select`])
+    /// and calls `evaluate`.
+    fn evaluate_envs<'a>(
+        &self,
+        tape: &mut Tape<'a>,
+        store: &'a ParamStore,
+        inputs: &SegmentInputs<'_>,
+        envs: &[usize],
+    ) -> Result<(Var, Var)> {
+        inputs.check_envs(envs)?;
+        let seq = inputs.select(envs);
+        self.evaluate(tape, store, &seq.view())
+    }
 }
 
 /// Workspaces of the tape-free step for callers on several threads at once

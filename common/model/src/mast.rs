@@ -21,6 +21,8 @@
 //! decoder; `NoDecoder` replaces the decoder by an MLP from the joint
 //! observation (each agent's mean token, concatenated) to per-agent inputs.
 
+use std::sync::Arc;
+
 use mastavn_nn::{Mask, ParamId, ParamStore, Rng, Tape, Tensor, Var};
 use serde::{Deserialize, Serialize};
 
@@ -31,8 +33,8 @@ use infer::Workspace;
 use crate::layers::{Attention, EncoderBlock, Gru, LayerNorm, Linear, Mlp};
 use crate::patches::{audio_grid, audio_patches, depth_grid, depth_patches, PatchGrid};
 use crate::{
-    act_once, check_len, unroll, ActOut, ModelError, ObsSpec, Policy, Result, SeqObs, StepObs, WorkspacePool,
-    ACTIONS,
+    act_once, check_len, unroll, ActOut, ModelError, ObsSpec, Policy, Result, SegmentInputs, SeqObs, StepObs,
+    WorkspacePool, ACTIONS,
 };
 
 /// Which MAST.
@@ -333,19 +335,24 @@ impl Mast {
         depth: &[f32],
         audio: &[f32],
     ) -> Result<Var> {
-        let d = self.cfg.d_model;
         let (vp, ap) = self.patches(envs, depth, audio)?;
-        let embed =
-            |t: &mut Tape<'a>, lin: &Linear, x: Tensor, pos: ParamId, modality: usize| -> Result<Var> {
-                let x = t.constant(x);
-                let e = lin.forward(t, s, x)?;
-                let p = t.param(s, pos);
-                let e = t.add(e, p)?;
-                let table = t.param(s, self.modality);
-                let m = t.gather_rows(table, &[modality])?;
-                let m = t.reshape(m, &[d])?;
-                Ok(t.add(e, m)?)
-            };
+        let (vp, ap) = (t.constant(vp), t.constant(ap));
+        self.encode_patches(t, s, vp, ap)
+    }
+
+    /// [`Mast::encode`] from the patch matrices `vp` `[bn, visual tokens,
+    /// patch]` and `ap` `[bn, audio tokens, patch]`.
+    fn encode_patches<'a>(&self, t: &mut Tape<'a>, s: &'a ParamStore, vp: Var, ap: Var) -> Result<Var> {
+        let d = self.cfg.d_model;
+        let embed = |t: &mut Tape<'a>, lin: &Linear, x: Var, pos: ParamId, modality: usize| -> Result<Var> {
+            let e = lin.forward(t, s, x)?;
+            let p = t.param(s, pos);
+            let e = t.add(e, p)?;
+            let table = t.param(s, self.modality);
+            let m = t.gather_rows(table, &[modality])?;
+            let m = t.reshape(m, &[d])?;
+            Ok(t.add(e, m)?)
+        };
         let mut vis = embed(t, &self.vis_embed, vp, self.vis_pos, 0)?;
         let mut aud = embed(t, &self.aud_embed, ap, self.aud_pos, 1)?;
         for b in &self.vis_enc {
@@ -355,6 +362,69 @@ impl Mast {
             aud = b.forward(t, s, aud)?;
         }
         Ok(t.concat(&[vis, aud], 1)?)
+    }
+
+    /// Environment `env`'s patch matrices over the whole segment of
+    /// `inputs`, rows `[step][agent]`: `[depth, audio]` as
+    /// [`Mast::patches`] cuts them.
+    fn segment_patches(&self, inputs: &SegmentInputs<'_>, env: usize) -> Result<Vec<Arc<Tensor>>> {
+        let (steps, n) = (inputs.steps(), self.agents);
+        let (vg, ag) = (self.vgrid, self.agrid);
+        let (vl, al) = (n * vg.count() * vg.len, n * ag.count() * ag.len);
+        let mut vp = vec![0.0; steps * vl];
+        let mut ap = vec![0.0; steps * al];
+        for k in 0..steps {
+            let (depth, audio) = (inputs.depth_at(k, env), inputs.audio_at(k, env));
+            self.patches_into(1, depth, audio, &mut vp[k * vl..][..vl], &mut ap[k * al..][..al])?;
+        }
+        Ok(vec![
+            Arc::new(Tensor::from_vec(&[steps * n, vg.count(), vg.len], vp)?),
+            Arc::new(Tensor::from_vec(&[steps * n, ag.count(), ag.len], ap)?),
+        ])
+    }
+
+    /// The logits `[steps·bn, 4]` and values `[steps·bn]` of a sequence of
+    /// `envs` environments from its patch matrices (rows `[step][env][agent]`),
+    /// its start state `[bn, d]` and its dones `[step][env]`.
+    #[allow(clippy::too_many_arguments)]
+    fn evaluate_patches<'a>(
+        &self,
+        t: &mut Tape<'a>,
+        store: &'a ParamStore,
+        vp: Var,
+        ap: Var,
+        steps: usize,
+        envs: usize,
+        state: Vec<f32>,
+        dones: &[u8],
+    ) -> Result<(Var, Var)> {
+        let (n, d) = (self.agents, self.cfg.d_model);
+        let bn = envs * n;
+        check_len("state", bn * d, state.len())?;
+        check_len("dones", steps * envs, dones.len())?;
+        let tokens = self.encode_patches(t, store, vp, ap)?;
+        let ctx = self.context(t, store, tokens, steps * envs)?;
+        let mut state = t.constant(Tensor::from_vec(&[bn, d], state)?);
+        let mut states = Vec::with_capacity(steps);
+        for k in 0..steps {
+            let ctx_k = ctx.narrow(t, k, envs, n)?;
+            let (s, _) = self.recur(t, store, &ctx_k, envs, state, false)?;
+            states.push(s);
+            let dones = &dones[k * envs..(k + 1) * envs];
+            state = if dones.iter().any(|&x| x != 0) {
+                // Zero the state of environments whose episode just ended.
+                let keep: Vec<f32> =
+                    (0..bn * d).map(|i| if dones[i / (n * d)] != 0 { 0.0 } else { 1.0 }).collect();
+                let keep = t.constant(Tensor::from_vec(&[bn, d], keep)?);
+                t.mul(s, keep)?
+            } else {
+                s
+            };
+        }
+        let states = t.concat(&states, 0)?; // [steps·bn, d]
+        let logits = self.actor.forward(t, store, states)?;
+        let values = self.critic.forward(t, store, states)?;
+        Ok((logits, t.reshape(values, &[steps * bn])?))
     }
 
     /// The part of the decoder that reads only the tokens `[bn, per_agent,
@@ -528,34 +598,47 @@ impl Policy for Mast {
     /// sequence as one batch; only the query, decoder and GRU run step by
     /// step. The same function as [`Mast::evaluate_stepwise`].
     fn evaluate<'a>(&self, t: &mut Tape<'a>, store: &'a ParamStore, seq: &SeqObs<'_>) -> Result<(Var, Var)> {
-        let (n, d) = (self.agents, self.cfg.d_model);
-        let (steps, envs) = (seq.steps, seq.envs);
-        let bn = envs * n;
-        check_len("state", bn * d, seq.state.len())?;
-        check_len("dones", steps * envs, seq.dones.len())?;
-        let tokens = self.encode(t, store, steps * envs, seq.depth, seq.audio)?;
-        let ctx = self.context(t, store, tokens, steps * envs)?;
-        let mut state = t.constant(Tensor::from_vec(&[bn, d], seq.state.to_vec())?);
-        let mut states = Vec::with_capacity(steps);
-        for k in 0..steps {
-            let ctx_k = ctx.narrow(t, k, envs, n)?;
-            let (s, _) = self.recur(t, store, &ctx_k, envs, state, false)?;
-            states.push(s);
-            let dones = &seq.dones[k * envs..(k + 1) * envs];
-            state = if dones.iter().any(|&x| x != 0) {
-                // Zero the state of environments whose episode just ended.
-                let keep: Vec<f32> =
-                    (0..bn * d).map(|i| if dones[i / (n * d)] != 0 { 0.0 } else { 1.0 }).collect();
-                let keep = t.constant(Tensor::from_vec(&[bn, d], keep)?);
-                t.mul(s, keep)?
-            } else {
-                s
-            };
+        let (vp, ap) = self.patches(seq.steps * seq.envs, seq.depth, seq.audio)?;
+        let (vp, ap) = (t.constant(vp), t.constant(ap));
+        self.evaluate_patches(t, store, vp, ap, seq.steps, seq.envs, seq.state.to_vec(), seq.dones)
+    }
+
+    /// Each environment's patches are cut once per `inputs` (the first
+    /// epoch that reads it) and read in place by the later ones; a part of
+    /// several environments gathers their rows.
+    fn evaluate_envs<'a>(
+        &self,
+        t: &mut Tape<'a>,
+        store: &'a ParamStore,
+        inputs: &SegmentInputs<'_>,
+        envs: &[usize],
+    ) -> Result<(Var, Var)> {
+        inputs.check_envs(envs)?;
+        if envs.is_empty() {
+            return Err(ModelError::Config("a minibatch part needs at least one environment".into()));
         }
-        let states = t.concat(&states, 0)?; // [steps·bn, d]
-        let logits = self.actor.forward(t, store, states)?;
-        let values = self.critic.forward(t, store, states)?;
-        Ok((logits, t.reshape(values, &[steps * bn])?))
+        let per_env: Vec<&[Arc<Tensor>]> = envs
+            .iter()
+            .map(|&e| inputs.cached(e, || self.segment_patches(inputs, e)))
+            .collect::<Result<_>>()?;
+        let (steps, rows) = (inputs.steps(), envs.len() * self.agents);
+        let input = |t: &mut Tape<'a>, which: usize| -> Result<Var> {
+            if let [one] = per_env[..] {
+                return Ok(t.constant_shared(Arc::clone(&one[which])));
+            }
+            let dims = per_env[0][which].dims();
+            let block = dims[1] * dims[2] * self.agents; // one step of one environment
+            let mut data = Vec::with_capacity(steps * rows * dims[1] * dims[2]);
+            for k in 0..steps {
+                for p in &per_env {
+                    data.extend_from_slice(&p[which].data()[k * block..][..block]);
+                }
+            }
+            Ok(t.constant(Tensor::from_vec(&[steps * rows, dims[1], dims[2]], data)?))
+        };
+        let (vp, ap) = (input(t, 0)?, input(t, 1)?);
+        let (state, dones) = (inputs.states_of(envs), inputs.dones_of(envs));
+        self.evaluate_patches(t, store, vp, ap, steps, envs.len(), state, &dones)
     }
 }
 

@@ -2,8 +2,8 @@
 
 use mastavn_model::avnav::{AvNav, AvNavConfig};
 use mastavn_model::mast::{Mast, MastConfig, Variant};
-use mastavn_model::{ActOut, ObsSpec, Policy, SeqObs, StepObs, ACTIONS};
-use mastavn_nn::{Rng, Tape, Tensor, Var};
+use mastavn_model::{ActOut, ObsSpec, Policy, SegmentInputs, SeqObs, StepObs, ACTIONS};
+use mastavn_nn::{ParamStore, Rng, Tape, Tensor, Var};
 
 const SPEC: ObsSpec = ObsSpec { depth_rows: 8, depth_cols: 8, audio: [5, 4, 2] };
 /// Smallest images the AV-Nav CNN stacks accept (8×8/4, 4×4/2, 3×3/1).
@@ -288,4 +288,55 @@ fn batched_mast_evaluate_matches_the_stepwise_unroll() {
         }
         assert!(g_b.iter().any(|g| g.data().iter().any(|&x| x != 0.0)), "{variant:?}: gradients must flow");
     }
+}
+
+/// `evaluate_envs` on a whole segment is `evaluate` of the environments
+/// copied out, bit for bit, in outputs and gradients: for one environment
+/// (MAST reads its cached patches in place), for several in any order (MAST
+/// gathers their rows), with the cache cold and warm.
+#[test]
+fn evaluate_envs_equals_evaluate_of_the_selected_environments() {
+    for (name, p) in policies() {
+        let mut s = seq(p.as_ref(), 3, 4, 21);
+        s.dones[s.envs + 3] = 1; // env 3 ends after step 1
+        let inputs =
+            SegmentInputs::new(s.steps, s.envs, &s.depth, &s.audio, &s.state, s.dones.clone()).unwrap();
+        for envs in [vec![2], vec![3, 0], vec![1, 2, 3], vec![2]] {
+            let rows = s.steps * envs.len() * p.agents();
+            let mut rng = Rng::new(envs.len() as u64);
+            let (w, u) = (random(rows * ACTIONS, &mut rng), random(rows, &mut rng));
+            let selected = inputs.select(&envs);
+            let want =
+                outputs_and_gradients(p.as_ref(), &w, &u, |t, store| p.evaluate(t, store, &selected.view()));
+            let got = outputs_and_gradients(p.as_ref(), &w, &u, |t, store| {
+                p.evaluate_envs(t, store, &inputs, &envs)
+            });
+            assert!(want == got, "{name} envs {envs:?}");
+        }
+        let mut t = Tape::new();
+        assert!(p.evaluate_envs(&mut t, p.params(), &inputs, &[1, 4]).is_err(), "{name}: env 4 of 4");
+    }
+}
+
+/// The outputs of `forward` and the gradient of Σ w·logits + Σ u·values
+/// with respect to every parameter.
+#[allow(clippy::type_complexity)]
+fn outputs_and_gradients(
+    p: &dyn Policy,
+    w: &[f32],
+    u: &[f32],
+    forward: impl for<'a> FnOnce(&mut Tape<'a>, &'a ParamStore) -> mastavn_model::Result<(Var, Var)>,
+) -> (Tensor, Tensor, Vec<Tensor>) {
+    let mut t = Tape::new();
+    let (lg, v) = forward(&mut t, p.params()).unwrap();
+    let wc = t.constant(Tensor::from_vec(&[u.len(), ACTIONS], w.to_vec()).unwrap());
+    let uc = t.constant(Tensor::from_vec(&[u.len()], u.to_vec()).unwrap());
+    let (a, b) = (t.mul(lg, wc).unwrap(), t.mul(v, uc).unwrap());
+    let (a, b) = (t.sum(a), t.sum(b));
+    let l = t.add(a, b).unwrap();
+    let grads = t.backward(l).unwrap();
+    let mut store = p.params().clone();
+    store.zero_grad();
+    grads.accumulate_into(&mut store);
+    (t.value(lg).clone(), t.value(v).clone(), store.ids().map(|id| store.grad(id).clone()).collect())
 }

@@ -5,6 +5,8 @@
 //! backward. [`Tape::backward`] walks the nodes in reverse, applying the rules in
 //! [`crate::backprop`], and returns the gradients of the leaves.
 
+use std::sync::Arc;
+
 use crate::backprop;
 use crate::error::{NnError, Result};
 use crate::op::Op;
@@ -21,6 +23,9 @@ enum Value<'a> {
     Owned(Tensor),
     /// Parameters are read from the store in place: no copy per forward pass.
     Param(&'a Tensor),
+    /// A constant several tapes read without copying it (inputs computed once for many
+    /// forward passes).
+    Shared(Arc<Tensor>),
 }
 
 struct Node<'a> {
@@ -78,6 +83,11 @@ impl<'a> Tape<'a> {
         self.push_leaf(Value::Owned(value), false, None)
     }
 
+    /// A constant shared with other tapes (and threads): read in place, not copied.
+    pub fn constant_shared(&mut self, value: Arc<Tensor>) -> Var {
+        self.push_leaf(Value::Shared(value), false, None)
+    }
+
     /// An input whose gradient [`Tape::backward`] should return (tests, probes).
     pub fn leaf(&mut self, value: Tensor) -> Var {
         let rg = self.recording;
@@ -120,6 +130,7 @@ impl<'a> Tape<'a> {
         match &self.nodes[v.0].value {
             Value::Owned(t) => t,
             Value::Param(t) => t,
+            Value::Shared(t) => t,
         }
     }
 
@@ -266,6 +277,26 @@ mod tests {
         let l = tape.sum(s);
         let g = tape.backward(l).unwrap();
         assert_eq!(g.wrt(x).unwrap().data(), &[5.0, 1.0]);
+    }
+
+    #[test]
+    fn shared_constants_are_read_in_place_and_take_no_gradient() {
+        // L = Σ (x ⊙ c) on two tapes reading one shared c: dL/dx = c, and c is not copied.
+        let c = Arc::new(t(&[2.0, -3.0]));
+        for x0 in [1.0, 5.0] {
+            let mut tape = Tape::new();
+            let x = tape.leaf(t(&[x0, x0]));
+            let cv = tape.constant_shared(Arc::clone(&c));
+            assert!(std::ptr::eq(tape.value(cv).data().as_ptr(), c.data().as_ptr()));
+            assert!(!tape.requires_grad(cv));
+            let y = tape.mul(x, cv).unwrap();
+            let l = tape.sum(y);
+            assert_eq!(tape.value(l).data(), &[-x0]);
+            let g = tape.backward(l).unwrap();
+            assert_eq!(g.wrt(x).unwrap().data(), &[2.0, -3.0]);
+            assert!(g.wrt(cv).is_none());
+        }
+        assert_eq!(Arc::strong_count(&c), 1, "the tapes let go of it");
     }
 
     #[test]
