@@ -53,6 +53,19 @@ impl Unary {
             }
         }
     }
+
+    /// g ← g ⊙ f'(x, y) in place: [`Unary::accumulate_grad`]'s terms, for a buffer made
+    /// of the upstream gradient.
+    fn grad_in_place(self, g: &mut [f32], x: &[f32], y: &[f32]) {
+        match self {
+            Unary::Gelu => fastmath::transform_in_place(g, x, y, |g, x, _| g * fastmath::gelu_deriv(x)),
+            f => {
+                for ((g, &x), &y) in g.iter_mut().zip(x).zip(y) {
+                    *g *= f.deriv(x, y);
+                }
+            }
+        }
+    }
 }
 
 /// Adds `scale · Σ_reps g` (g viewed as [reps, dst.len()]) into `dst`: the adjoint of
@@ -63,10 +76,52 @@ fn add_reduced(dst: &mut [f32], g: &[f32], scale: f32) {
     }
 }
 
-/// Propagates `g` = ∂L/∂`out` through `op` into `slots`.
-pub(crate) fn backward(t: &Tape<'_>, op: &Op, out: Var, g: &Tensor, slots: &mut GradSlots<'_, '_>) {
-    let gv = g.data();
+/// Propagates `g` = ∂L/∂`out` through `op` into `slots`. Where an input's gradient is g
+/// itself or g transformed elementwise and its buffer does not exist yet, g's buffer
+/// becomes that gradient ([`GradSlots::is_fresh`]): no zeroed buffer, no extra pass, and
+/// the same values as adding onto zeros (up to the sign of a zero, which no parameter
+/// update can see).
+pub(crate) fn backward(t: &Tape<'_>, op: &Op, out: Var, mut g: Tensor, slots: &mut GradSlots<'_, '_>) {
     let val = |v: Var| t.value(v).data();
+    // Rules that can take g whole: g is handed on instead of being read.
+    match op {
+        // dx = g ⊙ f'(x, y)
+        Op::Unary { x, f } if slots.is_fresh(*x) => {
+            f.grad_in_place(g.data_mut(), val(*x), val(out));
+            return slots.give(*x, Some(g));
+        }
+        // da = g (a has the output's shape); db = Σ_broadcast g (negated for sub).
+        Op::Add { a, b } | Op::Sub { a, b } if slots.is_fresh(*a) => {
+            let sign = if matches!(op, Op::Sub { .. }) { -1.0 } else { 1.0 };
+            if let Some(db) = slots.get(*b) {
+                add_reduced(db.data_mut(), g.data(), sign);
+            }
+            return slots.give(*a, Some(g));
+        }
+        // da = g ⊙ b; db = Σ_broadcast g ⊙ a (read first: g becomes da).
+        Op::Mul { a, b } if slots.is_fresh(*a) => {
+            let (av, bv) = (val(*a), val(*b));
+            let n = bv.len().max(1);
+            if let Some(db) = slots.get(*b) {
+                let db = db.data_mut();
+                for (i, &gi) in g.data().iter().enumerate() {
+                    db[i % n] += gi * av[i];
+                }
+            }
+            for (i, gi) in g.data_mut().iter_mut().enumerate() {
+                *gi *= bv[i % n];
+            }
+            return slots.give(*a, Some(g));
+        }
+        // Same elements: dx = g.
+        Op::Reshape { x } if slots.is_fresh(*x) => {
+            let g = g.reshape(t.shape(*x).dims()).expect("a reshape keeps the element count");
+            return slots.give(*x, Some(g));
+        }
+        _ => {}
+    }
+    let g = &g;
+    let gv = g.data();
     match op {
         // dx = g ⊙ f'(x, y)
         Op::Unary { x, f } => {

@@ -158,6 +158,25 @@ simd_dispatch! {
     ) => accumulate_body
 }
 
+simd_dispatch! {
+    /// `dst ← f(dst, b, c)` elementwise: [`accumulate_in_place`]'s term written over its
+    /// first operand (a backward rule building a fresh buffer out of the upstream
+    /// gradient), with the same bits as adding it onto zeros.
+    pub(crate) fn transform_in_place<F: Fn(f32, f32, f32) -> f32>(
+        dst: &mut [f32],
+        b: &[f32],
+        c: &[f32],
+        f: F,
+    ) => transform_body
+}
+
+#[inline(always)]
+fn transform_body<F: Fn(f32, f32, f32) -> f32>(dst: &mut [f32], b: &[f32], c: &[f32], f: F) {
+    for ((d, &b), &c) in dst.iter_mut().zip(b).zip(c) {
+        *d = f(*d, b, c);
+    }
+}
+
 #[inline(always)]
 fn accumulate_body<F: Fn(f32, f32, f32) -> f32>(dst: &mut [f32], a: &[f32], b: &[f32], c: &[f32], f: F) {
     for (((d, &a), &b), &c) in dst.iter_mut().zip(a).zip(b).zip(c) {
@@ -315,6 +334,21 @@ mod tests {
             map_in_place(&mut fast, f);
             let base: Vec<f32> = xs.iter().map(|&x| f(x)).collect();
             assert!(fast.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+    }
+
+    #[test]
+    fn the_gelu_gradient_written_in_place_is_the_one_added_onto_zeros_bit_for_bit() {
+        let xs: Vec<f32> = sweep(-12.0, 12.0, 1003).collect();
+        let g: Vec<f32> = xs.iter().map(|x| 0.3 - 0.1 * x).collect();
+        let term = |g: f32, x: f32, _: f32| g * gelu_deriv(x);
+        let mut added = vec![0.0; xs.len()];
+        accumulate_in_place(&mut added, &g, &xs, &xs, term);
+        let mut written = g.clone();
+        transform_in_place(&mut written, &xs, &xs, term);
+        let scalar: Vec<f32> = g.iter().zip(&xs).map(|(&g, &x)| term(g, x, x)).collect();
+        for (w, (a, s)) in written.iter().zip(added.iter().zip(&scalar)) {
+            assert_eq!((w.to_bits(), w.to_bits()), (a.to_bits(), s.to_bits()));
         }
     }
 }

@@ -183,7 +183,7 @@ impl<'a> Tape<'a> {
             let (lower, upper) = grads.split_at_mut(i);
             // Intermediate gradients are dropped as soon as they are propagated.
             let Some(g) = upper[0].take() else { continue };
-            backprop::backward(self, op, Var(i), &g, &mut GradSlots { tape: self, slots: lower });
+            backprop::backward(self, op, Var(i), g, &mut GradSlots { tape: self, slots: lower });
         }
         let params = (0..=loss.0).filter_map(|i| self.nodes[i].param.map(|p| (p, i))).collect();
         Ok(Gradients { grads, params })
@@ -217,6 +217,13 @@ impl GradSlots<'_, '_> {
         }
         let shape = self.tape.shape(v);
         Some(self.slots[v.0].take().unwrap_or_else(|| Tensor::zeros_of(shape)))
+    }
+
+    /// Whether `v`'s gradient buffer does not exist yet (and one would be made for it):
+    /// a rule may then build the buffer out of the upstream gradient it owns and
+    /// [`GradSlots::give`] it, instead of adding into a zeroed one.
+    pub fn is_fresh(&self, v: Var) -> bool {
+        self.tape.requires_grad(v) && self.slots[v.0].is_none()
     }
 
     /// Returns a buffer from [`GradSlots::take`].
@@ -277,6 +284,52 @@ mod tests {
         let l = tape.sum(s);
         let g = tape.backward(l).unwrap();
         assert_eq!(g.wrt(x).unwrap().data(), &[5.0, 1.0]);
+    }
+
+    /// The rules that make an input's fresh gradient buffer out of the upstream gradient
+    /// (unary functions, add, sub, mul, reshape) give the values that adding onto an
+    /// existing buffer gives: the same op once with x's buffer fresh, once with x read
+    /// again later (x ⊙ 0 in the loss), so that x's buffer exists when the op's rule runs.
+    #[test]
+    fn gradients_built_from_the_upstream_buffer_equal_those_added_onto_zeros() {
+        type Op = fn(&mut Tape<'_>, Var, Var) -> Var;
+        let ops: [(&str, Op); 9] = [
+            ("gelu", |t, x, _| t.gelu(x)),
+            ("tanh", |t, x, _| t.tanh(x)),
+            ("relu", |t, x, _| t.relu(x)),
+            ("sigmoid", |t, x, _| t.sigmoid(x)),
+            ("exp", |t, x, _| t.exp(x)),
+            ("add", |t, x, b| t.add(x, b).unwrap()),
+            ("sub", |t, x, b| t.sub(x, b).unwrap()),
+            ("mul", |t, x, b| t.mul(x, b).unwrap()),
+            ("reshape", |t, x, _| t.reshape(x, &[3, 2]).unwrap()),
+        ];
+        let xs = [0.7, -1.3, 0.0, 2.2, -0.4, 1.1];
+        let bs = [0.5, -2.0];
+        let ws = [1.5, -0.25, 3.0, 0.75, -1.0, 2.0];
+        for (name, op) in ops {
+            let grads = |read_again: bool| {
+                let mut tape = Tape::new();
+                let x = tape.leaf(Tensor::from_vec(&[3, 2], xs.to_vec()).unwrap());
+                let b = tape.leaf(t(&bs));
+                let y = op(&mut tape, x, b);
+                let w = tape.constant(Tensor::from_vec(tape.shape(y).dims(), ws.to_vec()).unwrap());
+                let wy = tape.mul(y, w).unwrap();
+                let mut l = tape.sum(wy);
+                if read_again {
+                    let zero = tape.constant(Tensor::zeros(&[3, 2]).unwrap());
+                    let z = tape.mul(x, zero).unwrap();
+                    let z = tape.sum(z);
+                    l = tape.add(l, z).unwrap();
+                }
+                let g = tape.backward(l).unwrap();
+                let b_grad = g.wrt(b).map(|t| t.data().to_vec());
+                (g.wrt(x).unwrap().data().to_vec(), b_grad)
+            };
+            let (fresh, added) = (grads(false), grads(true));
+            assert_eq!(fresh, added, "{name}");
+            assert!(fresh.0.iter().any(|&v| v != 0.0), "{name}: a gradient flows");
+        }
     }
 
     #[test]
