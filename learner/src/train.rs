@@ -235,8 +235,13 @@ pub fn learn(
     let result = {
         let p: &dyn Policy = policy;
         // One per update: the policy's parameter-free work on each environment
-        // (MAST's patches) is done in the first epoch and shared by the others.
+        // (MAST's patches) is done once and shared by every epoch. It is done here,
+        // on this thread: made on the minibatch threads, these MBs that live for the
+        // whole update pushed a thread's glibc arena past its 64 MiB heap, which glibc
+        // then unmapped and mapped again, and some runs took hundreds of thousands of
+        // extra page faults (`/usr/bin/time` on `mastavn bench e2e --standalone`).
         let inputs = segment.inputs();
+        p.prepare(&inputs)?;
         update(
             &cfg.ppo,
             &mut store,

@@ -133,6 +133,13 @@ pub trait Policy: Send + Sync {
         store: &'a ParamStore,
         seq: &SeqObs<'_>,
     ) -> Result<(Var, Var)>;
+    /// Fills `inputs`' cache for every environment on the calling thread, before
+    /// [`Policy::evaluate_envs`] reads it from several (MAST: its patch matrices). The
+    /// default leaves the cache empty.
+    fn prepare(&self, inputs: &SegmentInputs<'_>) -> Result<()> {
+        let _ = inputs;
+        Ok(())
+    }
     /// [`Policy::evaluate`] of environments `envs` (indices into `inputs`, in that
     /// order) of a whole segment: the same outputs, bit for bit. The learner calls it
     /// for every part of every minibatch of an update with one `inputs`, so a policy

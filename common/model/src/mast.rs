@@ -603,9 +603,18 @@ impl Policy for Mast {
         self.evaluate_patches(t, store, vp, ap, seq.steps, seq.envs, seq.state.to_vec(), seq.dones)
     }
 
-    /// Each environment's patches are cut once per `inputs` (the first
-    /// epoch that reads it) and read in place by the later ones; a part of
-    /// several environments gathers their rows.
+    /// Cuts every environment's patches on this thread.
+    fn prepare(&self, inputs: &SegmentInputs<'_>) -> Result<()> {
+        for e in 0..inputs.envs() {
+            inputs.cached(e, || self.segment_patches(inputs, e))?;
+        }
+        Ok(())
+    }
+
+    /// Each environment's patches are cut once per `inputs` (by
+    /// [`Policy::prepare`], or else by the first epoch that reads it) and
+    /// read in place by the later ones; a part of several environments
+    /// gathers their rows.
     fn evaluate_envs<'a>(
         &self,
         t: &mut Tape<'a>,

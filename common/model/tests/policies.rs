@@ -293,28 +293,33 @@ fn batched_mast_evaluate_matches_the_stepwise_unroll() {
 /// `evaluate_envs` on a whole segment is `evaluate` of the environments
 /// copied out, bit for bit, in outputs and gradients: for one environment
 /// (MAST reads its cached patches in place), for several in any order (MAST
-/// gathers their rows), with the cache cold and warm.
+/// gathers their rows), with the cache filled on first use or by `prepare`.
 #[test]
 fn evaluate_envs_equals_evaluate_of_the_selected_environments() {
     for (name, p) in policies() {
         let mut s = seq(p.as_ref(), 3, 4, 21);
         s.dones[s.envs + 3] = 1; // env 3 ends after step 1
-        let inputs =
-            SegmentInputs::new(s.steps, s.envs, &s.depth, &s.audio, &s.state, s.dones.clone()).unwrap();
-        for envs in [vec![2], vec![3, 0], vec![1, 2, 3], vec![2]] {
-            let rows = s.steps * envs.len() * p.agents();
-            let mut rng = Rng::new(envs.len() as u64);
-            let (w, u) = (random(rows * ACTIONS, &mut rng), random(rows, &mut rng));
-            let selected = inputs.select(&envs);
-            let want =
-                outputs_and_gradients(p.as_ref(), &w, &u, |t, store| p.evaluate(t, store, &selected.view()));
-            let got = outputs_and_gradients(p.as_ref(), &w, &u, |t, store| {
-                p.evaluate_envs(t, store, &inputs, &envs)
-            });
-            assert!(want == got, "{name} envs {envs:?}");
+        let make =
+            || SegmentInputs::new(s.steps, s.envs, &s.depth, &s.audio, &s.state, s.dones.clone()).unwrap();
+        let (lazy, prepared) = (make(), make());
+        p.prepare(&prepared).unwrap();
+        for inputs in [&lazy, &prepared] {
+            for envs in [vec![2], vec![3, 0], vec![1, 2, 3], vec![2]] {
+                let rows = s.steps * envs.len() * p.agents();
+                let mut rng = Rng::new(envs.len() as u64);
+                let (w, u) = (random(rows * ACTIONS, &mut rng), random(rows, &mut rng));
+                let selected = inputs.select(&envs);
+                let want = outputs_and_gradients(p.as_ref(), &w, &u, |t, store| {
+                    p.evaluate(t, store, &selected.view())
+                });
+                let got = outputs_and_gradients(p.as_ref(), &w, &u, |t, store| {
+                    p.evaluate_envs(t, store, inputs, &envs)
+                });
+                assert!(want == got, "{name} envs {envs:?}");
+            }
         }
         let mut t = Tape::new();
-        assert!(p.evaluate_envs(&mut t, p.params(), &inputs, &[1, 4]).is_err(), "{name}: env 4 of 4");
+        assert!(p.evaluate_envs(&mut t, p.params(), &lazy, &[1, 4]).is_err(), "{name}: env 4 of 4");
     }
 }
 
