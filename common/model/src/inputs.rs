@@ -5,8 +5,12 @@
 //! One PPO update evaluates every environment of a segment once per epoch, each time
 //! with new parameters. Whatever a policy derives from the observations alone (MAST: the
 //! patch matrices of its embeddings) is the same every time, so [`SegmentInputs`] keeps
-//! it per environment, computed on first use and then shared by the later epochs (and
-//! threads) without a copy.
+//! it per environment, computed once ([`crate::Policy::prepare`], or on first use) and then
+//! shared by the epochs (and threads) without a copy. Fill the cache on the thread that
+//! owns the `SegmentInputs` where that can be done: buffers that live for a whole update
+//! but were made on short-lived minibatch threads pushed glibc's per-thread arenas past
+//! their 64 MiB heaps, which glibc unmaps and maps again (BENCHMARKS.md, "End to end",
+//! eighth session).
 
 use std::sync::{Arc, OnceLock};
 

@@ -136,8 +136,7 @@ pub trait Policy: Send + Sync {
     /// Fills `inputs`' cache for every environment on the calling thread, before
     /// [`Policy::evaluate_envs`] reads it from several (MAST: its patch matrices). The
     /// default leaves the cache empty.
-    fn prepare(&self, inputs: &SegmentInputs<'_>) -> Result<()> {
-        let _ = inputs;
+    fn prepare(&self, _inputs: &SegmentInputs<'_>) -> Result<()> {
         Ok(())
     }
     /// [`Policy::evaluate`] of environments `envs` (indices into `inputs`, in that

@@ -84,33 +84,6 @@ fn loss_value(p: &dyn Policy, s: &Seq, w: &[f32], u: &[f32]) -> f64 {
     a + b
 }
 
-/// The outputs `(logits, values)` of `forward` on `s`, and the gradient of
-/// Σ w·logits + Σ u·values with respect to every parameter (in store order).
-#[allow(clippy::type_complexity)]
-fn weighted_sum_gradients<P: Policy + ?Sized>(
-    p: &P,
-    s: &Seq,
-    w: &[f32],
-    u: &[f32],
-    forward: impl for<'a> Fn(&mut Tape<'a>, &'a P, &SeqObs<'_>) -> mastavn_model::Result<(Var, Var)>,
-) -> ((Tensor, Tensor), Vec<Tensor>) {
-    let rows = u.len();
-    let mut t = Tape::new();
-    let (lg, v) = forward(&mut t, p, &view(s)).unwrap();
-    let outputs = (t.value(lg).clone(), t.value(v).clone());
-    let wc = t.constant(Tensor::from_vec(&[rows, ACTIONS], w.to_vec()).unwrap());
-    let uc = t.constant(Tensor::from_vec(&[rows], u.to_vec()).unwrap());
-    let a = t.mul(lg, wc).unwrap();
-    let b = t.mul(v, uc).unwrap();
-    let (a, b) = (t.sum(a), t.sum(b));
-    let l = t.add(a, b).unwrap();
-    let grads = t.backward(l).unwrap();
-    let mut store = p.params().clone();
-    store.zero_grad();
-    grads.accumulate_into(&mut store);
-    (outputs, store.ids().map(|id| store.grad(id).clone()).collect())
-}
-
 /// Whole-model finite-difference check: backward through BPTT against
 /// central differences on a sample of every parameter's elements. Post-LN
 /// blocks over 8-wide tokens make the loss strongly curved, so plain central
@@ -126,8 +99,8 @@ fn whole_model_gradients_match_finite_differences() {
         let mut rng = Rng::new(5);
         let w = random(rows * ACTIONS, &mut rng);
         let u = random(rows, &mut rng);
-        let (_, analytic) =
-            weighted_sum_gradients(p.as_ref(), &s, &w, &u, |t, p, seq| p.evaluate(t, p.params(), seq));
+        let (_, _, analytic) =
+            outputs_and_gradients(p.as_ref(), &w, &u, |t, store| p.evaluate(t, store, &view(&s)));
         let ids: Vec<_> = p.params().ids().collect();
         // AV-Nav is piecewise linear (ReLU): its loss has kinks close to any
         // point, so it needs a tiny plain central step (rounding ≈ 1e-7·|L|/eps
@@ -262,10 +235,9 @@ fn batched_mast_evaluate_matches_the_stepwise_unroll() {
         let mut rng = Rng::new(17);
         let w = random(rows * ACTIONS, &mut rng);
         let u = random(rows, &mut rng);
-        let ((lg_b, v_b), g_b) =
-            weighted_sum_gradients(&p, &s, &w, &u, |t, p, seq| p.evaluate(t, p.params(), seq));
-        let ((lg_s, v_s), g_s) =
-            weighted_sum_gradients(&p, &s, &w, &u, |t, p, seq| p.evaluate_stepwise(t, p.params(), seq));
+        let (lg_b, v_b, g_b) = outputs_and_gradients(&p, &w, &u, |t, store| p.evaluate(t, store, &view(&s)));
+        let (lg_s, v_s, g_s) =
+            outputs_and_gradients(&p, &w, &u, |t, store| p.evaluate_stepwise(t, store, &view(&s)));
         let close = |a: &[f32], b: &[f32], what: &str| {
             assert_eq!(a.len(), b.len(), "{variant:?} {what}");
             for (i, (x, y)) in a.iter().zip(b).enumerate() {
@@ -323,8 +295,8 @@ fn evaluate_envs_equals_evaluate_of_the_selected_environments() {
     }
 }
 
-/// The outputs of `forward` and the gradient of Σ w·logits + Σ u·values
-/// with respect to every parameter.
+/// The outputs `(logits, values)` of `forward` and the gradient of
+/// Σ w·logits + Σ u·values with respect to every parameter (in store order).
 #[allow(clippy::type_complexity)]
 fn outputs_and_gradients(
     p: &dyn Policy,
