@@ -321,3 +321,34 @@ fn loans_zeroed_on_threads_hold_only_zeros() {
         assert!(loan.payload_mut().iter().all(|&v| v == 0.0), "round {round}: a fresh loan is zeroed");
     }
 }
+
+/// A loan to be overwritten is zeroed the first time its sample is loaned
+/// and afterwards holds the last rollout written into it: every float is
+/// either a zero or one of the rollouts, never anything else, and the
+/// samples come round again (the zeroing is skipped).
+#[test]
+fn loans_to_overwrite_hold_zeros_or_an_earlier_rollout() {
+    let _guard =
+        Watchdog::start("loans_to_overwrite_hold_zeros_or_an_earlier_rollout", Duration::from_secs(60));
+    let run = format!("wireover-{}", std::process::id());
+    let mut tx = RolloutSender::create(&run, 0, dims(), 1, 1).unwrap();
+    let mut rx = RolloutReceiver::create(&run, dims(), 1, 1).unwrap();
+    let mut reused = 0;
+    for round in 0..8u64 {
+        let mut loan = tx.loan_overwrite_on(2).unwrap();
+        let p = loan.payload_mut();
+        let first = p[0];
+        assert!(
+            p.iter().all(|&v| v == first) && (first == 0.0 || (1.0..=round as f32).contains(&first)),
+            "round {round}: the loan holds zeros or one earlier rollout ({first})"
+        );
+        reused += usize::from(first != 0.0);
+        p.fill(round as f32 + 1.0);
+        assert_eq!(loan.send(1, SegmentStats::default()).unwrap(), Some(round));
+        let mut whole = false;
+        let got =
+            rx.receive(Duration::from_secs(5), |_, p| whole = p.iter().all(|&v| v == round as f32 + 1.0));
+        assert!(got.unwrap().is_some() && whole, "round {round}: the rollout arrives whole");
+    }
+    assert!(reused > 0, "samples are loaned again without zeroing");
+}

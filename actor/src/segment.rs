@@ -114,6 +114,14 @@ impl Segment {
     /// same steps and agents) into environments `first..first + k` of this
     /// segment.
     pub fn read_payload(&mut self, layout: &RolloutLayout, payload: &[f32], first: usize) {
+        self.read_payload_on(layout, payload, first, 1);
+    }
+
+    /// [`Segment::read_payload`] with the observations (all but a few floats
+    /// per agent-step) copied on `threads` threads at once, each a
+    /// contiguous run of the per-step blocks (the first on this thread): a
+    /// default rollout's ~27 MB take ~4.5 ms on one thread of the learner.
+    pub fn read_payload_on(&mut self, layout: &RolloutLayout, payload: &[f32], first: usize, threads: usize) {
         let (d, src) = (self.dims, layout.dims);
         assert!(
             src.steps == d.steps
@@ -134,8 +142,20 @@ impl Segment {
                 dst[(t * e + first) * per..(t * e + first + k) * per].copy_from_slice(from);
             }
         };
-        block(&mut self.depth, &payload[layout.depth..], n * d.depth_len as usize);
-        block(&mut self.audio, &payload[layout.audio..], n * d.audio_len as usize);
+        let mut copies = Vec::with_capacity(2 * steps);
+        for (dst, at, per) in [
+            (&mut self.depth, layout.depth, n * d.depth_len as usize),
+            (&mut self.audio, layout.audio, n * d.audio_len as usize),
+        ] {
+            if per == 0 {
+                continue;
+            }
+            let src = &payload[at..at + steps * k * per];
+            for (to, from) in dst.chunks_mut(e * per).zip(src.chunks(k * per)) {
+                copies.push((&mut to[first * per..(first + k) * per], from));
+            }
+        }
+        copy_on(&mut copies, threads);
         let s = n * d.state_len as usize;
         self.state_start[first * s..(first + k) * s]
             .copy_from_slice(&payload[layout.state..layout.state + k * s]);
@@ -159,6 +179,37 @@ impl Segment {
             r.bootstrap_active_mut()[first * n + j] = payload[layout.bootstrap_active + j] != 0.0;
         }
     }
+}
+
+/// Does every `(to, from)` copy, cut into `threads` contiguous runs of about
+/// equal floats done at once (the first on this thread).
+fn copy_on(copies: &mut [(&mut [f32], &[f32])], threads: usize) {
+    let total: usize = copies.iter().map(|(_, from)| from.len()).sum();
+    let share = total.div_ceil(threads.max(1)).max(1);
+    std::thread::scope(|s| {
+        let mut rest = copies;
+        let mut mine = None;
+        while !rest.is_empty() {
+            // The shortest run of copies reaching `share` floats.
+            let (mut len, mut end) = (0, 0);
+            while end < rest.len() && len < share {
+                len += rest[end].1.len();
+                end += 1;
+            }
+            let (run, tail) = rest.split_at_mut(end);
+            rest = tail;
+            let copy = move || run.iter_mut().for_each(|(to, from)| to.copy_from_slice(from));
+            match mine {
+                None => mine = Some(copy),
+                Some(_) => {
+                    s.spawn(copy);
+                }
+            }
+        }
+        if let Some(mut copy) = mine {
+            copy();
+        }
+    });
 }
 
 #[cfg(test)]
@@ -258,5 +309,34 @@ mod tests {
         a.write_payload(&layout, &mut payload);
         same.read_payload(&layout, &payload, 0);
         assert_eq!(same, a);
+    }
+
+    /// Cut over any number of threads, the copy fills the batch exactly as
+    /// one thread does, with or without depth.
+    #[test]
+    fn reading_on_threads_equals_reading_on_one() {
+        for depth_len in [0, 5] {
+            let one = RolloutDims { steps: 5, envs: 2, agents: 2, depth_len, audio_len: 7, state_len: 3 };
+            let layout = RolloutLayout::new(one);
+            let payloads: Vec<Vec<f32>> = [1.0, 100.0, -50.0]
+                .map(|salt| {
+                    let mut p = vec![f32::NAN; layout.len];
+                    filled(one, salt).write_payload(&layout, &mut p);
+                    p
+                })
+                .into();
+            let read = |threads: usize| {
+                let mut batch = Segment::new(RolloutDims { envs: 6, ..one });
+                for (slot, p) in [2, 0, 1].into_iter().zip(&payloads) {
+                    batch.read_payload_on(&layout, p, slot * 2, threads);
+                }
+                batch
+            };
+            let want = read(1);
+            assert!(want.depth.iter().chain(&want.audio).all(|v| v.is_finite()));
+            for threads in [0, 2, 3, 4, 7, 64] {
+                assert_eq!(read(threads), want, "{threads} threads, depth_len {depth_len}");
+            }
+        }
     }
 }

@@ -111,7 +111,8 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &Arc<AtomicBool>) -> Result
     while !stop.load(Ordering::Relaxed) {
         let layout = *sender.layout();
         let t0 = std::time::Instant::now();
-        let mut loan = sender.loan_on(env_threads)?;
+        // `collect_into` writes every float of the sample.
+        let mut loan = sender.loan_overwrite_on(env_threads)?;
         let t1 = std::time::Instant::now();
         collector.collect_into(policy.as_ref(), &layout, loan.payload_mut())?;
         let t2 = std::time::Instant::now();

@@ -7,8 +7,9 @@
 //! made with version `u`, in `async` mode the first K rollouts whose
 //! version is at most `max_policy_lag` behind (older ones are dropped and
 //! counted) — copying each sample once into its environment slots of the
-//! batch; PPO on the batch; publish version `u + 1`. Invalid samples (wrong
-//! run, sizes, length, NaN) are rejected by the receiver and counted, never
+//! batch (the scan for NaN and the copy both on `ppo.threads` threads);
+//! PPO on the batch; publish version `u + 1`. Invalid samples (wrong run,
+//! sizes, length, NaN) are rejected by the receiver and counted, never
 //! trained on. Exactly-once is checked per actor by sequence numbers: a
 //! sequence number at or below the last one consumed from that actor
 //! (without a restart, which starts again at 0) is counted as a duplicate.
@@ -145,7 +146,10 @@ pub fn run_learner(
     // Under systemd there is no launcher to clean up after a killed run.
     mastavn_wire::admin::cleanup_dead_nodes()?;
     let (senders, subscribers, queue) = port_limits(k);
-    let mut receiver = RolloutReceiver::create(&spec.run_id, dims, senders, queue)?;
+    // The learner's threads are idle while it waits for rollouts: they scan
+    // and copy each one.
+    let threads = cfg.ppo.threads;
+    let mut receiver = RolloutReceiver::create(&spec.run_id, dims, senders, queue)?.with_threads(threads);
     let params = flat_len(policy.params());
     let mut weights = WeightsPublisher::create(&spec.run_id, params, subscribers)?;
     let metrics_path = spec.out.join("metrics.jsonl");
@@ -206,7 +210,7 @@ pub fn run_learner(
                     Mode::Sync => actor,
                     Mode::Async => count,
                 };
-                batch.read_payload(&layout, payload, slot * e);
+                batch.read_payload_on(&layout, payload, slot * e, threads);
                 took = Some(true);
             })?;
             let Some(h) = got else { continue };

@@ -158,6 +158,20 @@ pub fn validate(
     run: u64,
     expect: &RolloutDims,
 ) -> Result<(), Reject> {
+    validate_on(header, payload, run, expect, 1)
+}
+
+/// [`validate`] with the finiteness scan of the payload cut into `threads`
+/// contiguous shares scanned at once (the first on this thread): a default
+/// rollout is ~27 MB, ~5 ms of scanning on one thread of the learner while
+/// its other cores wait.
+pub fn validate_on(
+    header: &RolloutHeader,
+    payload: &[f32],
+    run: u64,
+    expect: &RolloutDims,
+    threads: usize,
+) -> Result<(), Reject> {
     if header.magic != MAGIC {
         return Err(Reject::Magic);
     }
@@ -171,10 +185,29 @@ pub fn validate(
     if header.payload_len as usize != layout.len || payload.len() != layout.len {
         return Err(Reject::Length);
     }
-    if !all_finite(payload) {
+    if !all_finite_on(payload, threads) {
         return Err(Reject::NonFinite);
     }
     Ok(())
+}
+
+/// Below this many floats a payload is scanned on the calling thread alone.
+const SCAN_ALONE: usize = 1 << 18;
+
+/// [`all_finite`] on `threads` contiguous shares at once.
+fn all_finite_on(xs: &[f32], threads: usize) -> bool {
+    let threads = threads.clamp(1, xs.len().div_ceil(SCAN_ALONE).max(1));
+    if threads == 1 {
+        return all_finite(xs);
+    }
+    let share = xs.len().div_ceil(threads);
+    std::thread::scope(|s| {
+        let mut shares = xs.chunks(share);
+        let first = shares.next().unwrap_or_default();
+        let rest: Vec<_> = shares.map(|c| s.spawn(move || all_finite(c))).collect();
+        let ok = all_finite(first);
+        rest.into_iter().fold(ok, |ok, h| h.join().expect("finiteness scan") && ok)
+    })
 }
 
 /// Whether no element is NaN or ±∞: those are the floats whose exponent bits are all set.
@@ -225,6 +258,24 @@ mod tests {
     }
 
     #[test]
+    fn the_threaded_scan_finds_what_one_thread_finds() {
+        // Long enough for 1–4 shares of at least SCAN_ALONE floats each.
+        let n = 4 * SCAN_ALONE + 4096 + 3;
+        let mut xs = vec![1.5f32; n];
+        for threads in [0, 1, 2, 3, 4, 7] {
+            assert!(all_finite_on(&xs, threads), "{threads} threads");
+            for at in [0, SCAN_ALONE - 1, SCAN_ALONE, n / 3, n / 2 + 1, 2 * SCAN_ALONE + 5, n - 1] {
+                xs[at] = f32::NAN;
+                assert!(!all_finite_on(&xs, threads), "NaN at {at}, {threads} threads");
+                xs[at] = f32::NEG_INFINITY;
+                assert!(!all_finite_on(&xs, threads), "-inf at {at}, {threads} threads");
+                xs[at] = 1.5;
+            }
+        }
+        assert!(all_finite_on(&[], 4) && !all_finite_on(&[f32::INFINITY], 4));
+    }
+
+    #[test]
     fn validation_names_what_is_wrong() {
         let d = dims();
         let l = RolloutLayout::new(d);
@@ -237,7 +288,9 @@ mod tests {
         assert_eq!(validate(&h, &p[1..], 5, &d), Err(Reject::Length));
         let other = RolloutDims { steps: 4, ..d };
         assert_eq!(validate(&h, &p, 5, &other), Err(Reject::Dims));
+        assert_eq!(validate_on(&h, &p, 5, &d, 3), Ok(()));
         p[7] = f32::NAN;
         assert_eq!(validate(&h, &p, 5, &d), Err(Reject::NonFinite));
+        assert_eq!(validate_on(&h, &p, 5, &d, 3), Err(Reject::NonFinite));
     }
 }

@@ -28,7 +28,7 @@ use iceoryx2::port::BackpressureAction;
 use iceoryx2::prelude::*;
 use iceoryx2::sample_mut::SampleMut;
 
-use crate::layout::{validate, Reject, RolloutDims, RolloutHeader, RolloutLayout, MAGIC};
+use crate::layout::{validate_on, Reject, RolloutDims, RolloutHeader, RolloutLayout, MAGIC};
 use crate::run_hash;
 
 /// Errors of the transport, naming the operation that failed.
@@ -145,6 +145,9 @@ pub struct RolloutSender {
     seq: u64,
     layout: RolloutLayout,
     stop: Option<Arc<AtomicBool>>,
+    /// Payload addresses of the samples this sender has written every
+    /// float of ([`RolloutSender::loan_overwrite_on`]).
+    written: Vec<usize>,
 }
 
 /// Episode counts a sender reports with a rollout.
@@ -222,6 +225,7 @@ impl RolloutSender {
             seq: 0,
             layout,
             stop,
+            written: Vec::new(),
         })
     }
 
@@ -246,6 +250,30 @@ impl RolloutSender {
             self.publisher.loan_slice_uninit(self.layout.len).map_err(ipc("loan rollout sample"))?;
         zero_on(sample.payload_mut(), threads);
         // SAFETY: `zero_on` wrote every element of the payload.
+        let sample = unsafe { sample.assume_init() };
+        Ok(RolloutLoan { sender: self, sample })
+    }
+
+    /// A loan for a caller that writes every float of the payload before
+    /// sending it (as [`RolloutSender::send`]'s `fill` must): the payload
+    /// holds zeros the first time this sender loans that sample's memory
+    /// (zeroed on `threads` threads, as by [`RolloutSender::loan_on`]) and
+    /// afterwards whatever this sender last wrote there — a rollout it sent
+    /// or gave up. It saves a pass over the sample per rollout: zeroing a
+    /// default rollout (~27 MB) took ~3 ms of an actor's time on its two
+    /// cores, between receiving weights and starting to collect.
+    pub fn loan_overwrite_on(&mut self, threads: usize) -> Result<RolloutLoan<'_>, TransportError> {
+        let mut sample =
+            self.publisher.loan_slice_uninit(self.layout.len).map_err(ipc("loan rollout sample"))?;
+        let at = sample.payload_mut().as_ptr() as usize;
+        if !self.written.contains(&at) {
+            zero_on(sample.payload_mut(), threads);
+            self.written.push(at);
+        }
+        // SAFETY: every element of this memory was written, by `zero_on`
+        // now or on an earlier loan of the same sample; only this sender
+        // writes its samples (receivers get read-only views), and every
+        // loan has the same length.
         let sample = unsafe { sample.assume_init() };
         Ok(RolloutLoan { sender: self, sample })
     }
@@ -359,6 +387,7 @@ pub struct RolloutReceiver {
     run: u64,
     dims: RolloutDims,
     rejected: HashMap<Reject, u64>,
+    threads: usize,
 }
 
 impl RolloutReceiver {
@@ -381,7 +410,15 @@ impl RolloutReceiver {
             run: run_hash(run_id),
             dims,
             rejected: HashMap::new(),
+            threads: 1,
         })
+    }
+
+    /// Scans each sample's payload for NaN and infinity on `threads`
+    /// threads ([`crate::validate_on`]); one unless set.
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        self.threads = threads.max(1);
+        self
     }
 
     /// Waits up to `timeout` for the next valid rollout and hands its header
@@ -397,7 +434,7 @@ impl RolloutReceiver {
         loop {
             while let Some(sample) = self.subscriber.receive().map_err(ipc("receive rollout"))? {
                 let header = *sample.user_header();
-                match validate(&header, sample.payload(), self.run, &self.dims) {
+                match validate_on(&header, sample.payload(), self.run, &self.dims, self.threads) {
                     Ok(()) => {
                         read(&header, sample.payload());
                         return Ok(Some(header));
