@@ -235,13 +235,14 @@ pub fn learn(
     let result = {
         let p: &dyn Policy = policy;
         // One per update: the policy's parameter-free work on each environment
-        // (MAST's patches) is done once and shared by every epoch. It is done here,
-        // on this thread: made on the minibatch threads, these MBs that live for the
-        // whole update pushed a thread's glibc arena past its 64 MiB heap, which glibc
-        // then unmapped and mapped again, and some runs took hundreds of thousands of
-        // extra page faults (`/usr/bin/time` on `mastavn bench e2e --standalone`).
+        // (MAST's patches) is done once and shared by every epoch. Its buffers are
+        // made here, on this thread (the work is spread over `ppo.threads`): made on
+        // the minibatch threads, these MBs that live for the whole update pushed a
+        // thread's glibc arena past its 64 MiB heap, which glibc then unmapped and
+        // mapped again, and some runs took hundreds of thousands of extra page
+        // faults (`/usr/bin/time` on `mastavn bench e2e --standalone`).
         let inputs = segment.inputs();
-        p.prepare(&inputs)?;
+        p.prepare(&inputs, cfg.ppo.threads)?;
         update(
             &cfg.ppo,
             &mut store,

@@ -168,6 +168,11 @@ impl<'s> SegmentInputs<'s> {
         out
     }
 
+    /// Whether environment `env`'s cache is filled (false for an index out of range).
+    pub fn is_cached(&self, env: usize) -> bool {
+        self.cache.get(env).is_some_and(|slot| slot.get().is_some())
+    }
+
     /// What a policy derives from environment `env`'s observations alone: `make`'s
     /// result, computed the first time it is asked for and shared afterwards. Threads
     /// asking for the same environment at once may both compute it (the first stored

@@ -133,10 +133,11 @@ pub trait Policy: Send + Sync {
         store: &'a ParamStore,
         seq: &SeqObs<'_>,
     ) -> Result<(Var, Var)>;
-    /// Fills `inputs`' cache for every environment on the calling thread, before
-    /// [`Policy::evaluate_envs`] reads it from several (MAST: its patch matrices). The
+    /// Fills `inputs`' cache for every environment, before [`Policy::evaluate_envs`]
+    /// reads it from several threads (MAST: its patch matrices), with the buffers
+    /// made on the calling thread and the work spread over `threads` threads. The
     /// default leaves the cache empty.
-    fn prepare(&self, _inputs: &SegmentInputs<'_>) -> Result<()> {
+    fn prepare(&self, _inputs: &SegmentInputs<'_>, _threads: usize) -> Result<()> {
         Ok(())
     }
     /// [`Policy::evaluate`] of environments `envs` (indices into `inputs`, in that

@@ -31,11 +31,14 @@ mod infer;
 use infer::Workspace;
 
 use crate::layers::{Attention, EncoderBlock, Gru, LayerNorm, Linear, Mlp};
-use crate::patches::{audio_grid, audio_patches, depth_grid, depth_patches, PatchGrid};
+use crate::patches::{audio_grid, cut_audio, cut_depth, depth_grid, PatchGrid, PatchSink, SliceSink};
 use crate::{
     act_once, check_len, unroll, ActOut, ModelError, ObsSpec, Policy, Result, SegmentInputs, SeqObs, StepObs,
     WorkspacePool, ACTIONS,
 };
+
+/// One environment's depth and audio patch values over a segment, being cut.
+type PatchBuffers = (Vec<f32>, Vec<f32>);
 
 /// Which MAST.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -284,9 +287,9 @@ impl Mast {
     fn patches(&self, envs: usize, depth: &[f32], audio: &[f32]) -> Result<(Tensor, Tensor)> {
         let bn = envs * self.agents;
         let (vg, ag) = (self.vgrid, self.agrid);
-        let mut vp = vec![0.0; bn * vg.count() * vg.len];
-        let mut ap = vec![0.0; bn * ag.count() * ag.len];
-        self.patches_into(envs, depth, audio, &mut vp, &mut ap)?;
+        let mut vp = Vec::with_capacity(bn * vg.count() * vg.len);
+        let mut ap = Vec::with_capacity(bn * ag.count() * ag.len);
+        self.cut_patches(envs, depth, audio, &mut vp, &mut ap)?;
         Ok((
             Tensor::from_vec(&[bn, vg.count(), vg.len], vp)?,
             Tensor::from_vec(&[bn, ag.count(), ag.len], ap)?,
@@ -303,22 +306,27 @@ impl Mast {
         vp: &mut [f32],
         ap: &mut [f32],
     ) -> Result<()> {
+        self.cut_patches(envs, depth, audio, &mut SliceSink::new(vp), &mut SliceSink::new(ap))
+    }
+
+    /// [`Mast::patches_into`] appending to any sinks.
+    fn cut_patches(
+        &self,
+        envs: usize,
+        depth: &[f32],
+        audio: &[f32],
+        vp: &mut impl PatchSink,
+        ap: &mut impl PatchSink,
+    ) -> Result<()> {
         let bn = envs * self.agents;
         check_len("depth", bn * self.spec.depth_len(), depth.len())?;
         check_len("audio", bn * self.spec.audio_len(), audio.len())?;
         let (vg, ag) = (self.vgrid, self.agrid);
         let [pf, pt] = self.cfg.audio_patch;
+        let (dl, al) = (self.spec.depth_len(), self.spec.audio_len());
         for i in 0..bn {
-            let img = &depth[i * self.spec.depth_len()..][..self.spec.depth_len()];
-            depth_patches(
-                img,
-                self.spec.depth_cols,
-                self.cfg.depth_patch,
-                vg,
-                &mut vp[i * vg.count() * vg.len..],
-            );
-            let spec = &audio[i * self.spec.audio_len()..][..self.spec.audio_len()];
-            audio_patches(spec, self.spec.audio, pf, pt, ag, &mut ap[i * ag.count() * ag.len..]);
+            cut_depth(&depth[i * dl..][..dl], self.spec.depth_cols, self.cfg.depth_patch, vg, vp);
+            cut_audio(&audio[i * al..][..al], self.spec.audio, pf, pt, ag, ap);
         }
         Ok(())
     }
@@ -368,18 +376,41 @@ impl Mast {
     /// `inputs`, rows `[step][agent]`: `[depth, audio]` as
     /// [`Mast::patches`] cuts them.
     fn segment_patches(&self, inputs: &SegmentInputs<'_>, env: usize) -> Result<Vec<Arc<Tensor>>> {
-        let (steps, n) = (inputs.steps(), self.agents);
+        let mut bufs = self.segment_patch_buffers(inputs);
+        self.cut_segment_patches(inputs, env, &mut bufs)?;
+        self.segment_patch_tensors(inputs, bufs)
+    }
+
+    /// Empty buffers with room for one environment's [`Mast::segment_patches`].
+    fn segment_patch_buffers(&self, inputs: &SegmentInputs<'_>) -> PatchBuffers {
+        let rows = inputs.steps() * self.agents;
         let (vg, ag) = (self.vgrid, self.agrid);
-        let (vl, al) = (n * vg.count() * vg.len, n * ag.count() * ag.len);
-        let mut vp = vec![0.0; steps * vl];
-        let mut ap = vec![0.0; steps * al];
-        for k in 0..steps {
-            let (depth, audio) = (inputs.depth_at(k, env), inputs.audio_at(k, env));
-            self.patches_into(1, depth, audio, &mut vp[k * vl..][..vl], &mut ap[k * al..][..al])?;
+        (Vec::with_capacity(rows * vg.count() * vg.len), Vec::with_capacity(rows * ag.count() * ag.len))
+    }
+
+    /// Appends environment `env`'s patches to `bufs` (depth, audio).
+    fn cut_segment_patches(
+        &self,
+        inputs: &SegmentInputs<'_>,
+        env: usize,
+        (vp, ap): &mut PatchBuffers,
+    ) -> Result<()> {
+        for k in 0..inputs.steps() {
+            self.cut_patches(1, inputs.depth_at(k, env), inputs.audio_at(k, env), vp, ap)?;
         }
+        Ok(())
+    }
+
+    fn segment_patch_tensors(
+        &self,
+        inputs: &SegmentInputs<'_>,
+        (vp, ap): PatchBuffers,
+    ) -> Result<Vec<Arc<Tensor>>> {
+        let rows = inputs.steps() * self.agents;
+        let (vg, ag) = (self.vgrid, self.agrid);
         Ok(vec![
-            Arc::new(Tensor::from_vec(&[steps * n, vg.count(), vg.len], vp)?),
-            Arc::new(Tensor::from_vec(&[steps * n, ag.count(), ag.len], ap)?),
+            Arc::new(Tensor::from_vec(&[rows, vg.count(), vg.len], vp)?),
+            Arc::new(Tensor::from_vec(&[rows, ag.count(), ag.len], ap)?),
         ])
     }
 
@@ -603,10 +634,28 @@ impl Policy for Mast {
         self.evaluate_patches(t, store, vp, ap, seq.steps, seq.envs, seq.state.to_vec(), seq.dones)
     }
 
-    /// Cuts every environment's patches on this thread.
-    fn prepare(&self, inputs: &SegmentInputs<'_>) -> Result<()> {
-        for e in 0..inputs.envs() {
-            inputs.cached(e, || self.segment_patches(inputs, e))?;
+    /// Cuts every environment's patches not cut yet: the buffers are made on
+    /// this thread (see [`SegmentInputs`]) and filled on `threads` threads
+    /// at once, each a contiguous run of environments (the first on this
+    /// thread; a default segment's 27 MB took ~10 ms on one).
+    fn prepare(&self, inputs: &SegmentInputs<'_>, threads: usize) -> Result<()> {
+        let mut work: Vec<(usize, PatchBuffers)> = (0..inputs.envs())
+            .filter(|&e| !inputs.is_cached(e))
+            .map(|e| (e, self.segment_patch_buffers(inputs)))
+            .collect();
+        let share = work.len().div_ceil(threads.max(1)).max(1);
+        let cut = |run: &mut [(usize, PatchBuffers)]| -> Result<()> {
+            run.iter_mut().try_for_each(|(env, b)| self.cut_segment_patches(inputs, *env, b))
+        };
+        std::thread::scope(|s| {
+            let mut runs = work.chunks_mut(share);
+            let mine = runs.next();
+            let others: Vec<_> = runs.map(|run| s.spawn(move || cut(run))).collect();
+            let first = mine.map_or(Ok(()), cut);
+            others.into_iter().map(|h| h.join().expect("patch thread")).fold(first, Result::and)
+        })?;
+        for (env, b) in work {
+            inputs.cached(env, || self.segment_patch_tensors(inputs, b))?;
         }
         Ok(())
     }

@@ -34,23 +34,73 @@ pub fn audio_grid(shape: [usize; 3], pf: usize, pt: usize) -> PatchGrid {
     PatchGrid { rows: shape[0].div_ceil(pf), cols: shape[1].div_ceil(pt), len: pf * pt * shape[2] }
 }
 
+/// Where patches are written, in their order: runs of copied values and of
+/// zeros. A slice ([`SliceSink`]) is filled from its start; a `Vec` grows,
+/// so a buffer made with its capacity is written once, with no zeroing pass.
+pub trait PatchSink {
+    /// Appends `src`.
+    fn copy(&mut self, src: &[f32]);
+    /// Appends `n` zeros.
+    fn zeros(&mut self, n: usize);
+}
+
+impl PatchSink for Vec<f32> {
+    fn copy(&mut self, src: &[f32]) {
+        self.extend_from_slice(src);
+    }
+
+    fn zeros(&mut self, n: usize) {
+        self.resize(self.len() + n, 0.0);
+    }
+}
+
+/// A slice written from its start.
+pub struct SliceSink<'a> {
+    out: &'a mut [f32],
+    at: usize,
+}
+
+impl<'a> SliceSink<'a> {
+    /// Writes `out` from its first element on.
+    pub fn new(out: &'a mut [f32]) -> Self {
+        SliceSink { out, at: 0 }
+    }
+
+    /// Values written so far.
+    pub fn written(&self) -> usize {
+        self.at
+    }
+}
+
+impl PatchSink for SliceSink<'_> {
+    fn copy(&mut self, src: &[f32]) {
+        self.out[self.at..self.at + src.len()].copy_from_slice(src);
+        self.at += src.len();
+    }
+
+    fn zeros(&mut self, n: usize) {
+        self.out[self.at..self.at + n].fill(0.0);
+        self.at += n;
+    }
+}
+
 /// Writes the depth patches of one image into `out` (`count × len`).
 pub fn depth_patches(img: &[f32], cols: usize, p: usize, grid: PatchGrid, out: &mut [f32]) {
+    cut_depth(img, cols, p, grid, &mut SliceSink::new(out));
+}
+
+/// Appends the depth patches of one image to `out` (`count × len` values).
+pub fn cut_depth(img: &[f32], cols: usize, p: usize, grid: PatchGrid, out: &mut impl PatchSink) {
     for gr in 0..grid.rows {
         for gc in 0..grid.cols {
-            let dst = &mut out[(gr * grid.cols + gc) * grid.len..][..grid.len];
             for r in 0..p {
-                let src = &img[(gr * p + r) * cols + gc * p..][..p];
-                dst[r * p..(r + 1) * p].copy_from_slice(src);
+                out.copy(&img[(gr * p + r) * cols + gc * p..][..p]);
             }
         }
     }
 }
 
 /// Writes the audio patches of one spectrogram into `out` (`count × len`).
-/// Within a patch row (one frequency bin) the frames and channels are
-/// contiguous in both the spectrogram and the patch, so each row is one copy
-/// of the frames inside the image and a fill of those past its edge.
 pub fn audio_patches(
     spec: &[f32],
     shape: [usize; 3],
@@ -59,19 +109,33 @@ pub fn audio_patches(
     grid: PatchGrid,
     out: &mut [f32],
 ) {
+    cut_audio(spec, shape, pf, pt, grid, &mut SliceSink::new(out));
+}
+
+/// Appends the audio patches of one spectrogram to `out` (`count × len`
+/// values). Within a patch row (one frequency bin) the frames and channels
+/// are contiguous in both the spectrogram and the patch, so each row is one
+/// copy of the frames inside the image and zeros for those past its edge.
+pub fn cut_audio(
+    spec: &[f32],
+    shape: [usize; 3],
+    pf: usize,
+    pt: usize,
+    grid: PatchGrid,
+    out: &mut impl PatchSink,
+) {
     let [freq, frames, ch] = shape;
     for gr in 0..grid.rows {
         for gc in 0..grid.cols {
-            let dst = &mut out[(gr * grid.cols + gc) * grid.len..][..grid.len];
             let t0 = gc * pt;
             let inside = frames.saturating_sub(t0).min(pt) * ch;
-            for (f, row) in dst.chunks_exact_mut(pt * ch).enumerate() {
+            for f in 0..pf {
                 let ff = gr * pf + f;
                 if ff < freq {
-                    row[..inside].copy_from_slice(&spec[(ff * frames + t0) * ch..][..inside]);
-                    row[inside..].fill(0.0);
+                    out.copy(&spec[(ff * frames + t0) * ch..][..inside]);
+                    out.zeros(pt * ch - inside);
                 } else {
-                    row.fill(0.0);
+                    out.zeros(pt * ch);
                 }
             }
         }
@@ -118,6 +182,9 @@ mod tests {
         depth_patches(&img, 4, 2, g, &mut out);
         // Patch (0,1) holds pixels (0,2),(0,3),(1,2),(1,3) = 2,3,6,7.
         assert_eq!(&out[4..8], &[2.0, 3.0, 6.0, 7.0]);
+        let mut grown = Vec::new();
+        cut_depth(&img, 4, 2, g, &mut grown);
+        assert_eq!(grown, out);
     }
 
     #[test]
@@ -143,6 +210,10 @@ mod tests {
             audio_patches(&spec, shape, pf, pt, g, &mut fast);
             audio_patches_naive(&spec, shape, pf, pt, g, &mut naive);
             assert_eq!(fast, naive, "{shape:?} in {pf}x{pt}");
+            let mut grown = Vec::with_capacity(g.count() * g.len);
+            cut_audio(&spec, shape, pf, pt, g, &mut grown);
+            assert_eq!((grown.len(), grown.capacity()), (g.count() * g.len, g.count() * g.len));
+            assert_eq!(grown, naive, "{shape:?} in {pf}x{pt}, grown");
         }
     }
 }

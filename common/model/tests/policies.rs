@@ -273,9 +273,14 @@ fn evaluate_envs_equals_evaluate_of_the_selected_environments() {
         s.dones[s.envs + 3] = 1; // env 3 ends after step 1
         let make =
             || SegmentInputs::new(s.steps, s.envs, &s.depth, &s.audio, &s.state, s.dones.clone()).unwrap();
-        let (lazy, prepared) = (make(), make());
-        p.prepare(&prepared).unwrap();
-        for inputs in [&lazy, &prepared] {
+        let (lazy, prepared, on_four, partly) = (make(), make(), make(), make());
+        p.prepare(&prepared, 2).unwrap();
+        p.prepare(&on_four, 4).unwrap();
+        // One environment read before `prepare` fills the others on one thread.
+        let mut t = Tape::new();
+        p.evaluate_envs(&mut t, p.params(), &partly, &[1]).unwrap();
+        p.prepare(&partly, 1).unwrap();
+        for inputs in [&lazy, &prepared, &on_four, &partly] {
             for envs in [vec![2], vec![3, 0], vec![1, 2, 3], vec![2]] {
                 let rows = s.steps * envs.len() * p.agents();
                 let mut rng = Rng::new(envs.len() as u64);
