@@ -121,18 +121,23 @@ pub(crate) fn sum8(row: &[f32]) -> f32 {
 
 /// The maximum of a row (−∞ for an empty one) with eight running partial maxima: a fold
 /// with `f32::max` is a serial chain that the compiler may not reorder (NaN rules), so it
-/// does not vectorise. The maximum is exact, so the order does not change the result.
+/// does not vectorise. The maximum is exact, so the order does not change the result
+/// (nor does taking an element twice): a row of 8 or more starts from its last eight, so
+/// that there is no scalar tail, and the eight partial maxima meet in a tree.
 #[inline(always)]
 pub(crate) fn max8(row: &[f32]) -> f32 {
-    let mut acc = [f32::NEG_INFINITY; 8];
-    let chunks = row.chunks_exact(8);
-    let tail = chunks.remainder().iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    for c in chunks {
+    let n = row.len();
+    if n < 8 {
+        return row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    }
+    let mut acc: [f32; 8] = std::array::from_fn(|i| row[n - 8 + i]);
+    for c in row.chunks_exact(8) {
         for i in 0..8 {
             acc[i] = acc[i].max(c[i]);
         }
     }
-    acc.iter().copied().fold(tail, f32::max)
+    let four: [f32; 4] = std::array::from_fn(|i| acc[i].max(acc[i + 4]));
+    four[0].max(four[2]).max(four[1].max(four[3]))
 }
 
 simd_dispatch! {
@@ -319,10 +324,21 @@ mod tests {
 
     #[test]
     fn partial_sums_and_maxima_equal_the_serial_ones() {
-        for n in [0, 1, 7, 8, 9, 16, 26, 52] {
-            let row: Vec<f32> = (0..n).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.25).collect();
-            assert_eq!(max8(&row), row.iter().copied().fold(f32::NEG_INFINITY, f32::max), "n = {n}");
+        let serial_max = |row: &[f32]| row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        for n in [0, 1, 7, 8, 9, 15, 16, 26, 52, 62] {
+            let mut row: Vec<f32> = (0..n).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.25).collect();
+            assert_eq!(max8(&row), serial_max(&row), "n = {n}");
             assert!((sum8(&row) - row.iter().sum::<f32>()).abs() < 1e-6, "n = {n}");
+            // The maximum anywhere, hidden entries (−∞) around it, and an all-hidden row.
+            for at in 0..n {
+                let keep = row[at];
+                row[at] = 9.0;
+                assert_eq!(max8(&row), 9.0, "n = {n}, max at {at}");
+                row[at] = f32::NEG_INFINITY;
+                assert_eq!(max8(&row), serial_max(&row), "n = {n}, -inf at {at}");
+                row[at] = keep;
+            }
+            assert_eq!(max8(&vec![f32::NEG_INFINITY; n]), f32::NEG_INFINITY, "n = {n}");
         }
     }
 

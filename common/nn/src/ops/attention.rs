@@ -9,6 +9,7 @@
 //! function from primitive ops; tests hold the two to agree, values and gradients.
 
 use crate::error::{NnError, Result};
+use crate::fastmath::{fast_exp, max8, sum8};
 use crate::gemm::{gemm, View};
 use crate::op::Op;
 use crate::ops::softmax::softmax_in_place;
@@ -188,14 +189,51 @@ simd_dispatch! {
     fn masked_softmax_rows(p: &mut [f32], tk: usize, mask: Option<&[f32]>) => masked_softmax_rows_body
 }
 
+/// Blocks of at most this many scores run each stage of the row loops as one pass over the
+/// whole block, the per-row maxima, sums or dot products spread over their rows in a
+/// scratch block: rows as short as MAST's (15 or 16 tokens per head, 62 keys) otherwise
+/// spend most of their time in the scalar tails past the last full vector. Larger blocks go
+/// row by row. Either way every element gets the same operations, so the results are the
+/// same bit for bit.
+const FLAT: usize = 512;
+
+/// [`masked_softmax_rows`] row by row (blocks over [`FLAT`]; the reference for the flat
+/// passes in tests).
+#[inline(always)]
+fn softmax_rows_one_by_one(p: &mut [f32], tk: usize) {
+    for row in p.chunks_exact_mut(tk) {
+        softmax_in_place(row);
+    }
+}
+
 #[inline(always)]
 fn masked_softmax_rows_body(p: &mut [f32], tk: usize, mask: Option<&[f32]>) {
     if let Some(m) = mask {
         p.iter_mut().zip(m).for_each(|(s, a)| *s += a);
     }
-    for row in p.chunks_exact_mut(tk) {
-        softmax_in_place(row);
+    if p.is_empty() {
+        return;
     }
+    if p.len() > FLAT {
+        return softmax_rows_one_by_one(p, tk);
+    }
+    // softmax_in_place's steps, each over the whole block: x − max, e^·, × 1/Σ.
+    let mut spread = [0.0f32; FLAT];
+    let spread = &mut spread[..p.len()];
+    for (row, r) in p.chunks_exact(tk).zip(spread.chunks_exact_mut(tk)) {
+        r.fill(max8(row));
+    }
+    p.iter_mut().zip(spread.iter()).for_each(|(v, &m)| *v = fast_exp(*v - m));
+    for (row, r) in p.chunks_exact_mut(tk).zip(spread.chunks_exact_mut(tk)) {
+        if r[0] == f32::NEG_INFINITY {
+            // Every key hidden: the row outputs 0 (its e^· above was of NaN).
+            row.fill(0.0);
+            r.fill(0.0);
+        } else {
+            r.fill(1.0 / sum8(row));
+        }
+    }
+    p.iter_mut().zip(spread.iter()).for_each(|(v, &inv)| *v *= inv);
 }
 
 simd_dispatch! {
@@ -207,6 +245,24 @@ simd_dispatch! {
 
 #[inline(always)]
 fn softmax_backward_rows_body(ds: &mut [f32], p: &[f32], tk: usize) {
+    if ds.is_empty() {
+        return;
+    }
+    if ds.len() > FLAT {
+        return softmax_backward_one_by_one(ds, p, tk);
+    }
+    // The row dot products spread over their rows, then one pass over the block (see FLAT).
+    let mut spread = [0.0f32; FLAT];
+    let spread = &mut spread[..ds.len()];
+    for ((dsr, pr), r) in ds.chunks_exact(tk).zip(p.chunks_exact(tk)).zip(spread.chunks_exact_mut(tk)) {
+        r.fill(dot8(dsr, pr));
+    }
+    ds.iter_mut().zip(p).zip(spread.iter()).for_each(|((d, &pv), &dot)| *d = pv * (*d - dot));
+}
+
+/// [`softmax_backward_rows`] row by row (blocks over [`FLAT`]; the reference in tests).
+#[inline(always)]
+fn softmax_backward_one_by_one(ds: &mut [f32], p: &[f32], tk: usize) {
     for (dsr, pr) in ds.chunks_exact_mut(tk).zip(p.chunks_exact(tk)) {
         let dot = dot8(dsr, pr);
         dsr.iter_mut().zip(pr).for_each(|(d, &pv)| *d = pv * (*d - dot));
@@ -389,6 +445,35 @@ mod tests {
             softmax_backward_rows(&mut fast_ds, &fast, tk);
             softmax_backward_rows_body(&mut base_ds, &base, tk);
             assert_eq!(bits(&fast_ds), bits(&base_ds));
+        }
+    }
+
+    #[test]
+    fn flat_block_passes_are_bit_identical_to_row_by_row() {
+        // Widths with and without vector tails, blocks from one row to past FLAT (which
+        // take the row-by-row path themselves), hidden rows and keys, and finite biases.
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for (tq, tk) in [(1, 1), (2, 2), (1, 62), (2, 62), (15, 15), (16, 16), (3, 8), (7, 9), (33, 16)] {
+            let scores: Vec<f32> = randn(&[tq, tk], tk as u64).into_vec().iter().map(|x| 6.0 * x).collect();
+            let mut mask = randn(&[tq, tk], 2).into_vec();
+            mask[(tq / 2) * tk..(tq / 2 + 1) * tk].fill(f32::NEG_INFINITY);
+            mask[tk - 1] = f32::NEG_INFINITY;
+            for m in [None, Some(&mask[..])] {
+                let mut flat = scores.clone();
+                masked_softmax_rows_body(&mut flat, tk, m);
+                let mut rows = scores.clone();
+                if let Some(m) = m {
+                    rows.iter_mut().zip(m).for_each(|(s, a)| *s += a);
+                }
+                softmax_rows_one_by_one(&mut rows, tk);
+                assert_eq!(bits(&flat), bits(&rows), "softmax {tq}x{tk}, mask {}", m.is_some());
+                assert!(flat.iter().all(|v| v.is_finite()));
+                let dp: Vec<f32> = randn(&[tq, tk], 3).into_vec();
+                let (mut flat_ds, mut rows_ds) = (dp.clone(), dp);
+                softmax_backward_rows_body(&mut flat_ds, &flat, tk);
+                softmax_backward_one_by_one(&mut rows_ds, &rows, tk);
+                assert_eq!(bits(&flat_ds), bits(&rows_ds), "backward {tq}x{tk}, mask {}", m.is_some());
+            }
         }
     }
 
