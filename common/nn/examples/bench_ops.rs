@@ -13,6 +13,10 @@
 //!     fwd 16.8 → 22.5, fwd+bwd 20.1 → 23.4 GFLOP/s
 //!   conv stack fwd+bwd           27–41 GFLOP/s
 //! Attention at head width 32 is bound by softmax and per-head GEMM overhead, not flops.
+//!   MAST's encoder shapes, before / after the softmax rows' flat passes (ninth session,
+//!   three interleaved runs of each build, release):
+//!     [64,15,64] h4: fwd 5.8–9.4 → 17.3–18.8, fwd+bwd 9.4–15.0 → 18.1–20.7 GFLOP/s
+//!     [64,16,64] h4: fwd 8.9–15.5 → 18.5–18.8, fwd+bwd 12.7–20.7 → 20.8–23.4 GFLOP/s
 //!   broadcast add fwd+bwd (position embedding + bias over [64,46,64], idle machine):
 //!     8.2–8.5 ms per 20 passes, ~3.6 GB/s of outputs, the same with AVX2 builds of the
 //!     broadcast and row-sum loops (tried, not kept): allocation and zeroing, not lanes.
@@ -56,37 +60,15 @@ fn main() {
     let g = 6.0 * (m * k * n) as f64 / secs / 1e9;
     println!("matmul fwd+bwd: {g:.1} GFLOP/s ({:.0}% of peak)", 100.0 * g / peak);
 
-    // Attention: b = 64 sequences of 64 tokens, d = 128, 4 heads, causal mask.
-    let (bt, tk, d, heads) = (64, 64, 128, 4);
-    let (q, kk, v) = (randn(&[bt, tk, d], 3), randn(&[bt, tk, d], 4), randn(&[bt, tk, d], 5));
-    let mask = Mask::causal(tk);
-    let flops = 4.0 * (bt * tk * tk * d) as f64;
-    for (name, fused) in [("fused", true), ("naive", false)] {
-        let fwd = time(|| {
-            let mut t = Tape::no_grad();
-            let (qv, kv, vv) = (t.constant(q.clone()), t.constant(kk.clone()), t.constant(v.clone()));
-            if fused {
-                t.attention(qv, kv, vv, heads, &mask).unwrap();
-            } else {
-                attention_naive(&mut t, qv, kv, vv, heads, &mask).unwrap();
-            }
-        });
-        let train = time(|| {
-            let mut t = Tape::new();
-            let (qv, kv, vv) = (t.leaf(q.clone()), t.leaf(kk.clone()), t.leaf(v.clone()));
-            let y = if fused {
-                t.attention(qv, kv, vv, heads, &mask).unwrap()
-            } else {
-                attention_naive(&mut t, qv, kv, vv, heads, &mask).unwrap()
-            };
-            let l = t.sum(y);
-            t.backward(l).unwrap();
-        });
-        println!(
-            "attention {name} [{bt},{tk},{d}] h{heads}: fwd {:.1} GFLOP/s, fwd+bwd {:.1} GFLOP/s",
-            flops / fwd / 1e9,
-            3.0 * flops / train / 1e9
-        );
+    // Attention: b = 64 sequences of 64 tokens, d = 128, 4 heads, causal mask; then MAST's
+    // encoder self-attention as the learner runs it (a minibatch part of 32 steps × 2 agents,
+    // 15 audio or 16 visual tokens, d = 64, 4 heads of 16, no mask), fused only.
+    for (bt, tk, d, heads, mask, naive_too) in [
+        (64, 64, 128, 4, Mask::causal(64), true),
+        (64, 15, 64, 4, Mask::None, false),
+        (64, 16, 64, 4, Mask::None, false),
+    ] {
+        attention_rows(bt, tk, d, heads, &mask, naive_too);
     }
 
     // Convolution: 32 depth images 64x64, 1 -> 32 channels 8x8 stride 4, then 32 -> 64 4x4 stride 2.
@@ -126,4 +108,40 @@ fn main() {
         secs * 1e3,
         bytes / secs / 1e9
     );
+}
+
+/// Attention forward and forward + backward throughput at one shape (GFLOP/s of the QKᵀ and
+/// PV products), fused and, with `naive_too`, built from primitive ops.
+fn attention_rows(bt: usize, tk: usize, d: usize, heads: usize, mask: &Mask, naive_too: bool) {
+    let (q, kk, v) = (randn(&[bt, tk, d], 3), randn(&[bt, tk, d], 4), randn(&[bt, tk, d], 5));
+    let flops = 4.0 * (bt * tk * tk * d) as f64;
+    let kinds: &[(&str, bool)] =
+        if naive_too { &[("fused", true), ("naive", false)] } else { &[("fused", true)] };
+    for &(name, fused) in kinds {
+        let fwd = time(|| {
+            let mut t = Tape::no_grad();
+            let (qv, kv, vv) = (t.constant(q.clone()), t.constant(kk.clone()), t.constant(v.clone()));
+            if fused {
+                t.attention(qv, kv, vv, heads, mask).unwrap();
+            } else {
+                attention_naive(&mut t, qv, kv, vv, heads, mask).unwrap();
+            }
+        });
+        let train = time(|| {
+            let mut t = Tape::new();
+            let (qv, kv, vv) = (t.leaf(q.clone()), t.leaf(kk.clone()), t.leaf(v.clone()));
+            let y = if fused {
+                t.attention(qv, kv, vv, heads, mask).unwrap()
+            } else {
+                attention_naive(&mut t, qv, kv, vv, heads, mask).unwrap()
+            };
+            let l = t.sum(y);
+            t.backward(l).unwrap();
+        });
+        println!(
+            "attention {name} [{bt},{tk},{d}] h{heads}: fwd {:.1} GFLOP/s, fwd+bwd {:.1} GFLOP/s",
+            flops / fwd / 1e9,
+            3.0 * flops / train / 1e9
+        );
+    }
 }
