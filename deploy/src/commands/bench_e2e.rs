@@ -7,8 +7,8 @@
 //!    segments, agent-steps consumed per second.
 //! 3. **run** (skipped with `--standalone`): `mastavn train` with K actor processes for `--seconds`
 //!    (stopped as by SIGTERM), agent-steps trained per second of the
-//!    learner's loop from the first rollout on; the learner's busy fraction (time in PPO updates) and
-//!    the share of actor time spent sending rollouts over iceoryx2.
+//!    learner's loop from the first rollout on; the learner's busy fraction (time in PPO updates),
+//!    its rate in those updates, and the share of actor time spent sending rollouts over iceoryx2.
 //!
 //! In sync mode actors and learner take turns, and when both use every core
 //! (actors = cores, `ppo.threads` = cores) an update lasts the actors'
@@ -180,6 +180,10 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
         "e2e_fraction_of_time_shared_bound": e2e / time_shared(actor_rate * k as f64),
         "e2e_fraction_of_time_shared_bound_in_run": e2e / time_shared(in_run),
         "learner_busy_fraction": f(&learner, "train_seconds") / loop_seconds.max(1e-9),
+        // The learner's rate inside the run (agent-steps trained per second of PPO updates):
+        // next to the standalone phase, which moves with the machine, it tells whether a
+        // ratio above is the run's or that phase's.
+        "learner_in_run_agent_steps_per_s": trained / f(&learner, "train_seconds").max(1e-9),
         "actor_ipc_share": send / busy.max(1e-9),
         "actor_standalone_cache_hit_rates": standalone_hit_rates,
         "actor_cache_hit_rates": hit_rates,
