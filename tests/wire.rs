@@ -322,6 +322,26 @@ fn loans_zeroed_on_threads_hold_only_zeros() {
     }
 }
 
+/// A held rollout is the one sent, read in place; dropping it lets the
+/// next one through.
+#[test]
+fn held_rollouts_are_the_ones_sent() {
+    let _guard = Watchdog::start("held_rollouts_are_the_ones_sent", Duration::from_secs(60));
+    let run = format!("wirehold-{}", std::process::id());
+    let mut tx = RolloutSender::create(&run, 3, dims(), 4, 2).unwrap();
+    let mut rx = RolloutReceiver::create(&run, dims(), 4, 2).unwrap().with_threads(2);
+    for round in 0..3u64 {
+        let value = round as f32 + 0.5;
+        assert_eq!(tx.send(7 + round, SegmentStats::default(), |p| p.fill(value)).unwrap(), Some(round));
+        let held = rx.receive_held(Duration::from_secs(5)).unwrap().expect("the rollout arrives");
+        let h = held.header();
+        assert_eq!((h.actor, h.seq, h.weight_version), (3, round, 7 + round));
+        assert!(held.payload().iter().all(|&v| v == value), "round {round}: the payload as sent");
+        drop(held);
+    }
+    assert!(rx.receive_held(Duration::from_millis(100)).unwrap().is_none(), "nothing else was sent");
+}
+
 /// A loan to be overwritten is zeroed the first time its sample is loaned
 /// and afterwards holds the last rollout written into it: every float is
 /// either a zero or one of the rollouts, never anything else, and the

@@ -52,12 +52,24 @@ impl Segment {
 
     /// Every environment of the segment as the policy trains on it.
     pub fn inputs(&self) -> SegmentInputs<'_> {
+        self.inputs_over(&self.depth, &self.audio).expect("a segment's buffers have the lengths of its dims")
+    }
+
+    /// [`Segment::inputs`] with the observations read from `depth` and `audio`
+    /// (laid out as this segment's, `[t][e][n][len]`) instead of this segment's
+    /// own buffers: a learner with one actor reads them in the received
+    /// payload, in shared memory, with no copy. Refused if their lengths do
+    /// not fit the dims.
+    pub fn inputs_over<'a>(
+        &'a self,
+        depth: &'a [f32],
+        audio: &'a [f32],
+    ) -> mastavn_model::Result<SegmentInputs<'a>> {
         let d = self.dims;
         let (steps, envs) = (d.steps as usize, d.envs as usize);
         let dones =
             (0..steps).flat_map(|t| (0..envs).map(move |e| u8::from(self.rollout.done(t, e)))).collect();
-        SegmentInputs::new(steps, envs, &self.depth, &self.audio, &self.state_start, dones)
-            .expect("a segment's buffers have the lengths of its dims")
+        SegmentInputs::new(steps, envs, depth, audio, &self.state_start, dones)
     }
 
     /// The observations, start state and dones of environments `envs` (in
@@ -122,6 +134,30 @@ impl Segment {
     /// contiguous run of the per-step blocks (the first on this thread): a
     /// default rollout's ~27 MB take ~4.5 ms on one thread of the learner.
     pub fn read_payload_on(&mut self, layout: &RolloutLayout, payload: &[f32], first: usize, threads: usize) {
+        self.read_payload_parts(layout, payload, first, Some(threads));
+    }
+
+    /// [`Segment::read_payload`] of everything but the observations (a few
+    /// floats per agent-step), for a learner that reads the observations in
+    /// the payload itself ([`Segment::inputs_over`]); this segment's own
+    /// observation buffers are left as they are.
+    pub fn read_payload_except_observations(
+        &mut self,
+        layout: &RolloutLayout,
+        payload: &[f32],
+        first: usize,
+    ) {
+        self.read_payload_parts(layout, payload, first, None);
+    }
+
+    /// The copy, with the observations on `observations` threads, or without them.
+    fn read_payload_parts(
+        &mut self,
+        layout: &RolloutLayout,
+        payload: &[f32],
+        first: usize,
+        observations: Option<usize>,
+    ) {
         let (d, src) = (self.dims, layout.dims);
         assert!(
             src.steps == d.steps
@@ -142,20 +178,22 @@ impl Segment {
                 dst[(t * e + first) * per..(t * e + first + k) * per].copy_from_slice(from);
             }
         };
-        let mut copies = Vec::with_capacity(2 * steps);
-        for (dst, at, per) in [
-            (&mut self.depth, layout.depth, n * d.depth_len as usize),
-            (&mut self.audio, layout.audio, n * d.audio_len as usize),
-        ] {
-            if per == 0 {
-                continue;
+        if let Some(threads) = observations {
+            let mut copies = Vec::with_capacity(2 * steps);
+            for (dst, at, per) in [
+                (&mut self.depth, layout.depth, n * d.depth_len as usize),
+                (&mut self.audio, layout.audio, n * d.audio_len as usize),
+            ] {
+                if per == 0 {
+                    continue;
+                }
+                let src = &payload[at..at + steps * k * per];
+                for (to, from) in dst.chunks_mut(e * per).zip(src.chunks(k * per)) {
+                    copies.push((&mut to[first * per..(first + k) * per], from));
+                }
             }
-            let src = &payload[at..at + steps * k * per];
-            for (to, from) in dst.chunks_mut(e * per).zip(src.chunks(k * per)) {
-                copies.push((&mut to[first * per..(first + k) * per], from));
-            }
+            copy_on(&mut copies, threads);
         }
-        copy_on(&mut copies, threads);
         let s = n * d.state_len as usize;
         self.state_start[first * s..(first + k) * s]
             .copy_from_slice(&payload[layout.state..layout.state + k * s]);
@@ -309,6 +347,32 @@ mod tests {
         a.write_payload(&layout, &mut payload);
         same.read_payload(&layout, &payload, 0);
         assert_eq!(same, a);
+    }
+
+    /// Everything but the observations, read into a batch of the payload's
+    /// own width, plus the observations read in the payload itself, is what
+    /// the whole copy gives the policy; the batch's observation buffers are
+    /// left alone.
+    #[test]
+    fn inputs_over_the_payload_equal_those_of_the_copy() {
+        let dims = RolloutDims { steps: 3, envs: 2, agents: 2, depth_len: 5, audio_len: 4, state_len: 3 };
+        let layout = RolloutLayout::new(dims);
+        let mut payload = vec![f32::NAN; layout.len];
+        filled(dims, 7.0).write_payload(&layout, &mut payload);
+        let mut copied = Segment::new(dims);
+        copied.read_payload(&layout, &payload, 0);
+        let mut rest = Segment::new(dims);
+        rest.read_payload_except_observations(&layout, &payload, 0);
+        assert_eq!(rest.rollout, copied.rollout);
+        assert_eq!(rest.state_start, copied.state_start);
+        assert!(rest.depth.iter().chain(&rest.audio).all(|&v| v == 0.0), "observations not copied");
+        let (depth, audio) =
+            (&payload[layout.depth..][..rest.depth.len()], &payload[layout.audio..][..rest.audio.len()]);
+        let over = rest.inputs_over(depth, audio).unwrap();
+        for envs in [vec![0, 1], vec![1], vec![1, 0]] {
+            assert_eq!(over.select(&envs), copied.inputs().select(&envs), "envs {envs:?}");
+        }
+        assert!(rest.inputs_over(&depth[1..], audio).is_err(), "a short depth section is refused");
     }
 
     /// Cut over any number of threads, the copy fills the batch exactly as

@@ -22,10 +22,10 @@ use mastavn_actor::shards::{ShardConfig, Shards};
 use mastavn_audio::SoundLibrary;
 use mastavn_model::avnav::AvNav;
 use mastavn_model::mast::Mast;
-use mastavn_model::{ModelError, ObsSpec, Policy};
+use mastavn_model::{ModelError, ObsSpec, Policy, SegmentInputs};
 use mastavn_nn::optim::Adam;
 use mastavn_nn::NnError;
-use mastavn_ppo::{update, PpoError, UpdateStats};
+use mastavn_ppo::{update, PpoError, Rollout, UpdateStats};
 use mastavn_sim::episode::EpisodeStream;
 use mastavn_sim::metrics::{EpisodeMetrics, Summary};
 use mastavn_sim::set::SceneStore;
@@ -230,6 +230,21 @@ pub fn learn(
     u: u64,
     updates: u64,
 ) -> Result<UpdateStats, TrainError> {
+    learn_on(cfg, policy, adam, &segment.rollout, &segment.inputs(), u, updates)
+}
+
+/// [`learn`] on a segment given as its PPO buffers and its inputs (which may
+/// read the observations elsewhere than in a [`Segment`]: see
+/// [`Segment::inputs_over`]); `inputs` should be fresh, its cache empty.
+pub fn learn_on(
+    cfg: &TrainConfig,
+    policy: &mut dyn Policy,
+    adam: &mut Adam,
+    rollout: &Rollout,
+    inputs: &SegmentInputs<'_>,
+    u: u64,
+    updates: u64,
+) -> Result<UpdateStats, TrainError> {
     adam.config.lr = cfg.ppo.lr_at(u, updates);
     let mut store = std::mem::take(policy.params_mut());
     let result = {
@@ -241,16 +256,10 @@ pub fn learn(
         // thread's glibc arena past its 64 MiB heap, which glibc then unmapped and
         // mapped again, and some runs took hundreds of thousands of extra page
         // faults (`/usr/bin/time` on `mastavn bench e2e --standalone`).
-        let inputs = segment.inputs();
-        p.prepare(&inputs, cfg.ppo.threads)?;
-        update(
-            &cfg.ppo,
-            &mut store,
-            adam,
-            &segment.rollout,
-            cfg.seed ^ u.wrapping_mul(0x9E37_79B9),
-            |t, s, envs| p.evaluate_envs(t, s, &inputs, envs).map_err(as_nn),
-        )
+        p.prepare(inputs, cfg.ppo.threads)?;
+        update(&cfg.ppo, &mut store, adam, rollout, cfg.seed ^ u.wrapping_mul(0x9E37_79B9), |t, s, envs| {
+            p.evaluate_envs(t, s, inputs, envs).map_err(as_nn)
+        })
     };
     *policy.params_mut() = store;
     Ok(result?)

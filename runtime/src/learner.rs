@@ -7,8 +7,10 @@
 //! made with version `u`, in `async` mode the first K rollouts whose
 //! version is at most `max_policy_lag` behind (older ones are dropped and
 //! counted) — copying each sample once into its environment slots of the
-//! batch (the scan for NaN and the copy both on `ppo.threads` threads);
-//! PPO on the batch; publish version `u + 1`. Invalid samples (wrong run,
+//! batch (the scan for NaN and the copy both on `ppo.threads` threads; one
+//! sync actor's sample is the whole batch, and its observations are trained
+//! on in shared memory, the sample held until the update is done); PPO on
+//! the batch; publish version `u + 1`. Invalid samples (wrong run,
 //! sizes, length, NaN) are rejected by the receiver and counted, never
 //! trained on. Exactly-once is checked per actor by sequence numbers: a
 //! sequence number at or below the last one consumed from that actor
@@ -25,7 +27,9 @@ use serde::Serialize;
 use mastavn_actor::segment::Segment;
 use mastavn_learner::checkpoint::{obs_spec_for, save_policy};
 use mastavn_learner::config::Mode;
-use mastavn_learner::train::{build_policy, build_world, final_eval, learn, RecentEpisodes, UpdateLog};
+use mastavn_learner::train::{
+    build_policy, build_world, final_eval, learn, learn_on, RecentEpisodes, UpdateLog,
+};
 use mastavn_nn::optim::Adam;
 use mastavn_sim::metrics::Summary;
 use mastavn_wire::weights::{WeightsCounters, WeightsPublisher};
@@ -182,6 +186,10 @@ pub fn run_learner(
     'updates: for u in done_updates..updates {
         // Gather K rollouts.
         let mut filled = vec![false; k];
+        // One sync actor's rollout is the whole batch in the batch's layout: it is
+        // trained on in shared memory (held until the update is done), not copied.
+        let in_place = k == 1 && cfg.runtime.mode == Mode::Sync;
+        let mut held = None;
         let mut count = 0;
         let mut lag = 0u64;
         let (mut episodes, mut successes, mut spl_sum) = (0u32, 0u32, 0f64);
@@ -191,40 +199,31 @@ pub fn run_learner(
                 break 'updates;
             }
             weights.serve_new_subscribers()?;
-            let mut took = None;
-            let got = receiver.receive(Duration::from_millis(100), |h, payload| {
-                let actor = h.actor as usize;
-                if actor >= k {
-                    return;
-                }
-                let lag = version.saturating_sub(h.weight_version);
-                let fresh = match cfg.runtime.mode {
-                    Mode::Sync => h.weight_version == version && !filled[actor],
-                    Mode::Async => lag <= cfg.runtime.max_policy_lag && h.weight_version <= version,
-                };
-                if !fresh {
-                    took = Some(false);
-                    return;
-                }
-                let slot = match cfg.runtime.mode {
-                    Mode::Sync => actor,
-                    Mode::Async => count,
-                };
-                batch.read_payload_on(&layout, payload, slot * e, threads);
-                took = Some(true);
-            })?;
-            let Some(h) = got else { continue };
+            let Some(got) = receiver.receive_held(Duration::from_millis(100))? else { continue };
+            let h = *got.header();
             let actor = h.actor as usize;
-            if actor >= k {
+            let fresh = actor < k
+                && match cfg.runtime.mode {
+                    Mode::Sync => h.weight_version == version && !filled[actor],
+                    Mode::Async => {
+                        version.saturating_sub(h.weight_version) <= cfg.runtime.max_policy_lag
+                            && h.weight_version <= version
+                    }
+                };
+            if !fresh {
                 report.stale_dropped += 1;
                 continue;
             }
-            match took {
-                Some(true) => {}
-                _ => {
-                    report.stale_dropped += 1;
-                    continue;
-                }
+            let slot = match cfg.runtime.mode {
+                Mode::Sync => actor,
+                Mode::Async => count,
+            };
+            if in_place {
+                // The batch is this one rollout: train on its observations where they are.
+                batch.read_payload_except_observations(&layout, got.payload(), 0);
+                held = Some(got);
+            } else {
+                batch.read_payload_on(&layout, got.payload(), slot * e, threads);
             }
             if let Some(prev) = last_seq[actor] {
                 if h.seq <= prev && h.seq != 0 {
@@ -246,7 +245,17 @@ pub fn run_learner(
             spl_sum += f64::from(h.spl_sum);
         }
         let t = Instant::now();
-        let stats = learn(cfg, policy.as_mut(), &mut adam, &batch, u, updates)?;
+        let stats = match held.take() {
+            Some(got) => {
+                let p = got.payload();
+                let (depth, audio) =
+                    (&p[layout.depth..][..batch.depth.len()], &p[layout.audio..][..batch.audio.len()]);
+                let inputs =
+                    batch.inputs_over(depth, audio).map_err(mastavn_learner::train::TrainError::from)?;
+                learn_on(cfg, policy.as_mut(), &mut adam, &batch.rollout, &inputs, u, updates)?
+            }
+            None => learn(cfg, policy.as_mut(), &mut adam, &batch, u, updates)?,
+        };
         report.train_seconds += t.elapsed().as_secs_f64();
         env_steps += steps_per_update;
         report.updates = u + 1;

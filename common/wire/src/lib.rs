@@ -23,7 +23,9 @@ pub mod transport;
 pub mod weights;
 
 pub use layout::{validate, validate_on, Reject, RolloutDims, RolloutHeader, RolloutLayout, MAGIC};
-pub use transport::{now_ns, RolloutLoan, RolloutReceiver, RolloutSender, SegmentStats, TransportError};
+pub use transport::{
+    now_ns, ReceivedRollout, RolloutLoan, RolloutReceiver, RolloutSender, SegmentStats, TransportError,
+};
 pub use weights::{
     validate_weights, WeightsCounters, WeightsError, WeightsHeader, WeightsPublisher, WeightsSubscriber,
     WeightsUpdate, WEIGHTS_MAGIC,

@@ -80,6 +80,7 @@ type RolloutService =
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [f32], RolloutHeader>;
 type EventService = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
 type RolloutSubscriber = Subscriber<ipc::Service, [f32], RolloutHeader>;
+type RolloutSample = iceoryx2::sample::Sample<ipc::Service, [f32], RolloutHeader>;
 
 /// Builds both services (publish–subscribe and event) for a run.
 fn open_services(
@@ -379,6 +380,24 @@ impl RolloutLoan<'_> {
     }
 }
 
+/// A received rollout that passed validation, read in place in shared memory
+/// ([`RolloutReceiver::receive_held`]); dropping it releases the sample.
+pub struct ReceivedRollout {
+    sample: RolloutSample,
+}
+
+impl ReceivedRollout {
+    /// The header.
+    pub fn header(&self) -> &RolloutHeader {
+        self.sample.user_header()
+    }
+
+    /// The payload, laid out by the receiver's [`RolloutLayout`].
+    pub fn payload(&self) -> &[f32] {
+        self.sample.payload()
+    }
+}
+
 /// The learner's end.
 pub struct RolloutReceiver {
     _node: Node<ipc::Service>,
@@ -430,15 +449,23 @@ impl RolloutReceiver {
         timeout: Duration,
         mut read: impl FnMut(&RolloutHeader, &[f32]),
     ) -> Result<Option<RolloutHeader>, TransportError> {
+        Ok(self.receive_held(timeout)?.map(|r| {
+            read(r.header(), r.payload());
+            *r.header()
+        }))
+    }
+
+    /// [`RolloutReceiver::receive`] that hands out the valid rollout itself,
+    /// still in shared memory, for as long as the caller holds it (the
+    /// learner trains on one actor's rollout in place). While it is held it
+    /// takes one place of this receiver's buffer.
+    pub fn receive_held(&mut self, timeout: Duration) -> Result<Option<ReceivedRollout>, TransportError> {
         let deadline = Instant::now() + timeout;
         loop {
             while let Some(sample) = self.subscriber.receive().map_err(ipc("receive rollout"))? {
                 let header = *sample.user_header();
                 match validate_on(&header, sample.payload(), self.run, &self.dims, self.threads) {
-                    Ok(()) => {
-                        read(&header, sample.payload());
-                        return Ok(Some(header));
-                    }
+                    Ok(()) => return Ok(Some(ReceivedRollout { sample })),
                     Err(why) => *self.rejected.entry(why).or_insert(0) += 1,
                 }
             }
