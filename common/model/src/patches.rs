@@ -65,11 +65,6 @@ impl<'a> SliceSink<'a> {
     pub fn new(out: &'a mut [f32]) -> Self {
         SliceSink { out, at: 0 }
     }
-
-    /// Values written so far.
-    pub fn written(&self) -> usize {
-        self.at
-    }
 }
 
 impl PatchSink for SliceSink<'_> {
@@ -84,11 +79,6 @@ impl PatchSink for SliceSink<'_> {
     }
 }
 
-/// Writes the depth patches of one image into `out` (`count × len`).
-pub fn depth_patches(img: &[f32], cols: usize, p: usize, grid: PatchGrid, out: &mut [f32]) {
-    cut_depth(img, cols, p, grid, &mut SliceSink::new(out));
-}
-
 /// Appends the depth patches of one image to `out` (`count × len` values).
 pub fn cut_depth(img: &[f32], cols: usize, p: usize, grid: PatchGrid, out: &mut impl PatchSink) {
     for gr in 0..grid.rows {
@@ -98,18 +88,6 @@ pub fn cut_depth(img: &[f32], cols: usize, p: usize, grid: PatchGrid, out: &mut 
             }
         }
     }
-}
-
-/// Writes the audio patches of one spectrogram into `out` (`count × len`).
-pub fn audio_patches(
-    spec: &[f32],
-    shape: [usize; 3],
-    pf: usize,
-    pt: usize,
-    grid: PatchGrid,
-    out: &mut [f32],
-) {
-    cut_audio(spec, shape, pf, pt, grid, &mut SliceSink::new(out));
 }
 
 /// Appends the audio patches of one spectrogram to `out` (`count × len`
@@ -142,7 +120,7 @@ pub fn cut_audio(
     }
 }
 
-/// The element-by-element definition of [`audio_patches`], the reference
+/// The element-by-element definition of [`cut_audio`], the reference
 /// for its test.
 #[cfg(test)]
 fn audio_patches_naive(
@@ -179,7 +157,7 @@ mod tests {
         let img: Vec<f32> = (0..16).map(|v| v as f32).collect(); // 4×4
         let g = depth_grid(4, 4, 2);
         let mut out = vec![0.0; g.count() * g.len];
-        depth_patches(&img, 4, 2, g, &mut out);
+        cut_depth(&img, 4, 2, g, &mut SliceSink::new(&mut out));
         // Patch (0,1) holds pixels (0,2),(0,3),(1,2),(1,3) = 2,3,6,7.
         assert_eq!(&out[4..8], &[2.0, 3.0, 6.0, 7.0]);
         let mut grown = Vec::new();
@@ -194,7 +172,7 @@ mod tests {
         let g = audio_grid(shape, 2, 2);
         assert_eq!((g.rows, g.cols, g.len), (2, 2, 8));
         let mut out = vec![-1.0; g.count() * g.len];
-        audio_patches(&spec, shape, 2, 2, g, &mut out);
+        cut_audio(&spec, shape, 2, 2, g, &mut SliceSink::new(&mut out));
         // Last patch covers freq 2..4, frames 2..4: only (2,2) exists.
         assert_eq!(&out[24..32], &[17.0, 18.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     }
@@ -207,7 +185,7 @@ mod tests {
             let spec: Vec<f32> = (0..shape.iter().product::<usize>()).map(|v| v as f32 + 1.0).collect();
             let g = audio_grid(shape, pf, pt);
             let (mut fast, mut naive) = (vec![-1.0; g.count() * g.len], vec![-2.0; g.count() * g.len]);
-            audio_patches(&spec, shape, pf, pt, g, &mut fast);
+            cut_audio(&spec, shape, pf, pt, g, &mut SliceSink::new(&mut fast));
             audio_patches_naive(&spec, shape, pf, pt, g, &mut naive);
             assert_eq!(fast, naive, "{shape:?} in {pf}x{pt}");
             let mut grown = Vec::with_capacity(g.count() * g.len);

@@ -146,8 +146,8 @@ pub struct RolloutSender {
     seq: u64,
     layout: RolloutLayout,
     stop: Option<Arc<AtomicBool>>,
-    /// Payload addresses of the samples this sender has written every
-    /// float of ([`RolloutSender::loan_overwrite_on`]).
+    /// Payload addresses of the samples whose memory this sender has
+    /// initialised (zeroed on their first [`RolloutSender::loan_overwrite_on`]).
     written: Vec<usize>,
 }
 
@@ -457,8 +457,8 @@ impl RolloutReceiver {
 
     /// [`RolloutReceiver::receive`] that hands out the valid rollout itself,
     /// still in shared memory, for as long as the caller holds it (the
-    /// learner trains on one actor's rollout in place). While it is held it
-    /// takes one place of this receiver's buffer.
+    /// learner trains on one actor's rollout in place). The receiver borrows
+    /// one sample at a time: receiving again while holding one fails.
     pub fn receive_held(&mut self, timeout: Duration) -> Result<Option<ReceivedRollout>, TransportError> {
         let deadline = Instant::now() + timeout;
         loop {
