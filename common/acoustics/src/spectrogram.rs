@@ -41,12 +41,16 @@ pub struct Spectrogram {
     fft: Arc<dyn Fft<f32>>,
     window: Vec<f32>,
     padded: [Vec<f32>; 2],
+    /// The frames of one pooled column, `POOL × N_FFT`, transformed in one call.
     buf: Vec<Complex<f32>>,
     scratch: Vec<Complex<f32>>,
-    mags: Vec<f32>,
     /// Spectrum bins 0..=N/2 and their mirrors N−k, split into planes
     /// (re, im, mirrored re, mirrored im) so the magnitude loop vectorises.
     planes: Box<[[f32; BINS]; 4]>,
+    /// One frame's magnitudes per channel.
+    mags: Box<[[f32; BINS]; 2]>,
+    /// One pooled column's sums per channel.
+    sums: Box<[[f32; ROWS]; 2]>,
 }
 
 impl Default for Spectrogram {
@@ -69,10 +73,11 @@ impl Spectrogram {
             fft,
             window,
             padded: [Vec::new(), Vec::new()],
-            buf: vec![Complex::default(); N_FFT],
+            buf: vec![Complex::default(); POOL * N_FFT],
             scratch,
-            mags: Vec::new(),
             planes: Box::new([[0.0; BINS]; 4]),
+            mags: Box::new([[0.0; BINS]; 2]),
+            sums: Box::new([[0.0; ROWS]; 2]),
         }
     }
 
@@ -89,7 +94,7 @@ impl Spectrogram {
         let half = N_FFT / 2;
         for (ch, x) in channels.iter().enumerate() {
             let p = &mut self.padded[ch];
-            p.clear();
+            // Every element is written below: no need to clear it first.
             p.resize(n + 2 * half, 0.0);
             p[half..half + n].copy_from_slice(x);
             // numpy's "reflect": mirror without repeating the edge sample.
@@ -98,32 +103,37 @@ impl Spectrogram {
                 p[half + n + i] = x[n.saturating_sub(2 + i)];
             }
         }
-        self.mags.clear();
-        self.mags.resize(c * nf * BINS, 0.0);
-        for t in 0..nf {
-            let s = t * HOP;
-            let left = &self.padded[0][s..s + N_FFT];
-            let right = (c == 2).then(|| &self.padded[1][s..s + N_FFT]);
-            windowed(&mut self.buf, &self.window, left, right);
-            self.fft.process_with_scratch(&mut self.buf, &mut self.scratch);
-            let (m0, m1) = self.mags.split_at_mut(nf * BINS);
-            let right = if c == 2 { Some(&mut m1[t * BINS..(t + 1) * BINS]) } else { None };
-            magnitudes(&self.buf, &mut self.planes, &mut m0[t * BINS..(t + 1) * BINS], right);
-        }
-        out.iter_mut().for_each(|v| *v = 0.0);
-        for ch in 0..c {
-            let m = &self.mags[ch * nf * BINS..(ch + 1) * nf * BINS];
-            for t in 0..nf {
-                let col = t / POOL;
-                let frame = &m[t * BINS..(t + 1) * BINS];
-                for (row, block) in frame.chunks(POOL).enumerate() {
-                    out[(row * cols + col) * c + ch] += block.iter().sum::<f32>();
+        let inv = 1.0 / (POOL * POOL) as f32;
+        // One pooled column at a time: its (up to) POOL frames in one FFT call, each
+        // frame's magnitudes summed into the column's rows as they come. A row's sum
+        // runs over its frames in order and, within a frame, over its bins in order,
+        // as the definition reads.
+        for col in 0..cols {
+            let first = col * POOL;
+            let count = (nf - first).min(POOL);
+            for f in 0..count {
+                let s = (first + f) * HOP;
+                let left = &self.padded[0][s..s + N_FFT];
+                let right = (c == 2).then(|| &self.padded[1][s..s + N_FFT]);
+                windowed(&mut self.buf[f * N_FFT..(f + 1) * N_FFT], &self.window, left, right);
+            }
+            self.fft.process_with_scratch(&mut self.buf[..count * N_FFT], &mut self.scratch);
+            self.sums.iter_mut().for_each(|s| s.fill(0.0));
+            for f in 0..count {
+                let [left, right] = &mut *self.mags;
+                let right = (c == 2).then_some(&mut right[..]);
+                magnitudes(&self.buf[f * N_FFT..(f + 1) * N_FFT], &mut self.planes, left, right);
+                for (mags, sums) in self.mags[..c].iter().zip(self.sums.iter_mut()) {
+                    for (block, sum) in mags.chunks(POOL).zip(sums.iter_mut()) {
+                        *sum += block.iter().sum::<f32>();
+                    }
                 }
             }
-        }
-        let inv = 1.0 / (POOL * POOL) as f32;
-        for v in out.iter_mut() {
-            *v = (*v * inv).ln_1p();
+            for row in 0..rows {
+                for (ch, sums) in self.sums[..c].iter().enumerate() {
+                    out[(row * cols + col) * c + ch] = (sums[row] * inv).ln_1p();
+                }
+            }
         }
     }
 }
@@ -234,6 +244,84 @@ mod tests {
             assert_eq!(l[k].to_bits(), ((a + b) * 0.5).norm_sqr().sqrt().to_bits(), "left bin {k}");
             assert_eq!(r[k].to_bits(), ((a - b) * 0.5).norm_sqr().sqrt().to_bits(), "right bin {k}");
             assert_eq!(mono[k].to_bits(), a.norm_sqr().sqrt().to_bits(), "mono bin {k}");
+        }
+    }
+
+    /// The observation by its definition, frame after frame: every frame's
+    /// magnitudes, then each pooled block summed bin by bin in frame order.
+    fn by_definition(channels: &[&[f32]]) -> Vec<f32> {
+        let (c, n) = (channels.len(), channels[0].len());
+        let [rows, cols, _] = shape(n, c);
+        let s = Spectrogram::new();
+        let half = N_FFT / 2;
+        let padded: Vec<Vec<f32>> = channels
+            .iter()
+            .map(|x| {
+                let at = |i: i64| {
+                    x[if i < 0 {
+                        -i
+                    } else if i >= n as i64 {
+                        2 * (n as i64 - 1) - i
+                    } else {
+                        i
+                    } as usize]
+                };
+                (0..n + 2 * half).map(|i| at(i as i64 - half as i64)).collect()
+            })
+            .collect();
+        let mut out = vec![0.0f32; rows * cols * c];
+        for t in 0..frames(n) {
+            let mut buf: Vec<Complex<f32>> = (0..N_FFT)
+                .map(|k| {
+                    let w = s.window[k];
+                    let im = if c == 2 { padded[1][t * HOP + k] * w } else { 0.0 };
+                    Complex::new(padded[0][t * HOP + k] * w, im)
+                })
+                .collect();
+            s.fft.process(&mut buf);
+            for ch in 0..c {
+                let mags: Vec<f32> = (0..BINS)
+                    .map(|k| {
+                        let (a, b) = (buf[k], buf[(N_FFT - k) % N_FFT].conj());
+                        let v = match (c, ch) {
+                            (1, _) => a,
+                            (_, 0) => (a + b) * 0.5,
+                            _ => (a - b) * 0.5,
+                        };
+                        v.norm_sqr().sqrt()
+                    })
+                    .collect();
+                for (row, block) in mags.chunks(POOL).enumerate() {
+                    out[(row * cols + t / POOL) * c + ch] += block.iter().sum::<f32>();
+                }
+            }
+        }
+        out.iter().map(|v| (v / 16.0).ln_1p()).collect()
+    }
+
+    #[test]
+    fn the_column_passes_are_bit_identical_to_the_definition() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+        };
+        let mut s = Spectrogram::new();
+        // Lengths whose last pooled column holds 1, 2, 3 or 4 frames.
+        for n in [16_000, 44_100, 4_000, 3_999, 480, 640, 800] {
+            let a: Vec<f32> = (0..n).map(|_| next() * 0.7).collect();
+            let b: Vec<f32> = (0..n).map(|_| next() * 0.2).collect();
+            for chans in [vec![&a[..], &b[..]], vec![&a[..]]] {
+                let [rows, cols, c] = shape(n, chans.len());
+                let mut out = vec![f32::NAN; rows * cols * c];
+                s.compute(&chans, &mut out);
+                let want = by_definition(&chans);
+                for (i, (x, y)) in out.iter().zip(&want).enumerate() {
+                    assert_eq!(x.to_bits(), y.to_bits(), "n {n}, {c} channels, entry {i}: {x} vs {y}");
+                }
+            }
         }
     }
 
