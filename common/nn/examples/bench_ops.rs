@@ -20,6 +20,10 @@
 //!   broadcast add fwd+bwd (position embedding + bias over [64,46,64], idle machine):
 //!     8.2–8.5 ms per 20 passes, ~3.6 GB/s of outputs, the same with AVX2 builds of the
 //!     broadcast and row-sum loops (tried, not kept): allocation and zeroing, not lanes.
+//!   GELU [1024,256], before / after the maps' AVX-512 builds and the one-pass forward
+//!   (tenth session, three interleaved runs of each build, release, with the learner's
+//!   malloc settings `GLIBC_TUNABLES=glibc.malloc.mmap_threshold=33554432:glibc.malloc.
+//!   trim_threshold=2147483647`): fwd 269–273 → 180–193 us, fwd+bwd 692–702 → 556–574 us.
 
 use std::time::Instant;
 
@@ -108,6 +112,44 @@ fn main() {
         secs * 1e3,
         bytes / secs / 1e9
     );
+
+    // The encoder's elementwise passes over a minibatch part (32 steps × 2 agents × 16
+    // tokens = 1024 rows): GELU on the MLP's hidden layer [1024, 256], LayerNorm on [1024,
+    // 64]. Forward alone, and forward + backward of their sum (whose backward hands down a
+    // gradient of ones).
+    let x = randn(&[1024, 256], 12);
+    let (fwd, train) = elementwise_rows(&x, |t, x| t.gelu(x));
+    println!("gelu [1024,256]: fwd {:.0} us, fwd+bwd {:.0} us per pass", fwd * 1e6, train * 1e6);
+    let x = randn(&[1024, 64], 13);
+    let (gain, bias) = (randn(&[64], 14), randn(&[64], 15));
+    let (fwd, train) = elementwise_rows(&x, |t, x| {
+        let (g, b) = (t.leaf(gain.clone()), t.leaf(bias.clone()));
+        t.layer_norm(x, g, b, 1e-5).unwrap()
+    });
+    println!("layer norm [1024,64]: fwd {:.0} us, fwd+bwd {:.0} us per pass", fwd * 1e6, train * 1e6);
+}
+
+/// Seconds per pass of `op` on `x` forward (no gradients) and forward + backward of the
+/// output's sum, best of three rounds of 20 passes.
+fn elementwise_rows(
+    x: &mastavn_nn::Tensor,
+    op: impl for<'t> Fn(&mut Tape<'t>, mastavn_nn::Var) -> mastavn_nn::Var,
+) -> (f64, f64) {
+    let best =
+        |f: &dyn Fn()| (0..3).map(|_| time(|| (0..20).for_each(|_| f())) / 20.0).fold(f64::MAX, f64::min);
+    let fwd = best(&|| {
+        let mut t = Tape::no_grad();
+        let xv = t.constant(x.clone());
+        op(&mut t, xv);
+    });
+    let train = best(&|| {
+        let mut t = Tape::new();
+        let xv = t.leaf(x.clone());
+        let y = op(&mut t, xv);
+        let l = t.sum(y);
+        t.backward(l).unwrap();
+    });
+    (fwd, train)
 }
 
 /// Attention forward and forward + backward throughput at one shape (GFLOP/s of the QKᵀ and

@@ -4,8 +4,12 @@
 //! loop over a slice vectorises (no calls, no data-dependent branches), and each one is
 //! held to an f64 reference by the tests below.
 //!
-//! [`map_in_place`] runs such a loop in an AVX2 build when the CPU has it, bit-identical to
-//! the baseline one: results do not depend on the machine (see [`mastavn_simd`]).
+//! [`map_in_place`], [`map_collect`] and the two backward loops run in an AVX-512 build when
+//! the CPU has it, else in an AVX2 one, bit-identical to the baseline build (each element's
+//! arithmetic is the same whatever the lane count): results do not depend on the machine
+//! (see [`mastavn_simd`]). For these maps of transcendental functions sixteen lanes pay
+//! (`cargo run --release -p mastavn-nn --example bench_ops`, the GELU row); elsewhere the
+//! AVX2 builds stay.
 
 use mastavn_simd::simd_dispatch;
 
@@ -140,10 +144,58 @@ pub(crate) fn max8(row: &[f32]) -> f32 {
     four[0].max(four[2]).max(four[1].max(four[3]))
 }
 
+/// `x ← f(x)` for every element, in an AVX-512 build when the CPU has it, else in an AVX2
+/// one (bit-identical, see [`mastavn_simd`]).
+#[inline]
+pub(crate) fn map_in_place<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        #[target_feature(enable = "avx512f")]
+        unsafe fn avx512<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) {
+            map_body(xs, f)
+        }
+        // SAFETY: the CPU supports AVX-512F, checked just above.
+        return unsafe { avx512(xs, f) };
+    }
+    map_in_place_avx2(xs, f)
+}
+
 simd_dispatch! {
-    /// `x ← f(x)` for every element, in an AVX2 build when the CPU has it (bit-identical,
-    /// see [`mastavn_simd`]).
-    pub(crate) fn map_in_place<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) => map_body
+    fn map_in_place_avx2<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) => map_body
+}
+
+/// `f(x)` for every element of `xs`, into a new vector in one pass (no copy of `xs` first),
+/// in AVX-512 or AVX2 builds as [`map_in_place`].
+#[inline]
+pub(crate) fn map_collect<F: Fn(f32) -> f32>(xs: &[f32], f: F) -> Vec<f32> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        #[target_feature(enable = "avx512f")]
+        unsafe fn avx512<F: Fn(f32) -> f32>(xs: &[f32], f: F) -> Vec<f32> {
+            map_collect_body(xs, f)
+        }
+        // SAFETY: the CPU supports AVX-512F, checked just above.
+        return unsafe { avx512(xs, f) };
+    }
+    map_collect_avx2(xs, f)
+}
+
+simd_dispatch! {
+    fn map_collect_avx2<F: Fn(f32) -> f32>(xs: &[f32], f: F) -> Vec<f32> => map_collect_body
+}
+
+#[inline(always)]
+fn map_collect_body<F: Fn(f32) -> f32>(xs: &[f32], f: F) -> Vec<f32> {
+    // A plain loop over the spare capacity: `collect` goes through library code that is not
+    // built for this function's target features, and does not vectorise.
+    let mut out = Vec::with_capacity(xs.len());
+    for (d, &x) in out.spare_capacity_mut().iter_mut().zip(xs) {
+        d.write(f(x));
+    }
+    // SAFETY: the loop above initialised the first `xs.len()` elements (the capacity is at
+    // least that).
+    unsafe { out.set_len(xs.len()) };
+    out
 }
 
 #[inline(always)]
@@ -151,10 +203,36 @@ fn map_body<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) {
     xs.iter_mut().for_each(|x| *x = f(*x));
 }
 
+/// `dst += f(a, b, c)` elementwise (a backward rule's accumulation), in AVX-512 or AVX2
+/// builds as [`map_in_place`].
+#[inline]
+pub(crate) fn accumulate_in_place<F: Fn(f32, f32, f32) -> f32>(
+    dst: &mut [f32],
+    a: &[f32],
+    b: &[f32],
+    c: &[f32],
+    f: F,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        #[target_feature(enable = "avx512f")]
+        unsafe fn avx512<F: Fn(f32, f32, f32) -> f32>(
+            dst: &mut [f32],
+            a: &[f32],
+            b: &[f32],
+            c: &[f32],
+            f: F,
+        ) {
+            accumulate_body(dst, a, b, c, f)
+        }
+        // SAFETY: the CPU supports AVX-512F, checked just above.
+        return unsafe { avx512(dst, a, b, c, f) };
+    }
+    accumulate_in_place_avx2(dst, a, b, c, f)
+}
+
 simd_dispatch! {
-    /// `dst += f(a, b, c)` elementwise (a backward rule's accumulation), in an AVX2 build
-    /// when the CPU has it, as [`map_in_place`].
-    pub(crate) fn accumulate_in_place<F: Fn(f32, f32, f32) -> f32>(
+    fn accumulate_in_place_avx2<F: Fn(f32, f32, f32) -> f32>(
         dst: &mut [f32],
         a: &[f32],
         b: &[f32],
@@ -163,11 +241,25 @@ simd_dispatch! {
     ) => accumulate_body
 }
 
+/// `dst ← f(dst, b, c)` elementwise: [`accumulate_in_place`]'s term written over its first
+/// operand (a backward rule building a fresh buffer out of the upstream gradient), with the
+/// same bits as adding it onto zeros; AVX-512 or AVX2 builds as [`map_in_place`].
+#[inline]
+pub(crate) fn transform_in_place<F: Fn(f32, f32, f32) -> f32>(dst: &mut [f32], b: &[f32], c: &[f32], f: F) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        #[target_feature(enable = "avx512f")]
+        unsafe fn avx512<F: Fn(f32, f32, f32) -> f32>(dst: &mut [f32], b: &[f32], c: &[f32], f: F) {
+            transform_body(dst, b, c, f)
+        }
+        // SAFETY: the CPU supports AVX-512F, checked just above.
+        return unsafe { avx512(dst, b, c, f) };
+    }
+    transform_in_place_avx2(dst, b, c, f)
+}
+
 simd_dispatch! {
-    /// `dst ← f(dst, b, c)` elementwise: [`accumulate_in_place`]'s term written over its
-    /// first operand (a backward rule building a fresh buffer out of the upstream
-    /// gradient), with the same bits as adding it onto zeros.
-    pub(crate) fn transform_in_place<F: Fn(f32, f32, f32) -> f32>(
+    fn transform_in_place_avx2<F: Fn(f32, f32, f32) -> f32>(
         dst: &mut [f32],
         b: &[f32],
         c: &[f32],
@@ -343,13 +435,22 @@ mod tests {
     }
 
     #[test]
-    fn the_avx2_map_is_bit_identical_to_the_scalar_loop() {
+    fn the_vector_maps_are_bit_identical_to_the_scalar_loop() {
         let xs: Vec<f32> = sweep(-20.0, 20.0, 1001).collect();
         for f in [gelu, tanh, sigmoid, fast_exp, fast_expm1] {
-            let mut fast = xs.clone();
-            map_in_place(&mut fast, f);
             let base: Vec<f32> = xs.iter().map(|&x| f(x)).collect();
-            assert!(fast.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits()));
+            let same = |v: &[f32]| {
+                v.len() == base.len() && v.iter().zip(&base).all(|(a, b)| a.to_bits() == b.to_bits())
+            };
+            // The widest build the CPU has, the AVX2 one, and the baseline body.
+            let (mut widest, mut avx2, mut plain) = (xs.clone(), xs.clone(), xs.clone());
+            map_in_place(&mut widest, f);
+            map_in_place_avx2(&mut avx2, f);
+            map_body(&mut plain, f);
+            assert!(same(&widest) && same(&avx2) && same(&plain));
+            assert!(same(&map_collect(&xs, f)) && same(&map_collect_avx2(&xs, f)));
+            assert!(same(&map_collect_body(&xs, f)));
+            assert!(map_collect(&[], f).is_empty());
         }
     }
 

@@ -12,9 +12,11 @@
 //! not change, so both builds give bit-identical results: results do not depend on the
 //! machine.
 //!
-//! An AVX-512 build (sixteen lanes) was measured and not kept: on rows of 31 to 64
-//! elements it was no faster overall (`mastavn bench model`, three interleaved pairs: the
-//! GELU map and the softmax rows gained, the GRU gates and LayerNorm backward lost).
+//! An AVX-512 build (sixteen lanes) of every kernel was measured and not kept: on rows of 31
+//! to 64 elements it was no faster overall (`mastavn bench model`, three interleaved pairs:
+//! the GELU map and the softmax rows gained, the GRU gates and LayerNorm backward lost). The
+//! elementwise maps of `mastavn-nn`'s fastmath (GELU and its gradient over whole tensors)
+//! do take an AVX-512 build of their own, where they gained.
 
 #[macro_export]
 macro_rules! simd_dispatch {

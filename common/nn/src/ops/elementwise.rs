@@ -23,22 +23,22 @@ impl Unary {
         }
     }
 
-    /// [`Unary::apply`] over a slice, in place, with the match hoisted out of the loop so
-    /// that each arm's loop vectorises (the transcendental ones through [`fastmath`]).
-    pub(crate) fn apply_in_place(self, xs: &mut [f32]) {
+    /// [`Unary::apply`] over a slice, into a new vector in one pass, with the match hoisted
+    /// out of the loop so that each arm's loop vectorises (the transcendental ones through
+    /// [`fastmath`]).
+    pub(crate) fn apply_collect(self, xs: &[f32]) -> Vec<f32> {
         match self {
-            Unary::Gelu => fastmath::map_in_place(xs, fastmath::gelu),
-            Unary::Tanh => fastmath::map_in_place(xs, fastmath::tanh),
-            Unary::Sigmoid => fastmath::map_in_place(xs, fastmath::sigmoid),
-            f => xs.iter_mut().for_each(|x| *x = f.apply(*x)),
+            Unary::Gelu => fastmath::map_collect(xs, fastmath::gelu),
+            Unary::Tanh => fastmath::map_collect(xs, fastmath::tanh),
+            Unary::Sigmoid => fastmath::map_collect(xs, fastmath::sigmoid),
+            f => xs.iter().map(|&x| f.apply(x)).collect(),
         }
     }
 }
 
 impl Tape<'_> {
     fn unary(&mut self, x: Var, f: Unary) -> Var {
-        let mut data = self.value(x).data().to_vec();
-        f.apply_in_place(&mut data);
+        let data = f.apply_collect(self.value(x).data());
         let y = Tensor::from_parts(self.shape(x), data);
         self.push(y, &[x], || Op::Unary { x, f })
     }
