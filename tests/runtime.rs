@@ -529,3 +529,54 @@ fn daemons_run_from_a_spec_file_without_the_launcher() {
     assert_eq!(seqs(&l, 1), [0, 1, 2]);
     drop(run);
 }
+
+#[test]
+fn bench_e2e_reports_a_real_run_between_two_learner_spells() {
+    let dir = TempDir::new("bench");
+    let cfg = dir.path("c.toml");
+    std::fs::write(&cfg, tiny("")).unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_mastavn"))
+        .args([
+            "bench",
+            "e2e",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--seconds",
+            "3",
+            "--actors",
+            "1",
+            "--json",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("mastavn starts");
+    let (status, stdout, _) = Run { child, out: dir.path("unused"), run_id: "bench".into() }.finish();
+    assert!(status.success(), "bench e2e failed");
+    let r: Value = serde_json::from_str(stdout.trim()).expect("one JSON object");
+    let f = |key: &str| r[key].as_f64().unwrap_or_else(|| panic!("{key} missing: {r}"));
+    assert!(r["updates"].as_u64().unwrap() >= 1 && f("e2e_agent_steps_per_s") > 0.0, "{r}");
+    assert_eq!(r["leftover_services"], Value::Array(vec![]));
+    assert_eq!(r["restarts"], serde_json::json!([0]));
+    // The learner alone before and after the run: their union's rate lies between theirs,
+    // strictly when they differ.
+    let spells: Vec<f64> = r["learner_standalone_before_after_agent_steps_per_s"]
+        .as_array()
+        .expect("two spells")
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(spells.len(), 2);
+    let (lo, hi) = (spells[0].min(spells[1]), spells[0].max(spells[1]));
+    let learner = f("learner_standalone_agent_steps_per_s");
+    assert!(
+        lo > 0.0 && lo * (1.0 - 1e-9) <= learner && learner <= hi * (1.0 + 1e-9),
+        "{spells:?} vs {learner}"
+    );
+    assert!(lo == hi || (lo < learner && learner < hi), "{spells:?} vs {learner}: one spell only");
+    let slower = f("actors_standalone_agent_steps_per_s").min(learner);
+    let ratio = f("e2e_fraction_of_slower_standalone");
+    assert!((ratio - f("e2e_agent_steps_per_s") / slower).abs() <= 1e-9 * ratio, "{r}");
+    let peaks = r["gemm_peak_gflops_before_after"].as_array().expect("two GEMM probes");
+    assert!(peaks.len() == 2 && peaks.iter().all(|p| p.as_f64().unwrap() > 0.0), "{r}");
+}

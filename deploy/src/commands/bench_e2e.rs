@@ -4,7 +4,10 @@
 //!    (policy forward passes + environment steps), agent-steps/s; the K
 //!    actors' standalone rate is K times that (each on its own core).
 //! 2. **learner standalone**: PPO updates alone on a batch of K actors'
-//!    segments, agent-steps consumed per second.
+//!    segments, agent-steps consumed per second; with a run to follow, half of
+//!    it before the run and half after (both halves are reported, and the
+//!    single-core GEMM peak before and after, since this machine's speed moves
+//!    by tens of percent within minutes).
 //! 3. **run** (skipped with `--standalone`): `mastavn train` with K actor processes for `--seconds`
 //!    (stopped as by SIGTERM), agent-steps trained per second of the
 //!    learner's loop from the first rollout on; the learner's busy fraction (time in PPO updates),
@@ -26,6 +29,7 @@ use serde_json::json;
 use mastavn_actor::segment::Segment;
 use mastavn_learner::config::{Mode, TrainConfig};
 use mastavn_learner::train::{actor_collector, build_policy, build_world, learn, obs_spec};
+use mastavn_nn::bench::gemm_peak_gflops;
 use mastavn_nn::optim::Adam;
 use mastavn_runtime::launcher::{launch, LaunchOptions};
 use mastavn_runtime::RunSpec;
@@ -81,22 +85,15 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
         batch.read_payload(&layout, &payload, i * cfg.env.envs);
     }
     let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
-    let t = Instant::now();
-    let mut updates = 0u64;
-    // A minibatch whose agents are all frozen (a wrong STOP) is skipped, so the rate
-    // depends on the segment: report how much of it was trained on.
-    let (mut skipped, mut steps) = (0usize, 0usize);
-    let mut active = 0.0;
-    while t.elapsed() < part || updates == 0 {
-        let s = learn(&cfg, policy.as_mut(), &mut adam, &batch, updates, u64::MAX)?;
-        (skipped, steps) =
-            (skipped + s.skipped_minibatches, steps + s.optimizer_steps + s.skipped_minibatches);
-        active = s.active_agent_steps as f64 / s.agent_steps.max(1) as f64;
-        updates += 1;
-    }
-    let learner_rate = updates as f64 * per_segment * k as f64 / t.elapsed().as_secs_f64();
-    let learner_skipped = skipped as f64 / steps.max(1) as f64;
-    drop((collector, policy, world));
+    drop((collector, world));
+    let mut learner = LearnerPhase::default();
+    let peak_before = gemm_peak_gflops(1024, 256, 256, GEMM_PROBE_SECONDS);
+    // With a run to follow, half the phase now and half after it, so that a machine whose
+    // speed drifts during the run weighs on both sides of the ratio.
+    let halves = if a.standalone { 1 } else { 2 };
+    let half = part / halves;
+    learner.measure(&cfg, policy.as_mut(), &mut adam, &batch, half)?;
+    let before = learner.clone();
     if a.standalone {
         let report = json!({
             "bench": "e2e",
@@ -105,10 +102,11 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
             "actor_env_threads": env_threads,
             "actor_standalone_agent_steps_per_s": actor_rate,
             "actors_standalone_agent_steps_per_s": actor_rate * k as f64,
-            "learner_standalone_agent_steps_per_s": learner_rate,
-            "learner_standalone_active_fraction": active,
-            "learner_standalone_skipped_minibatch_fraction": learner_skipped,
+            "learner_standalone_agent_steps_per_s": learner.rate(per_segment * k as f64),
+            "learner_standalone_active_fraction": learner.active,
+            "learner_standalone_skipped_minibatch_fraction": learner.skipped_fraction(),
             "actor_standalone_cache_hit_rates": standalone_hit_rates,
+            "gemm_peak_gflops": peak_before,
         });
         return print(&a, &report);
     }
@@ -131,6 +129,12 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
             std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
         Ok(serde_json::from_str(&text)?)
     };
+    let peak_after = gemm_peak_gflops(1024, 256, 256, GEMM_PROBE_SECONDS);
+    let mut after = LearnerPhase::default();
+    after.measure(&cfg, policy.as_mut(), &mut adam, &batch, half)?;
+    learner.add(&after);
+    let learner_rate = learner.rate(per_segment * k as f64);
+    let (learner_skipped, active) = (learner.skipped_fraction(), learner.active);
     let learner = read("learner.json")?;
     let f = |v: &serde_json::Value, key: &str| v[key].as_f64().unwrap_or(0.0);
     // From the first rollout on: the actors' start-up (building scenes and
@@ -172,8 +176,13 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
         "actor_standalone_agent_steps_per_s": actor_rate,
         "actors_standalone_agent_steps_per_s": actor_rate * k as f64,
         "learner_standalone_agent_steps_per_s": learner_rate,
+        "learner_standalone_before_after_agent_steps_per_s":
+            [before.rate(per_segment * k as f64), after.rate(per_segment * k as f64)],
         "learner_standalone_active_fraction": active,
         "learner_standalone_skipped_minibatch_fraction": learner_skipped,
+        // The single-core GEMM peak just before the learner's first half and just after the
+        // run: how far the machine's speed moved while the bench ran.
+        "gemm_peak_gflops_before_after": [peak_before, peak_after],
         "e2e_fraction_of_slower_standalone": e2e / slower,
         "actors_in_run_agent_steps_per_s": in_run,
         "time_shared_bound_agent_steps_per_s": time_shared(actor_rate * k as f64),
@@ -200,4 +209,62 @@ fn print(a: &BenchE2eArgs, report: &serde_json::Value) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(report)?);
     }
     Ok(())
+}
+
+/// Seconds the GEMM peak is probed for, before and after the run.
+const GEMM_PROBE_SECONDS: f64 = 0.5;
+
+/// PPO updates timed alone on a fixed batch: one or more spells, summed.
+#[derive(Clone, Default)]
+struct LearnerPhase {
+    updates: u64,
+    seconds: f64,
+    /// Minibatches skipped (all of their agents frozen by a wrong STOP) and taken.
+    skipped: usize,
+    minibatches: usize,
+    /// Share of the batch's agent-steps trained on, from the last update.
+    active: f64,
+}
+
+impl LearnerPhase {
+    /// Runs updates for at least `spell` (and at least one), adding them to this phase.
+    fn measure(
+        &mut self,
+        cfg: &TrainConfig,
+        policy: &mut dyn mastavn_model::Policy,
+        adam: &mut Adam,
+        batch: &Segment,
+        spell: Duration,
+    ) -> Result<()> {
+        let t = Instant::now();
+        let mut updates = 0u64;
+        while t.elapsed() < spell || updates == 0 {
+            let s = learn(cfg, policy, adam, batch, self.updates + updates, u64::MAX)?;
+            self.skipped += s.skipped_minibatches;
+            self.minibatches += s.optimizer_steps + s.skipped_minibatches;
+            self.active = s.active_agent_steps as f64 / s.agent_steps.max(1) as f64;
+            updates += 1;
+        }
+        self.updates += updates;
+        self.seconds += t.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// Adds another spell's counts.
+    fn add(&mut self, other: &LearnerPhase) {
+        self.updates += other.updates;
+        self.seconds += other.seconds;
+        self.skipped += other.skipped;
+        self.minibatches += other.minibatches;
+        self.active = other.active;
+    }
+
+    /// Agent-steps per second, at `per_update` agent-steps an update.
+    fn rate(&self, per_update: f64) -> f64 {
+        self.updates as f64 * per_update / self.seconds.max(1e-9)
+    }
+
+    fn skipped_fraction(&self) -> f64 {
+        self.skipped as f64 / self.minibatches.max(1) as f64
+    }
 }
