@@ -112,9 +112,10 @@ fn layer_norm_backward_body(
         }
         let mg = (mg.iter().sum::<f32>() + tg) / d as f32;
         let mgx = (mgx.iter().sum::<f32>() + tgx) / d as f32;
+        // Zipped slices, not indices: with no bounds checks left in them the loops vectorise.
         if let Some(dg) = dgain.as_deref_mut() {
-            for j in 0..d {
-                dg[j] += gr[j] * ((xr[j] - mean) * rstd);
+            for ((dgv, &gv), &xv) in dg[..d].iter_mut().zip(gr).zip(xr) {
+                *dgv += gv * ((xv - mean) * rstd);
             }
         }
         if let Some(db) = dbias.as_deref_mut() {
@@ -122,9 +123,9 @@ fn layer_norm_backward_body(
         }
         if let Some(dx) = dx.as_deref_mut() {
             let dxr = &mut dx[r * d..(r + 1) * d];
-            for j in 0..d {
-                let xh = (xr[j] - mean) * rstd;
-                dxr[j] += rstd * (gr[j] * gain[j] - mg - xh * mgx);
+            for (((v, &gv), &xv), &wv) in dxr.iter_mut().zip(gr).zip(xr).zip(gain) {
+                let xh = (xv - mean) * rstd;
+                *v += rstd * (gv * wv - mg - xh * mgx);
             }
         }
     }
