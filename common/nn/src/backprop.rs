@@ -76,6 +76,16 @@ fn add_reduced(dst: &mut [f32], g: &[f32], scale: f32) {
     }
 }
 
+/// `dst += Σ_broadcast g ⊙ a`: the product rule's gradient for an operand of `dst.len()`
+/// elements broadcast over `a`'s rows, row after row (per row slices, not an index modulo
+/// the row length per element).
+fn add_reduced_product(dst: &mut [f32], g: &[f32], a: &[f32]) {
+    let n = dst.len().max(1);
+    for (gr, ar) in g.chunks_exact(n).zip(a.chunks_exact(n)) {
+        dst.iter_mut().zip(gr).zip(ar).for_each(|((d, &gi), &ai)| *d += gi * ai);
+    }
+}
+
 /// Propagates `g` = ∂L/∂`out` through `op` into `slots`. Where an input's gradient is g
 /// itself or g transformed elementwise and its buffer does not exist yet, g's buffer
 /// becomes that gradient ([`GradSlots::is_fresh`]): no zeroed buffer, no extra pass, and
@@ -101,15 +111,11 @@ pub(crate) fn backward(t: &Tape<'_>, op: &Op, out: Var, mut g: Tensor, slots: &m
         // da = g ⊙ b; db = Σ_broadcast g ⊙ a (read first: g becomes da).
         Op::Mul { a, b } if slots.is_fresh(*a) => {
             let (av, bv) = (val(*a), val(*b));
-            let n = bv.len().max(1);
             if let Some(db) = slots.get(*b) {
-                let db = db.data_mut();
-                for (i, &gi) in g.data().iter().enumerate() {
-                    db[i % n] += gi * av[i];
-                }
+                add_reduced_product(db.data_mut(), g.data(), av);
             }
-            for (i, gi) in g.data_mut().iter_mut().enumerate() {
-                *gi *= bv[i % n];
+            for gr in g.data_mut().chunks_exact_mut(bv.len().max(1)) {
+                gr.iter_mut().zip(bv).for_each(|(gi, &bi)| *gi *= bi);
             }
             return slots.give(*a, Some(g));
         }
@@ -142,17 +148,15 @@ pub(crate) fn backward(t: &Tape<'_>, op: &Op, out: Var, mut g: Tensor, slots: &m
         // da = g ⊙ b; db = Σ_broadcast g ⊙ a
         Op::Mul { a, b } => {
             let (av, bv) = (val(*a), val(*b));
-            let n = bv.len().max(1);
             if let Some(da) = slots.get(*a) {
-                for (i, d) in da.data_mut().iter_mut().enumerate() {
-                    *d += gv[i] * bv[i % n];
+                let rows =
+                    da.data_mut().chunks_exact_mut(bv.len().max(1)).zip(gv.chunks_exact(bv.len().max(1)));
+                for (dr, gr) in rows {
+                    dr.iter_mut().zip(gr).zip(bv).for_each(|((d, &gi), &bi)| *d += gi * bi);
                 }
             }
             if let Some(db) = slots.get(*b) {
-                let db = db.data_mut();
-                for i in 0..gv.len() {
-                    db[i % n] += gv[i] * av[i];
-                }
+                add_reduced_product(db.data_mut(), gv, av);
             }
         }
         // The selected operand takes g (a on ties).
