@@ -144,44 +144,46 @@ pub(crate) fn max8(row: &[f32]) -> f32 {
     four[0].max(four[2]).max(four[1].max(four[3]))
 }
 
-/// `x ← f(x)` for every element, in an AVX-512 build when the CPU has it, else in an AVX2
-/// one (bit-identical, see [`mastavn_simd`]).
-#[inline]
-pub(crate) fn map_in_place<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        #[target_feature(enable = "avx512f")]
-        unsafe fn avx512<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) {
-            map_body(xs, f)
+/// `widest_dispatch!(fn name / name_avx2<F: Bound>(args) -> ret => body)` defines `name`,
+/// which runs `body(args)` (an `#[inline(always)]` function) in an AVX-512 build when the CPU
+/// has it, else through `name_avx2`, [`simd_dispatch!`]'s AVX2 build: the same bits in every
+/// build (see [`mastavn_simd`]).
+macro_rules! widest_dispatch {
+    (
+        $(#[$meta:meta])*
+        $vis:vis fn $name:ident / $avx2:ident <F: $bound:path> ($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? => $body:ident
+    ) => {
+        $(#[$meta])*
+        #[inline]
+        $vis fn $name<F: $bound>($($arg: $ty),*) $(-> $ret)? {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                #[target_feature(enable = "avx512f")]
+                unsafe fn avx512<F: $bound>($($arg: $ty),*) $(-> $ret)? {
+                    $body($($arg),*)
+                }
+                // SAFETY: the CPU supports AVX-512F, checked just above.
+                return unsafe { avx512($($arg),*) };
+            }
+            $avx2($($arg),*)
         }
-        // SAFETY: the CPU supports AVX-512F, checked just above.
-        return unsafe { avx512(xs, f) };
-    }
-    map_in_place_avx2(xs, f)
-}
 
-simd_dispatch! {
-    fn map_in_place_avx2<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) => map_body
-}
-
-/// `f(x)` for every element of `xs`, into a new vector in one pass (no copy of `xs` first),
-/// in AVX-512 or AVX2 builds as [`map_in_place`].
-#[inline]
-pub(crate) fn map_collect<F: Fn(f32) -> f32>(xs: &[f32], f: F) -> Vec<f32> {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        #[target_feature(enable = "avx512f")]
-        unsafe fn avx512<F: Fn(f32) -> f32>(xs: &[f32], f: F) -> Vec<f32> {
-            map_collect_body(xs, f)
+        simd_dispatch! {
+            fn $avx2<F: $bound>($($arg: $ty),*) $(-> $ret)? => $body
         }
-        // SAFETY: the CPU supports AVX-512F, checked just above.
-        return unsafe { avx512(xs, f) };
-    }
-    map_collect_avx2(xs, f)
+    };
 }
 
-simd_dispatch! {
-    fn map_collect_avx2<F: Fn(f32) -> f32>(xs: &[f32], f: F) -> Vec<f32> => map_collect_body
+widest_dispatch! {
+    /// `x ← f(x)` for every element, in an AVX-512 build when the CPU has it, else in an
+    /// AVX2 one (bit-identical, see [`mastavn_simd`]).
+    pub(crate) fn map_in_place / map_in_place_avx2<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) => map_body
+}
+
+widest_dispatch! {
+    /// `f(x)` for every element of `xs`, into a new vector in one pass (no copy of `xs`
+    /// first), in AVX-512 or AVX2 builds as [`map_in_place`].
+    pub(crate) fn map_collect / map_collect_avx2<F: Fn(f32) -> f32>(xs: &[f32], f: F) -> Vec<f32> => map_collect_body
 }
 
 #[inline(always)]
@@ -203,36 +205,10 @@ fn map_body<F: Fn(f32) -> f32>(xs: &mut [f32], f: F) {
     xs.iter_mut().for_each(|x| *x = f(*x));
 }
 
-/// `dst += f(a, b, c)` elementwise (a backward rule's accumulation), in AVX-512 or AVX2
-/// builds as [`map_in_place`].
-#[inline]
-pub(crate) fn accumulate_in_place<F: Fn(f32, f32, f32) -> f32>(
-    dst: &mut [f32],
-    a: &[f32],
-    b: &[f32],
-    c: &[f32],
-    f: F,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        #[target_feature(enable = "avx512f")]
-        unsafe fn avx512<F: Fn(f32, f32, f32) -> f32>(
-            dst: &mut [f32],
-            a: &[f32],
-            b: &[f32],
-            c: &[f32],
-            f: F,
-        ) {
-            accumulate_body(dst, a, b, c, f)
-        }
-        // SAFETY: the CPU supports AVX-512F, checked just above.
-        return unsafe { avx512(dst, a, b, c, f) };
-    }
-    accumulate_in_place_avx2(dst, a, b, c, f)
-}
-
-simd_dispatch! {
-    fn accumulate_in_place_avx2<F: Fn(f32, f32, f32) -> f32>(
+widest_dispatch! {
+    /// `dst += f(a, b, c)` elementwise (a backward rule's accumulation), in AVX-512 or AVX2
+    /// builds as [`map_in_place`].
+    pub(crate) fn accumulate_in_place / accumulate_in_place_avx2<F: Fn(f32, f32, f32) -> f32>(
         dst: &mut [f32],
         a: &[f32],
         b: &[f32],
@@ -241,25 +217,12 @@ simd_dispatch! {
     ) => accumulate_body
 }
 
-/// `dst ← f(dst, b, c)` elementwise: [`accumulate_in_place`]'s term written over its first
-/// operand (a backward rule building a fresh buffer out of the upstream gradient), with the
-/// same bits as adding it onto zeros; AVX-512 or AVX2 builds as [`map_in_place`].
-#[inline]
-pub(crate) fn transform_in_place<F: Fn(f32, f32, f32) -> f32>(dst: &mut [f32], b: &[f32], c: &[f32], f: F) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        #[target_feature(enable = "avx512f")]
-        unsafe fn avx512<F: Fn(f32, f32, f32) -> f32>(dst: &mut [f32], b: &[f32], c: &[f32], f: F) {
-            transform_body(dst, b, c, f)
-        }
-        // SAFETY: the CPU supports AVX-512F, checked just above.
-        return unsafe { avx512(dst, b, c, f) };
-    }
-    transform_in_place_avx2(dst, b, c, f)
-}
-
-simd_dispatch! {
-    fn transform_in_place_avx2<F: Fn(f32, f32, f32) -> f32>(
+widest_dispatch! {
+    /// `dst ← f(dst, b, c)` elementwise: [`accumulate_in_place`]'s term written over its
+    /// first operand (a backward rule building a fresh buffer out of the upstream gradient),
+    /// with the same bits as adding it onto zeros; AVX-512 or AVX2 builds as
+    /// [`map_in_place`].
+    pub(crate) fn transform_in_place / transform_in_place_avx2<F: Fn(f32, f32, f32) -> f32>(
         dst: &mut [f32],
         b: &[f32],
         c: &[f32],
