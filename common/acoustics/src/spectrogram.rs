@@ -223,17 +223,21 @@ fn magnitudes_body(
 mod tests {
     use super::*;
 
-    /// The planar magnitude loop computes exactly what the packed complex
-    /// formula does, bin for bin and bit for bit, in both channel layouts.
-    #[test]
-    fn magnitudes_match_the_packed_complex_formula_bit_for_bit() {
-        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
+    /// Uniform values in [-1, 1) from a xorshift sequence: deterministic test signals.
+    fn uniform(mut seed: u64) -> impl FnMut() -> f32 {
+        move || {
             seed ^= seed << 13;
             seed ^= seed >> 7;
             seed ^= seed << 17;
             (seed >> 40) as f32 / (1u64 << 23) as f32 - 1.0
-        };
+        }
+    }
+
+    /// The planar magnitude loop computes exactly what the packed complex
+    /// formula does, bin for bin and bit for bit, in both channel layouts.
+    #[test]
+    fn magnitudes_match_the_packed_complex_formula_bit_for_bit() {
+        let mut next = uniform(0x9e37_79b9_7f4a_7c15);
         let z: Vec<Complex<f32>> = (0..N_FFT).map(|_| Complex::new(next() * 30.0, next() * 30.0)).collect();
         let mut planes = Box::new([[0.0; BINS]; 4]);
         let (mut l, mut r, mut mono) = (vec![0.0; BINS], vec![0.0; BINS], vec![0.0; BINS]);
@@ -301,13 +305,7 @@ mod tests {
 
     #[test]
     fn the_column_passes_are_bit_identical_to_the_definition() {
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut next = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 40) as f32 / (1u64 << 23) as f32 - 1.0
-        };
+        let mut next = uniform(0x2545_f491_4f6c_dd1d);
         let mut s = Spectrogram::new();
         // Lengths whose last pooled column holds 1, 2, 3 or 4 frames.
         for n in [16_000, 44_100, 4_000, 3_999, 480, 640, 800] {
