@@ -463,3 +463,24 @@ fn bad_training_configs_name_the_key_and_start_nothing() {
     let err = fails(&["train", "--config", "no-such-preset-or-file"]);
     assert!(err.contains("cannot read config no-such-preset-or-file"), "{err}");
 }
+
+/// `bench sim --case miss` times each cache level on spectrogram misses only: what its
+/// counters say the timed calls met is what they were meant to meet.
+#[test]
+fn bench_sim_miss_case_times_spectrogram_misses_by_cache_level() {
+    let out = ok(&["bench", "sim", "--set", "mp3d-like", "--case", "miss", "--seconds", "0.05", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["case"], "miss");
+    let count = v["observations_per_path"].as_u64().unwrap();
+    assert!(count > 0, "{out}");
+    assert_eq!(v["spectrogram_hits"], 0, "every timed call missed the spectrogram cache: {out}");
+    // Each listener's later sounds hit the level below, as do the 101 sounds that follow
+    // the first in the untimed warm-up of the source spectra.
+    assert_eq!(v["rir_spectrum_hits"].as_u64().unwrap(), count + 101, "{out}");
+    assert_eq!(v["rir_hits_without_rir_spectra"].as_u64().unwrap(), count + 101, "{out}");
+    for key in
+        ["rir_spectrum_hit_obs_per_s_per_core", "rir_hit_obs_per_s_per_core", "cold_obs_per_s_per_core"]
+    {
+        assert!(v[key].as_f64().unwrap() > 0.0, "{key}: {out}");
+    }
+}

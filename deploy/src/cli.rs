@@ -344,6 +344,7 @@ pub struct BenchModelArgs {
 pub enum SimCase {
     Warm,
     Cold,
+    Miss,
 }
 
 #[derive(Args, Debug)]

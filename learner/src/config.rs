@@ -92,6 +92,10 @@ pub struct AudioSection {
     pub image_order: u32,
     /// Megabytes of RIRs cached per process.
     pub rir_cache_mb: usize,
+    /// Megabytes of RIR spectra cached per process (one is 560 KB at 44.1 kHz
+    /// with 0.5 s RIRs): a spectrogram miss whose RIR spectrum is kept skips a
+    /// forward FFT (0 disables it).
+    pub rir_spectrum_cache_mb: usize,
     /// Megabytes of spectrograms cached per process.
     pub spectrogram_cache_mb: usize,
     /// Megabytes of source-window spectra cached per process (by sound and
@@ -106,6 +110,7 @@ impl Default for AudioSection {
             rir_seconds: 0.5,
             image_order: 2,
             rir_cache_mb: 256,
+            rir_spectrum_cache_mb: 256,
             spectrogram_cache_mb: 512,
             source_cache_mb: 128,
         }

@@ -122,6 +122,7 @@ pub fn build_world(cfg: &TrainConfig, extra: &[(Split, Sounds)]) -> Result<Arc<W
     };
     let cache = CacheConfig {
         rir_bytes: cfg.audio.rir_cache_mb << 20,
+        rir_spectrum_bytes: cfg.audio.rir_spectrum_cache_mb << 20,
         spectrogram_bytes: cfg.audio.spectrogram_cache_mb << 20,
         source_bytes: cfg.audio.source_cache_mb << 20,
     };

@@ -62,6 +62,11 @@ impl<K: Hash + Eq + Clone, V> ByteLru<K, V> {
         }
     }
 
+    /// The bound in bytes (0: nothing is kept).
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
     /// The value for `key`, if held (marks it recently used).
     pub fn get(&self, key: &K) -> Option<Arc<V>> {
         let mut g = self.inner.lock().expect("cache lock");

@@ -111,23 +111,61 @@ impl Convolver {
     /// [`Convolver::second`] from the source window's spectrum (see
     /// [`Convolver::source_spectrum`]).
     pub fn second_from_spectrum(&mut self, spectrum: &[Complex<f32>], rir: &Rir, out: &mut [&mut [f32]]) {
-        assert_eq!(rir.len, self.rir_len, "RIR length");
         assert_eq!(out.len(), rir.channels, "one output per channel");
         assert_eq!(spectrum.len(), self.n, "spectrum length");
-        let (n, l, w) = (self.n, self.rir_len, self.window);
-        let (head, tail) = self.h.split_at_mut(l);
-        let right = (rir.channels == 2).then(|| &rir.data[l..2 * l]);
-        pack(head, &rir.data[..l], right);
-        tail.fill(Complex::default());
-        self.fft.process_with_scratch(&mut self.h, &mut self.scratch);
+        let mut h = std::mem::take(&mut self.h);
+        self.rir_spectrum_into(rir, &mut h);
         // h = left + j·right. With X the (real) source spectrum,
         // X·H = X·Left + j·X·Right, whose inverse is (x⊛left) + j(x⊛right):
         // both outputs from one inverse FFT, no unpacking needed.
-        multiply(&mut self.h, spectrum);
+        multiply(&mut h, spectrum);
+        self.h = h;
+        self.inverse_into(rir.channels, out);
+    }
+
+    /// The spectrum (length [`Convolver::fft_len`]) of `rir`'s channels packed as
+    /// `left + j·right`: it depends on the RIR only, so a caller may keep it for
+    /// [`Convolver::second_from_spectra`] with other seconds and sources.
+    pub fn rir_spectrum(&mut self, rir: &Rir, spectrum: &mut Vec<Complex<f32>>) {
+        spectrum.clear();
+        spectrum.resize(self.n, Complex::default());
+        self.rir_spectrum_into(rir, spectrum);
+    }
+
+    /// [`Convolver::second`] from the source window's spectrum and the RIR's (see
+    /// [`Convolver::rir_spectrum`]), for a RIR of `channels` channels: the same
+    /// products and inverse FFT as [`Convolver::second_from_spectrum`], so the
+    /// same bits.
+    pub fn second_from_spectra(
+        &mut self,
+        spectrum: &[Complex<f32>],
+        rir_spectrum: &[Complex<f32>],
+        channels: usize,
+        out: &mut [&mut [f32]],
+    ) {
+        assert_eq!(out.len(), channels, "one output per channel");
+        assert!(spectrum.len() == self.n && rir_spectrum.len() == self.n, "spectrum length");
+        multiply_into(&mut self.h, spectrum, rir_spectrum);
+        self.inverse_into(channels, out);
+    }
+
+    fn rir_spectrum_into(&mut self, rir: &Rir, h: &mut [Complex<f32>]) {
+        assert_eq!(rir.len, self.rir_len, "RIR length");
+        let l = self.rir_len;
+        let (head, tail) = h.split_at_mut(l);
+        let right = (rir.channels == 2).then(|| &rir.data[l..2 * l]);
+        pack(head, &rir.data[..l], right);
+        tail.fill(Complex::default());
+        self.fft.process_with_scratch(h, &mut self.scratch);
+    }
+
+    /// The inverse FFT of the product in `self.h`, scaled, its second written into `out`.
+    fn inverse_into(&mut self, channels: usize, out: &mut [&mut [f32]]) {
+        let (n, l, w) = (self.n, self.rir_len, self.window);
         self.ifft.process_with_scratch(&mut self.h, &mut self.scratch);
         let scale = 1.0 / n as f32;
         let y = &self.h[l - 1..l - 1 + w];
-        for (c, o) in out.iter_mut().enumerate() {
+        for (c, o) in out.iter_mut().enumerate().take(channels) {
             let o = &mut o[..w];
             if c == 0 {
                 o.iter_mut().zip(y).for_each(|(v, z)| *v = z.re * scale);
@@ -165,6 +203,18 @@ simd_dispatch! {
 fn multiply_body(h: &mut [Complex<f32>], x: &[Complex<f32>]) {
     for (h, x) in h.iter_mut().zip(x) {
         *h = *x * *h;
+    }
+}
+
+simd_dispatch! {
+    /// `out = x · h` elementwise (complex): [`multiply`] out of place, the same products.
+    fn multiply_into(out: &mut [Complex<f32>], x: &[Complex<f32>], h: &[Complex<f32>]) => multiply_into_body
+}
+
+#[inline(always)]
+fn multiply_into_body(out: &mut [Complex<f32>], x: &[Complex<f32>], h: &[Complex<f32>]) {
+    for ((o, x), h) in out.iter_mut().zip(x).zip(h) {
+        *o = *x * *h;
     }
 }
 
@@ -218,6 +268,28 @@ mod tests {
         assert_eq!(fft_size(1025), 1152);
         assert_eq!(fft_size(66_149), 69_984);
         assert_eq!(fft_size(23_999), 24_576);
+    }
+
+    /// A kept RIR spectrum gives the bits of transforming the RIR each time.
+    #[test]
+    fn second_from_spectra_equals_second_from_spectrum_bit_for_bit() {
+        let (w, l) = (90, 41);
+        let src: Vec<f32> = (0..200).map(|i| ((i * 37 % 101) as f32 / 50.0 - 1.0) * 0.7).collect();
+        let mut rir = Rir::zeros(90, 2, l);
+        rir.data.iter_mut().enumerate().for_each(|(i, v)| *v = ((i * 13 % 29) as f32 - 14.0) / 14.0);
+        let mut conv = Convolver::new(w, l);
+        let (mut x, mut h) = (Vec::new(), Vec::new());
+        conv.rir_spectrum(&rir, &mut h);
+        assert_eq!(h.len(), conv.fft_len());
+        let (mut a, mut b, mut c, mut d) = (vec![0.0; w], vec![0.0; w], vec![0.0; w], vec![0.0; w]);
+        for step in [0u64, 1, 3] {
+            conv.source_spectrum(&src, step, &mut x);
+            conv.second_from_spectrum(&x, &rir, &mut [&mut a, &mut b]);
+            conv.second_from_spectra(&x, &h, 2, &mut [&mut c, &mut d]);
+            let same = |p: &[f32], q: &[f32]| p.iter().zip(q).all(|(u, v)| u.to_bits() == v.to_bits());
+            assert!(same(&a, &c) && same(&b, &d), "step {step}");
+            assert!(a.iter().any(|&v| v != 0.0) && b.iter().any(|&v| v != 0.0));
+        }
     }
 
     /// FFT convolution equals the direct sum over the looped source.

@@ -4,11 +4,15 @@
 //! An observation is keyed by (scene, source node, listener node, heading,
 //! sound, second): the **second** is the step index modulo the sound's
 //! length in whole seconds, since the source loops one second per step.
-//! Three bounded LRU caches, shared by every environment of the process,
-//! hold RIRs (by scene, source, listener node and heading), finished
-//! spectrograms, and the spectra of the source windows the convolution
-//! reads (by sound and second: they do not depend on the listener); all
-//! report hit rates. Per-scene acoustics (room RT60s,
+//! Four bounded LRU caches, shared by every environment of the process,
+//! hold finished spectrograms, the spectra of RIRs and the RIRs themselves
+//! (both by scene, source, listener node and heading), and the spectra of
+//! the source windows the convolution reads (by sound and second: they do
+//! not depend on the listener); all report hit rates. A spectrogram miss
+//! whose RIR spectrum is cached (the listener heard this RIR at another
+//! second) costs one product and one inverse FFT before the STFT, instead
+//! of a forward FFT more; the RIR cache is consulted on RIR-spectrum misses
+//! only, where it saves the synthesis. Per-scene acoustics (room RT60s,
 //! door jambs) are computed once per scene.
 
 use std::sync::{Arc, Mutex, OnceLock};
@@ -32,6 +36,9 @@ use crate::RirConfig;
 pub struct CacheConfig {
     /// Bytes of RIRs kept.
     pub rir_bytes: usize,
+    /// Bytes of RIR spectra kept (8 bytes per FFT point: 560 KB at 44.1 kHz
+    /// with 0.5 s RIRs, 3.2 times the RIR; 0 disables it).
+    pub rir_spectrum_bytes: usize,
     /// Bytes of spectrograms kept.
     pub spectrogram_bytes: usize,
     /// Bytes of source-window spectra kept (one is 8 bytes per FFT point:
@@ -41,7 +48,12 @@ pub struct CacheConfig {
 
 impl Default for CacheConfig {
     fn default() -> Self {
-        CacheConfig { rir_bytes: 256 << 20, spectrogram_bytes: 512 << 20, source_bytes: 128 << 20 }
+        CacheConfig {
+            rir_bytes: 256 << 20,
+            rir_spectrum_bytes: 256 << 20,
+            spectrogram_bytes: 512 << 20,
+            source_bytes: 128 << 20,
+        }
     }
 }
 
@@ -76,6 +88,8 @@ pub struct Acoustics {
     scenes: Vec<OnceLock<SceneAcoustics>>,
     tables: Arc<Tables>,
     rirs: ByteLru<RirKey, Rir>,
+    /// RIR spectra (packed `left + j·right`) by RIR key.
+    rir_spectra: ByteLru<RirKey, Vec<Complex<f32>>>,
     spectrograms: ByteLru<SpecKey, Vec<f32>>,
     /// Source-window spectra by (sound, second).
     sources: ByteLru<(u32, u32), Vec<Complex<f32>>>,
@@ -95,6 +109,7 @@ impl Acoustics {
             scenes: (0..scenes).map(|_| OnceLock::new()).collect(),
             tables: tables(cfg.sample_rate),
             rirs: ByteLru::new(cache.rir_bytes),
+            rir_spectra: ByteLru::new(cache.rir_spectrum_bytes),
             spectrograms: ByteLru::new(cache.spectrogram_bytes),
             sources: ByteLru::new(cache.source_bytes),
             pool: Mutex::new(Vec::new()),
@@ -127,6 +142,11 @@ impl Acoustics {
         self.sources.stats()
     }
 
+    /// RIR-spectrum cache counters.
+    pub fn rir_spectrum_cache_stats(&self) -> CacheStats {
+        self.rir_spectra.stats()
+    }
+
     fn workspace(&self) -> Workspace {
         self.pool.lock().expect("pool lock").pop().unwrap_or_else(|| {
             let fs = self.cfg.sample_rate as usize;
@@ -151,10 +171,11 @@ impl Acoustics {
     /// and spectrogram, no cache consulted or filled (the "cold" path).
     pub fn hear_uncached(&self, e: &Emission<'_>, listener: Pose, out: &mut [f32]) {
         let mut ws = self.workspace();
-        let mut rir = std::mem::replace(&mut ws.rir, Rir::zeros(self.cfg.sample_rate, 2, 0));
-        self.synthesise(e.scene_index, e.scene, e.source, listener, &mut rir);
-        self.spectrogram_of(&mut ws, &rir, e.sound, e.step, false, out);
-        ws.rir = rir;
+        self.synthesise(e.scene_index, e.scene, e.source, listener, &mut ws.rir);
+        let second = self.second_of(e.sound, e.step);
+        let Workspace { conv, spec, left, right, rir } = &mut ws;
+        conv.second(&self.sounds[e.sound as usize], second as u64, rir, &mut [left, right]);
+        spec.compute(&[left, right], out);
         self.pool.lock().expect("pool lock").push(ws);
     }
 
@@ -164,36 +185,45 @@ impl Acoustics {
         step % secs as u32
     }
 
-    /// The observation of `sound` at `step` through `rir`; with `cached`,
-    /// the source window's spectrum comes from (and goes to) the cache.
-    fn spectrogram_of(
-        &self,
-        ws: &mut Workspace,
-        rir: &Rir,
-        sound: u32,
-        step: u32,
-        cached: bool,
-        out: &mut [f32],
-    ) {
+    /// The observation of `sound` at `step` through `rir`, the source window's spectrum
+    /// from (and to) the cache.
+    fn spectrogram_of(&self, ws: &mut Workspace, rir: RirSide<'_>, sound: u32, step: u32, out: &mut [f32]) {
         let second = self.second_of(sound, step);
-        let src = &self.sounds[sound as usize];
         let Workspace { conv, spec, left, right, .. } = ws;
+        let key = (sound, second);
+        let x = self.sources.get(&key).unwrap_or_else(|| {
+            let mut x = Vec::new();
+            conv.source_spectrum(&self.sounds[sound as usize], second as u64, &mut x);
+            let x = Arc::new(x);
+            self.sources.insert(key, x.clone(), x.len() * std::mem::size_of::<Complex<f32>>());
+            x
+        });
         let outs = &mut [left.as_mut_slice(), right.as_mut_slice()];
-        if cached {
-            let key = (sound, second);
-            let x = self.sources.get(&key).unwrap_or_else(|| {
-                let mut x = Vec::new();
-                conv.source_spectrum(src, second as u64, &mut x);
-                let x = Arc::new(x);
-                self.sources.insert(key, x.clone(), x.len() * std::mem::size_of::<Complex<f32>>());
-                x
-            });
-            conv.second_from_spectrum(&x, rir, outs);
-        } else {
-            conv.second(src, second as u64, rir, outs);
+        match rir {
+            RirSide::Rir(rir) => conv.second_from_spectrum(&x, rir, outs),
+            RirSide::Spectrum(h) => conv.second_from_spectra(&x, h, 2, outs),
         }
         spec.compute(&[left, right], out);
     }
+
+    /// The RIR of `key` (heard by `listener`), from the cache or synthesised into it.
+    fn rir(&self, key: RirKey, e: &Emission<'_>, listener: Pose) -> Arc<Rir> {
+        self.rirs.get(&key).unwrap_or_else(|| {
+            let mut r = Rir::zeros(self.cfg.sample_rate, 2, self.cfg.len());
+            self.synthesise(e.scene_index, e.scene, e.source, listener, &mut r);
+            let r = Arc::new(r);
+            self.rirs.insert(key, r.clone(), r.bytes());
+            r
+        })
+    }
+}
+
+/// What the convolution multiplies the source window's spectrum with.
+enum RirSide<'a> {
+    /// A two-channel RIR, transformed on the way.
+    Rir(&'a Rir),
+    /// A two-channel RIR's spectrum (see [`Convolver::rir_spectrum`]).
+    Spectrum(&'a [Complex<f32>]),
 }
 
 impl Hearing for Acoustics {
@@ -202,7 +232,7 @@ impl Hearing for Acoustics {
     }
 
     fn hear(&self, e: &Emission<'_>, listener: Pose, out: &mut [f32]) {
-        let (scene_index, scene, source, sound, step) = (e.scene_index, e.scene, e.source, e.sound, e.step);
+        let (scene_index, source, sound, step) = (e.scene_index, e.source, e.sound, e.step);
         let rir_key = RirKey {
             scene: scene_index as u32,
             source,
@@ -214,26 +244,29 @@ impl Hearing for Acoustics {
             out.copy_from_slice(&s);
             return;
         }
-        let rir = match self.rirs.get(&rir_key) {
-            Some(r) => r,
-            None => {
-                let mut r = Rir::zeros(self.cfg.sample_rate, 2, self.cfg.len());
-                self.synthesise(scene_index, scene, source, listener, &mut r);
-                let r = Arc::new(r);
-                self.rirs.insert(rir_key, r.clone(), r.bytes());
-                r
-            }
-        };
         let mut ws = self.workspace();
-        self.spectrogram_of(&mut ws, &rir, sound, step, true, out);
+        if self.rir_spectra.capacity() == 0 {
+            let rir = self.rir(rir_key, e, listener);
+            self.spectrogram_of(&mut ws, RirSide::Rir(&rir), sound, step, out);
+        } else {
+            let h = self.rir_spectra.get(&rir_key).unwrap_or_else(|| {
+                let rir = self.rir(rir_key, e, listener);
+                let mut h = Vec::new();
+                ws.conv.rir_spectrum(&rir, &mut h);
+                let h = Arc::new(h);
+                self.rir_spectra.insert(rir_key, h.clone(), h.len() * std::mem::size_of::<Complex<f32>>());
+                h
+            });
+            self.spectrogram_of(&mut ws, RirSide::Spectrum(&h), sound, step, out);
+        }
         self.pool.lock().expect("pool lock").push(ws);
         self.spectrograms.insert(key, Arc::new(out.to_vec()), out.len() * 4);
     }
 
     fn cache_counts(&self) -> Vec<CacheCounts> {
         let (rir, spec) = self.cache_stats();
-        let source = self.source_cache_stats();
-        [("spectrogram", spec), ("rir", rir), ("source_spectrum", source)]
+        let (rir_spectrum, source) = (self.rir_spectrum_cache_stats(), self.source_cache_stats());
+        [("spectrogram", spec), ("rir_spectrum", rir_spectrum), ("rir", rir), ("source_spectrum", source)]
             .map(|(name, s)| CacheCounts { name, hits: s.hits, misses: s.misses })
             .to_vec()
     }
@@ -270,10 +303,14 @@ mod tests {
         assert!(a.iter().all(|v| v.is_finite()) && a.iter().any(|&v| v > 0.0));
         let (rir, spec) = eng.cache_stats();
         assert_eq!((spec.hits, spec.misses, rir.misses), (1, 1, 1));
-        // Another second of the same source reuses the RIR.
+        // Another second of the same source reuses the RIR's spectrum (and so never
+        // asks for the RIR), and still gets exactly the uncached observation.
         eng.hear(&at(&scene, 40, 2), pose, &mut a);
+        eng.hear_uncached(&at(&scene, 40, 2), pose, &mut c);
+        assert!(a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()));
         let (rir, _) = eng.cache_stats();
-        assert_eq!((rir.hits, rir.misses), (1, 1));
+        let h = eng.rir_spectrum_cache_stats();
+        assert_eq!((h.hits, h.misses, rir.hits, rir.misses), (1, 1, 0, 1));
         // Another listener hearing second 1 reuses its source spectrum, and
         // still gets exactly the uncached observation.
         let other = Pose { node: 9, heading: Heading::from_index(2) };
@@ -284,6 +321,48 @@ mod tests {
         let after = eng.source_cache_stats();
         assert_eq!((after.hits - before.hits, after.misses - before.misses), (1, 0));
         assert_eq!(after.entries, 2, "seconds 1 and 2 of the one sound");
+    }
+
+    #[test]
+    fn without_a_rir_spectrum_cache_the_rir_cache_serves_and_the_bits_are_the_same() {
+        let scene = SceneSet::ReplicaLike.generate(0);
+        let cfg = RirConfig::for_rate(16_000);
+        let sounds = vec![tone(16_000, 440.0, 3), tone(16_000, 1250.0, 2)];
+        let with = Acoustics::new(cfg, 1, sounds.clone(), CacheConfig::default());
+        let cache = CacheConfig { rir_spectrum_bytes: 0, ..CacheConfig::default() };
+        let without = Acoustics::new(cfg, 1, sounds, cache);
+        let n = with.len();
+        let (mut a, mut b, mut c) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        // Two listeners, two sounds, seconds that wrap: every path of `hear` (spectrogram,
+        // RIR-spectrum, RIR and source-spectrum hits and misses) against the uncached one.
+        let poses = [
+            Pose { node: 2, heading: Heading::from_index(0) },
+            Pose { node: 7, heading: Heading::from_index(3) },
+        ];
+        for step in 0..5u32 {
+            for (i, &pose) in poses.iter().enumerate() {
+                let e = Emission {
+                    scene_index: 0,
+                    scene: &scene,
+                    source: 30,
+                    sound: (step + i as u32) % 2,
+                    step,
+                };
+                with.hear(&e, pose, &mut a);
+                without.hear(&e, pose, &mut b);
+                with.hear_uncached(&e, pose, &mut c);
+                assert!(a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()), "step {step} pose {i}");
+                assert!(b.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()), "step {step} pose {i}");
+            }
+        }
+        let (rir, spec) = without.cache_stats();
+        let h = without.rir_spectrum_cache_stats();
+        assert_eq!((h.hits, h.misses, h.entries), (0, 0, 0), "a disabled cache is never asked");
+        assert_eq!((rir.misses, rir.hits + rir.misses), (2, spec.misses));
+        let (rir, spec_with) = with.cache_stats();
+        let h = with.rir_spectrum_cache_stats();
+        assert_eq!((h.misses, h.hits + h.misses, rir.hits, rir.misses), (2, spec_with.misses, 0, 2));
+        assert_eq!(spec_with, spec, "the spectrogram cache sees the same lookups");
     }
 
     #[test]

@@ -8,6 +8,12 @@
 //! - **cold**: observations computed from scratch: RIR synthesis, FFT
 //!   convolution and spectrogram, no cache consulted, for random (scene,
 //!   source, listener, heading, sound, step).
+//! - **miss**: spectrogram misses by what the caches below held, timed in
+//!   turns on random listeners (each heard with other sounds after a first,
+//!   untimed one): the RIR's spectrum (one product and one inverse FFT, then
+//!   the STFT), the RIR only (a forward FFT more, with the RIR-spectrum cache
+//!   off), or nothing (the cold path above). In turns, so that the machine's
+//!   drift weighs on all three alike.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -46,8 +52,13 @@ pub fn run(a: BenchSimArgs) -> Result<()> {
     let lib = SoundLibrary::procedural();
     let sounds: Vec<Arc<[f32]>> = (0..lib.len()).map(|id| lib.samples(id, fs).into()).collect();
     let cfg = RirConfig::for_rate(fs);
-    let cache = CacheConfig { rir_bytes: 1 << 30, spectrogram_bytes: 2 << 30, source_bytes: 1 << 30 };
-    let engine = Arc::new(Acoustics::new(cfg, set.len(), sounds, cache));
+    let cache = CacheConfig {
+        rir_bytes: 1 << 30,
+        rir_spectrum_bytes: 1 << 30,
+        spectrogram_bytes: 2 << 30,
+        source_bytes: 1 << 30,
+    };
+    let engine = Arc::new(Acoustics::new(cfg, set.len(), sounds.clone(), cache));
     let world = World::with_hearing(SceneStore::new(set), Camera::default(), engine.clone())?;
     let shard_cfg = ShardConfig {
         envs: a.envs,
@@ -63,11 +74,14 @@ pub fn run(a: BenchSimArgs) -> Result<()> {
     };
 
     let mut cases = Vec::new();
-    if a.case != Some(SimCase::Cold) {
+    if a.case.is_none() || a.case == Some(SimCase::Warm) {
         cases.push(warm(&a, &world, &engine, shard_cfg)?);
     }
-    if a.case != Some(SimCase::Warm) {
+    if a.case.is_none() || a.case == Some(SimCase::Cold) {
         cases.push(cold(&a, &world, &engine));
+    }
+    if a.case.is_none() || a.case == Some(SimCase::Miss) {
+        cases.push(miss(&a, &world, sounds, cache)?);
     }
     for case in cases {
         if a.json {
@@ -165,4 +179,89 @@ fn cold(a: &BenchSimArgs, world: &World, engine: &Acoustics) -> serde_json::Valu
         "seconds": elapsed,
         "cold_obs_per_s_per_core": count as f64 / elapsed,
     })
+}
+
+/// Sounds per listener in [`miss`]: the first untimed, the others timed.
+const MISS_SOUNDS: usize = 6;
+
+fn miss(
+    a: &BenchSimArgs,
+    world: &World,
+    sounds: Vec<Arc<[f32]>>,
+    cache: CacheConfig,
+) -> Result<serde_json::Value> {
+    let set = world.set();
+    let fs = set.sample_rate();
+    let cfg = RirConfig::for_rate(fs);
+    let spectra = Acoustics::new(cfg, set.len(), sounds.clone(), cache);
+    let rirs = Acoustics::new(cfg, set.len(), sounds, CacheConfig { rir_spectrum_bytes: 0, ..cache });
+    let scenes = set.scenes_in(Split::Train);
+    let store = world.store();
+    let mut out = vec![0.0; spectra.len()];
+    // Every sound's source-window spectrum first, so that no timed call computes one.
+    let first = store.get(scenes[0]);
+    let anywhere = Pose { node: 0, heading: Heading::from_index(0) };
+    for engine in [&spectra, &rirs] {
+        for sound in 0..engine.sounds() as u32 {
+            engine.hear(
+                &Emission { scene_index: scenes[0], scene: first, source: 1, sound, step: 0 },
+                anywhere,
+                &mut out,
+            );
+        }
+    }
+    let mut rng = Rng::new(3);
+    let mut seconds = [0.0f64; 3];
+    let mut count = 0u64;
+    let start = Instant::now();
+    while start.elapsed().as_secs_f64() < 3.0 * a.seconds {
+        let index = *rng.pick(&scenes);
+        let scene = store.get(index);
+        let n = scene.num_nodes();
+        let source = rng.below(n) as u32;
+        let pose = Pose { node: rng.below(n) as u32, heading: Heading::from_index(rng.below(4)) };
+        let mut sounds = Vec::with_capacity(MISS_SOUNDS);
+        while sounds.len() < MISS_SOUNDS {
+            let s = rng.below(spectra.sounds()) as u32;
+            if !sounds.contains(&s) {
+                sounds.push(s);
+            }
+        }
+        let at = |sound| Emission { scene_index: index, scene, source, sound, step: 0 };
+        // The RIR (and its spectrum) of this listener, untimed.
+        spectra.hear(&at(sounds[0]), pose, &mut out);
+        rirs.hear(&at(sounds[0]), pose, &mut out);
+        for &sound in &sounds[1..] {
+            let t = Instant::now();
+            spectra.hear(&at(sound), pose, &mut out);
+            let t1 = Instant::now();
+            rirs.hear(&at(sound), pose, &mut out);
+            let t2 = Instant::now();
+            spectra.hear_uncached(&at(sound), pose, &mut out);
+            let t3 = Instant::now();
+            for (s, d) in seconds.iter_mut().zip([t1 - t, t2 - t1, t3 - t2]) {
+                *s += d.as_secs_f64();
+            }
+            count += 1;
+        }
+    }
+    // What the caches saw: the timed calls missed the spectrogram cache (a repeated
+    // listener and sound would hit it and count here) and hit the level below.
+    let (_, spec) = spectra.cache_stats();
+    let h = spectra.rir_spectrum_cache_stats();
+    let (rir, _) = rirs.cache_stats();
+    let rate = |s: f64| count as f64 / s.max(1e-9);
+    Ok(json!({
+        "bench": "sim",
+        "case": "miss",
+        "set": set.name(),
+        "sample_rate": fs,
+        "observations_per_path": count,
+        "rir_spectrum_hit_obs_per_s_per_core": rate(seconds[0]),
+        "rir_hit_obs_per_s_per_core": rate(seconds[1]),
+        "cold_obs_per_s_per_core": rate(seconds[2]),
+        "spectrogram_hits": spec.hits,
+        "rir_spectrum_hits": h.hits,
+        "rir_hits_without_rir_spectra": rir.hits,
+    }))
 }
