@@ -6,16 +6,76 @@ use std::hash::Hash;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
-struct Entry<V> {
+/// No node: the ends of the recency list.
+const NIL: usize = usize::MAX;
+
+/// A held entry, linked into the recency list by node indices.
+struct Node<K, V> {
+    key: K,
     value: Arc<V>,
     bytes: usize,
-    tick: u64,
+    /// The next more recently used node.
+    newer: usize,
+    /// The next less recently used node.
+    older: usize,
 }
 
+/// The entries and their recency list: a hit moves its node to the front, an eviction
+/// drops the back, both O(1) with no allocation (a full spectrogram cache holds ~15,000
+/// entries, and every miss then evicts one).
 struct Inner<K, V> {
-    map: HashMap<K, Entry<V>>,
+    map: HashMap<K, usize>,
+    nodes: Vec<Node<K, V>>,
+    /// Most recently used.
+    newest: usize,
+    /// Least recently used.
+    oldest: usize,
     bytes: usize,
-    tick: u64,
+}
+
+impl<K: Hash + Eq + Clone, V> Inner<K, V> {
+    fn unlink(&mut self, i: usize) {
+        let (newer, older) = (self.nodes[i].newer, self.nodes[i].older);
+        match newer {
+            NIL => self.newest = older,
+            n => self.nodes[n].older = older,
+        }
+        match older {
+            NIL => self.oldest = newer,
+            o => self.nodes[o].newer = newer,
+        }
+    }
+
+    fn push_newest(&mut self, i: usize) {
+        self.nodes[i].newer = NIL;
+        self.nodes[i].older = self.newest;
+        match self.newest {
+            NIL => self.oldest = i,
+            n => self.nodes[n].newer = i,
+        }
+        self.newest = i;
+    }
+
+    /// Drops the least recently used entry; the last node moves into its slot.
+    fn evict_oldest(&mut self) {
+        let i = self.oldest;
+        self.unlink(i);
+        let gone = self.nodes.swap_remove(i);
+        self.map.remove(&gone.key);
+        self.bytes -= gone.bytes;
+        if i < self.nodes.len() {
+            let (newer, older) = (self.nodes[i].newer, self.nodes[i].older);
+            match newer {
+                NIL => self.newest = i,
+                n => self.nodes[n].older = i,
+            }
+            match older {
+                NIL => self.oldest = i,
+                o => self.nodes[o].newer = i,
+            }
+            *self.map.get_mut(&self.nodes[i].key).expect("every node is mapped") = i;
+        }
+    }
 }
 
 /// An LRU cache holding at most `capacity` bytes of values.
@@ -56,7 +116,13 @@ impl<K: Hash + Eq + Clone, V> ByteLru<K, V> {
     pub fn new(capacity: usize) -> Self {
         ByteLru {
             capacity,
-            inner: Mutex::new(Inner { map: HashMap::new(), bytes: 0, tick: 0 }),
+            inner: Mutex::new(Inner {
+                map: HashMap::new(),
+                nodes: Vec::new(),
+                newest: NIL,
+                oldest: NIL,
+                bytes: 0,
+            }),
             hits: AtomicU64::new(0),
             misses: AtomicU64::new(0),
         }
@@ -70,13 +136,12 @@ impl<K: Hash + Eq + Clone, V> ByteLru<K, V> {
     /// The value for `key`, if held (marks it recently used).
     pub fn get(&self, key: &K) -> Option<Arc<V>> {
         let mut g = self.inner.lock().expect("cache lock");
-        g.tick += 1;
-        let tick = g.tick;
-        match g.map.get_mut(key) {
-            Some(e) => {
-                e.tick = tick;
+        match g.map.get(key).copied() {
+            Some(i) => {
+                g.unlink(i);
+                g.push_newest(i);
                 self.hits.fetch_add(1, Ordering::Relaxed);
-                Some(e.value.clone())
+                Some(g.nodes[i].value.clone())
             }
             None => {
                 self.misses.fetch_add(1, Ordering::Relaxed);
@@ -92,18 +157,26 @@ impl<K: Hash + Eq + Clone, V> ByteLru<K, V> {
             return;
         }
         let mut g = self.inner.lock().expect("cache lock");
-        g.tick += 1;
-        let tick = g.tick;
-        if let Some(old) = g.map.insert(key, Entry { value, bytes, tick }) {
-            g.bytes -= old.bytes;
-        }
+        let i = match g.map.get(&key).copied() {
+            Some(i) => {
+                let old = std::mem::replace(&mut g.nodes[i].bytes, bytes);
+                g.nodes[i].value = value;
+                g.bytes -= old;
+                g.unlink(i);
+                i
+            }
+            None => {
+                let i = g.nodes.len();
+                g.nodes.push(Node { key: key.clone(), value, bytes, newer: NIL, older: NIL });
+                g.map.insert(key, i);
+                i
+            }
+        };
+        g.push_newest(i);
         g.bytes += bytes;
+        // The new entry is the newest and fits alone, so it is never the one dropped.
         while g.bytes > self.capacity {
-            // Eviction scans for the oldest entry: O(entries), paid only
-            // when the cache is full; entries are large (tens of KB).
-            let oldest = g.map.iter().min_by_key(|(_, e)| e.tick).map(|(k, _)| k.clone()).expect("non-empty");
-            let e = g.map.remove(&oldest).expect("present");
-            g.bytes -= e.bytes;
+            g.evict_oldest();
         }
     }
 
@@ -138,5 +211,53 @@ mod tests {
         assert!((s.hit_rate() - 0.8).abs() < 1e-12);
         c.insert(5, Arc::new("huge"), 31); // larger than the cache: not kept
         assert!(c.get(&5).is_none());
+    }
+
+    /// The definition: entries in order of last use, the oldest dropped while over the bound.
+    #[derive(Default)]
+    struct Model {
+        by_use: Vec<(u8, u32, usize)>,
+    }
+
+    impl Model {
+        fn get(&mut self, k: u8) -> Option<u32> {
+            let i = self.by_use.iter().position(|e| e.0 == k)?;
+            let e = self.by_use.remove(i);
+            self.by_use.push(e);
+            Some(e.1)
+        }
+
+        fn insert(&mut self, k: u8, v: u32, bytes: usize, capacity: usize) {
+            if bytes > capacity {
+                return;
+            }
+            self.by_use.retain(|e| e.0 != k);
+            self.by_use.push((k, v, bytes));
+            while self.by_use.iter().map(|e| e.2).sum::<usize>() > capacity {
+                self.by_use.remove(0);
+            }
+        }
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn behaves_as_the_definition(
+            capacity in 0usize..60,
+            ops in proptest::collection::vec((proptest::bool::ANY, 0u8..12, 1usize..25), 1..200),
+        ) {
+            let c = ByteLru::new(capacity);
+            let mut m = Model::default();
+            for (i, &(is_get, k, bytes)) in ops.iter().enumerate() {
+                if is_get {
+                    proptest::prop_assert_eq!(c.get(&k).map(|v| *v), m.get(k));
+                } else {
+                    c.insert(k, Arc::new(i as u32), bytes);
+                    m.insert(k, i as u32, bytes, capacity);
+                }
+                let s = c.stats();
+                proptest::prop_assert_eq!(s.entries, m.by_use.len());
+                proptest::prop_assert_eq!(s.bytes, m.by_use.iter().map(|e| e.2).sum::<usize>());
+            }
+        }
     }
 }
