@@ -36,13 +36,21 @@ struct Inner<K, V> {
 impl<K: Hash + Eq + Clone, V> Inner<K, V> {
     fn unlink(&mut self, i: usize) {
         let (newer, older) = (self.nodes[i].newer, self.nodes[i].older);
+        self.point_neighbours(newer, older, older, newer);
+    }
+
+    /// Points the node `newer` (or `newest`, when NIL) at `newer_gets` as its older
+    /// neighbour, and the node `older` (or `oldest`) at `older_gets` as its newer one:
+    /// unlinking a node joins its two neighbours; moving one to another index points
+    /// both at that index.
+    fn point_neighbours(&mut self, newer: usize, older: usize, newer_gets: usize, older_gets: usize) {
         match newer {
-            NIL => self.newest = older,
-            n => self.nodes[n].older = older,
+            NIL => self.newest = newer_gets,
+            n => self.nodes[n].older = newer_gets,
         }
         match older {
-            NIL => self.oldest = newer,
-            o => self.nodes[o].newer = newer,
+            NIL => self.oldest = older_gets,
+            o => self.nodes[o].newer = older_gets,
         }
     }
 
@@ -65,14 +73,7 @@ impl<K: Hash + Eq + Clone, V> Inner<K, V> {
         self.bytes -= gone.bytes;
         if i < self.nodes.len() {
             let (newer, older) = (self.nodes[i].newer, self.nodes[i].older);
-            match newer {
-                NIL => self.newest = i,
-                n => self.nodes[n].older = i,
-            }
-            match older {
-                NIL => self.oldest = i,
-                o => self.nodes[o].newer = i,
-            }
+            self.point_neighbours(newer, older, i, i);
             *self.map.get_mut(&self.nodes[i].key).expect("every node is mapped") = i;
         }
     }
