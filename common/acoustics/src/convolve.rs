@@ -120,7 +120,7 @@ impl Convolver {
         // both outputs from one inverse FFT, no unpacking needed.
         multiply(&mut h, spectrum);
         self.h = h;
-        self.inverse_into(rir.channels, out);
+        self.inverse_into(out);
     }
 
     /// The spectrum (length [`Convolver::fft_len`]) of `rir`'s channels packed as
@@ -133,20 +133,19 @@ impl Convolver {
     }
 
     /// [`Convolver::second`] from the source window's spectrum and the RIR's (see
-    /// [`Convolver::rir_spectrum`]), for a RIR of `channels` channels: the same
-    /// products and inverse FFT as [`Convolver::second_from_spectrum`], so the
-    /// same bits.
+    /// [`Convolver::rir_spectrum`]), one output per RIR channel (one or two): the
+    /// same products and inverse FFT as [`Convolver::second_from_spectrum`], so
+    /// the same bits.
     pub fn second_from_spectra(
         &mut self,
         spectrum: &[Complex<f32>],
         rir_spectrum: &[Complex<f32>],
-        channels: usize,
         out: &mut [&mut [f32]],
     ) {
-        assert_eq!(out.len(), channels, "one output per channel");
+        assert!(out.len() == 1 || out.len() == 2, "one or two channels");
         assert!(spectrum.len() == self.n && rir_spectrum.len() == self.n, "spectrum length");
         multiply_into(&mut self.h, spectrum, rir_spectrum);
-        self.inverse_into(channels, out);
+        self.inverse_into(out);
     }
 
     fn rir_spectrum_into(&mut self, rir: &Rir, h: &mut [Complex<f32>]) {
@@ -159,13 +158,14 @@ impl Convolver {
         self.fft.process_with_scratch(h, &mut self.scratch);
     }
 
-    /// The inverse FFT of the product in `self.h`, scaled, its second written into `out`.
-    fn inverse_into(&mut self, channels: usize, out: &mut [&mut [f32]]) {
+    /// The inverse FFT of the product in `self.h`, scaled, its second written into `out`
+    /// (the real part into the first channel, the imaginary part into the second).
+    fn inverse_into(&mut self, out: &mut [&mut [f32]]) {
         let (n, l, w) = (self.n, self.rir_len, self.window);
         self.ifft.process_with_scratch(&mut self.h, &mut self.scratch);
         let scale = 1.0 / n as f32;
         let y = &self.h[l - 1..l - 1 + w];
-        for (c, o) in out.iter_mut().enumerate().take(channels) {
+        for (c, o) in out.iter_mut().enumerate() {
             let o = &mut o[..w];
             if c == 0 {
                 o.iter_mut().zip(y).for_each(|(v, z)| *v = z.re * scale);
@@ -285,7 +285,7 @@ mod tests {
         for step in [0u64, 1, 3] {
             conv.source_spectrum(&src, step, &mut x);
             conv.second_from_spectrum(&x, &rir, &mut [&mut a, &mut b]);
-            conv.second_from_spectra(&x, &h, 2, &mut [&mut c, &mut d]);
+            conv.second_from_spectra(&x, &h, &mut [&mut c, &mut d]);
             let same = |p: &[f32], q: &[f32]| p.iter().zip(q).all(|(u, v)| u.to_bits() == v.to_bits());
             assert!(same(&a, &c) && same(&b, &d), "step {step}");
             assert!(a.iter().any(|&v| v != 0.0) && b.iter().any(|&v| v != 0.0));

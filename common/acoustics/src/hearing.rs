@@ -201,7 +201,7 @@ impl Acoustics {
         let outs = &mut [left.as_mut_slice(), right.as_mut_slice()];
         match rir {
             RirSide::Rir(rir) => conv.second_from_spectrum(&x, rir, outs),
-            RirSide::Spectrum(h) => conv.second_from_spectra(&x, h, 2, outs),
+            RirSide::Spectrum(h) => conv.second_from_spectra(&x, h, outs),
         }
         spec.compute(&[left, right], out);
     }
