@@ -17,4 +17,20 @@ fn main() {
         let (faer, wrapper) = mastavn_nn::bench::weight_gradient_gflops(rows, m, n, seconds);
         println!("weight gradient X^T G, X {rows}x{m}, G {rows}x{n}, cold: faer as written {faer:.1}, gemm {wrapper:.1} GFLOP/s");
     }
+    // Attention's per-head products at MAST's encoder size (16 tokens, heads of 16) and its
+    // decoder's (2 agent queries, 62 keys): scores Q Kᵀ, P V, and backward's Pᵀ dO, dO Vᵀ,
+    // dS K, dSᵀ Q, each as attention reads its operands.
+    for (name, m, k, n, at, bt) in [
+        ("Q K^T", 16, 16, 16, false, true),
+        ("P V", 16, 16, 16, false, false),
+        ("P^T dO", 16, 16, 16, true, false),
+        ("dS^T Q", 16, 16, 16, true, false),
+        ("Q K^T", 15, 16, 15, false, true),
+        ("P V", 15, 15, 16, false, false),
+        ("Q K^T", 2, 16, 62, false, true),
+        ("P V", 2, 62, 16, false, false),
+    ] {
+        let (faer, ours) = mastavn_nn::bench::small_product_gflops(m, k, n, at, bt, seconds);
+        println!("small {name} {m}x{k}x{n}: faer {faer:.1}, gemm {ours:.1} GFLOP/s");
+    }
 }

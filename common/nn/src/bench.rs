@@ -14,7 +14,7 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-use crate::gemm::{faer_gemm, gemm, View};
+use crate::gemm::{faer_gemm, faer_matmul, gemm, View};
 
 /// Floating-point operations of one (m×k)·(k×n) product: 2·m·k·n.
 pub fn gemm_flops(m: usize, k: usize, n: usize) -> f64 {
@@ -76,6 +76,50 @@ pub fn weight_gradient_gflops(rows: usize, m: usize, n: usize, seconds: f64) -> 
     (rate(false), rate(true))
 }
 
+/// GFLOP/s of one small product dst = a·b (m×k by k×n, row-major, each operand read as
+/// stored or, with `a_trans`/`b_trans`, as the transpose of its storage, as attention's
+/// per-head products read theirs), in cache, in two turns: faer itself, then the crate's
+/// path (for M·N·K ≤ 16³ the `gemm` module's own loop, the same bits). Returns (faer,
+/// crate). Zero-sized products return zeros.
+pub fn small_product_gflops(
+    m: usize,
+    k: usize,
+    n: usize,
+    a_trans: bool,
+    b_trans: bool,
+    seconds: f64,
+) -> (f64, f64) {
+    if m == 0 || k == 0 || n == 0 {
+        return (0.0, 0.0);
+    }
+    let fill = |len: usize, salt: usize| -> Vec<f32> {
+        (0..len).map(|i| ((i * 7 + salt) % 13) as f32 / 13.0 - 0.5).collect()
+    };
+    let (a, b) = (fill(m * k, 1), fill(k * n, 5));
+    let mut c = vec![0.0f32; m * n];
+    fn view(data: &[f32], rows: usize, cols: usize, trans: bool) -> View<'_> {
+        let data = black_box(data);
+        if trans {
+            View::new(data, cols, rows).t()
+        } else {
+            View::new(data, rows, cols)
+        }
+    }
+    let mut rate = |ours: bool| {
+        calls_per_second(seconds, || {
+            let (av, bv) = (view(&a, m, k, a_trans), view(&b, k, n, b_trans));
+            if ours {
+                faer_gemm(&mut c, n, false, av, bv, 1.0);
+            } else {
+                faer_matmul(&mut c, n, false, av, bv, 1.0);
+            }
+            black_box(&mut c);
+        }) * gemm_flops(m, k, n)
+            / 1e9
+    };
+    (rate(false), rate(true))
+}
+
 /// Calls `f` repeatedly for at least `seconds` of wall time (after a warm-up of about a
 /// tenth of that, and at least one call) and returns calls per second. Wrap inputs and
 /// outputs of `f` in [`std::hint::black_box`] so that the work is not optimised away.
@@ -125,6 +169,15 @@ mod tests {
         assert!(g.is_finite() && g > 0.0, "{g}");
         assert_eq!(gemm_peak_gflops(0, 16, 8, 0.01), 0.0);
         assert_eq!(gemm_flops(1024, 256, 256), 134_217_728.0);
+    }
+
+    #[test]
+    fn small_product_rates_are_positive_for_both_paths() {
+        for (at, bt) in [(false, false), (false, true), (true, false)] {
+            let (faer, ours) = small_product_gflops(16, 16, 15, at, bt, 0.01);
+            assert!(faer.is_finite() && faer > 0.0 && ours.is_finite() && ours > 0.0, "{faer} {ours}");
+        }
+        assert_eq!(small_product_gflops(16, 0, 15, false, false, 0.01), (0.0, 0.0));
     }
 
     #[test]

@@ -12,6 +12,8 @@
 //! ~45–50 GFLOP/s and the second at ~90
 //! (`cargo run --release -p mastavn-nn --example gemm_peak`, the "weight gradient" rows).
 
+mod small;
+
 use std::cell::RefCell;
 
 use faer::linalg::matmul::matmul;
@@ -109,8 +111,23 @@ thread_local! {
     static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
 
-/// [`gemm`]'s product on faer exactly as given.
+/// [`gemm`]'s product exactly as faer computes it: the small ones faer hands to nano-gemm
+/// through [`small`]'s loop (the same bits without the per-call cost), the rest on faer.
 pub(crate) fn faer_gemm(
+    dst: &mut [f32],
+    dst_stride: usize,
+    accumulate: bool,
+    a: View<'_>,
+    b: View<'_>,
+    alpha: f32,
+) {
+    if !small::try_gemm(dst, dst_stride, accumulate, a, b, alpha) {
+        faer_matmul(dst, dst_stride, accumulate, a, b, alpha);
+    }
+}
+
+/// The product on faer itself.
+pub(crate) fn faer_matmul(
     dst: &mut [f32],
     dst_stride: usize,
     accumulate: bool,

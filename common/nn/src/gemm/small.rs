@@ -1,0 +1,415 @@
+//! Small products without faer's per-call cost, bit for bit what faer computes.
+//!
+//! faer 0.24 hands every product with M·N·K ≤ 16³ (and M, N, K ≥ 2) to nano-gemm, which
+//! plans the call, picks microkernels, and copies its left operand when that is not
+//! column-major. At MAST's per-head attention sizes (16×16×16 scores, 2×62×16 decoder
+//! queries, …) that plan, dispatch and scalar copy cost as much as the arithmetic: the
+//! learner spent about a third of its PPO update in attention, a quarter of that in
+//! nano-gemm's operand copy. This module runs those products as one loop over register
+//! tiles instead, with each output element's arithmetic exactly as nano-gemm's AVX2
+//! microkernels do it (faer transposes a row-major product so that nano-gemm's lanes run
+//! along our output's columns; the order of the lanes never changes an element):
+//!
+//! - acc = b[0,j]·a[i,0], then acc = fma(b[k,j], a[i,k], acc) for k = 1..K when K ≤ 16
+//!   (its fixed-depth kernels); from +0 with an fma for every k when K > 16 (its
+//!   any-depth kernel starts from zeroed registers, which differs from the first form only
+//!   in the sign of a sum of zeros);
+//! - replace: dst = α·acc; accumulate: dst = fma(α, acc, dst), one rounding.
+//!
+//! nano-gemm cuts the depth into blocks of 64 when it copies its operand, and then
+//! accumulates block by block, so products deeper than [`MAX_DEPTH`] stay with faer, as do
+//! CPUs without AVX2 and FMA. `tests` holds every shape, layout and mode to faer's bits.
+
+use std::mem::MaybeUninit;
+
+use super::View;
+
+/// faer's bound on M·N·K for nano-gemm (`NANO_GEMM_THRESHOLD`, 16³).
+const NANO_LIMIT: usize = 16 * 16 * 16;
+
+/// The deepest product taken here (nano-gemm's depth block when it copies an operand).
+const MAX_DEPTH: usize = 64;
+
+/// Depths up to this run nano-gemm's fixed-depth kernels (first product a multiply).
+const FIXED_DEPTH: usize = 16;
+
+/// Floats of the packed `b` (K rows of N padded to whole vectors): M ≥ 2, so K·N ≤
+/// NANO_LIMIT / 2, and the padding adds at most 7 per row.
+const PACK: usize = NANO_LIMIT / 2 + 7 * MAX_DEPTH;
+
+/// Computes `dst = alpha·a·b` or `dst += alpha·a·b` (as [`super::faer_gemm`]) if faer would
+/// send the product to nano-gemm and this CPU runs the loop here; returns false, having
+/// touched nothing, otherwise.
+pub(super) fn try_gemm(
+    dst: &mut [f32],
+    dst_stride: usize,
+    accumulate: bool,
+    a: View<'_>,
+    b: View<'_>,
+    alpha: f32,
+) -> bool {
+    let (m, k, n) = (a.out_rows(), a.out_cols(), b.out_cols());
+    // M or N of 1 goes to faer's matrix-vector code and K of 1 to its rank update.
+    if m < 2 || n < 2 || !(2..=MAX_DEPTH).contains(&k) || m * n * k > NANO_LIMIT {
+        return false;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        assert!(fits(&a) && fits(&b), "gemm operand view past its data");
+        assert!(dst_stride >= n && dst.len() >= (m - 1) * dst_stride + n, "gemm output past its data");
+        let (ars, acs) = if a.trans { (1, a.stride) } else { (a.stride, 1) };
+        let mut packed = [MaybeUninit::<f32>::uninit(); PACK];
+        let (bp, bs) = if b.trans {
+            // b[kk, j] = data[j·stride + kk]: its rows laid out one after another, each padded
+            // to whole vectors, so that the loop's lanes are contiguous.
+            let padded = n.next_multiple_of(8);
+            debug_assert!(k * padded <= PACK);
+            // SAFETY: AVX2 is present; the k × padded block fits `packed` (K·N ≤ NANO_LIMIT/2
+            // and K ≤ MAX_DEPTH), and the source reads stay inside the view checked above.
+            unsafe {
+                avx2::pack_transposed(b.data.as_ptr(), b.stride, k, n, packed.as_mut_ptr().cast(), padded)
+            };
+            (packed.as_ptr().cast::<f32>(), padded)
+        } else {
+            (b.data.as_ptr(), b.stride)
+        };
+        let shape = Shape { m, n, k, ars, acs, bs, ds: dst_stride };
+        // SAFETY: AVX2 and FMA are present (checked above); every index the loop reads or
+        // writes lies inside the views just checked, or inside the k packed rows, whose first
+        // n lanes are all written (the loop's masked loads read no lane past n).
+        unsafe { avx2::product(shape, dst.as_mut_ptr(), a.data.as_ptr(), bp, alpha, accumulate) };
+        return true;
+    }
+    let _ = (dst, dst_stride, accumulate, alpha);
+    false
+}
+
+/// Whether every element of `v` as stored (`rows × cols` at row stride `stride`) is inside
+/// its data.
+fn fits(v: &View<'_>) -> bool {
+    v.stride >= v.cols && v.data.len() >= (v.rows - 1) * v.stride + v.cols
+}
+
+/// A product's dimensions and strides: a [m, k] read as `a[i, kk] = a[i·ars + kk·acs]`,
+/// b [k, n] with unit column stride and row stride `bs`, dst [m, n] at row stride `ds`.
+#[derive(Clone, Copy)]
+struct Shape {
+    m: usize,
+    n: usize,
+    k: usize,
+    ars: usize,
+    acs: usize,
+    bs: usize,
+    ds: usize,
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::{Shape, FIXED_DEPTH};
+
+    /// Lanes of a vector.
+    const L: usize = 8;
+
+    /// Rows of a register tile: 4 rows × 2 vectors keep eight fma chains in flight.
+    const R: usize = 4;
+
+    /// The whole product, tile after tile: rows in fours (then the rest one by one), columns
+    /// in pairs of vectors, then one vector, the last one masked when `n` is not a multiple
+    /// of the lanes.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn product(
+        s: Shape,
+        dst: *mut f32,
+        a: *const f32,
+        b: *const f32,
+        alpha: f32,
+        add: bool,
+    ) {
+        let vectors = s.n.div_ceil(L);
+        let tail = s.n % L;
+        let mask = tail_mask(tail);
+        let mut i = 0;
+        while i < s.m {
+            let rows = (s.m - i).min(R);
+            let mut v = 0;
+            while v < vectors {
+                let pair = v + 1 < vectors;
+                // Only the last vector can be partial.
+                let last = if v + 1 + usize::from(pair) == vectors && tail != 0 { Some(mask) } else { None };
+                let (d, ap, bp) = (dst.add(i * s.ds + v * L), a.add(i * s.ars), b.add(v * L));
+                match (rows, pair) {
+                    (4, true) => tile::<4, 2>(s, d, ap, bp, alpha, add, last),
+                    (4, false) => tile::<4, 1>(s, d, ap, bp, alpha, add, last),
+                    (3, true) => tile::<3, 2>(s, d, ap, bp, alpha, add, last),
+                    (3, false) => tile::<3, 1>(s, d, ap, bp, alpha, add, last),
+                    (2, true) => tile::<2, 2>(s, d, ap, bp, alpha, add, last),
+                    (2, false) => tile::<2, 1>(s, d, ap, bp, alpha, add, last),
+                    (_, true) => tile::<1, 2>(s, d, ap, bp, alpha, add, last),
+                    (_, false) => tile::<1, 1>(s, d, ap, bp, alpha, add, last),
+                }
+                v += 1 + usize::from(pair);
+            }
+            i += rows;
+        }
+    }
+
+    /// `dst[kk·padded + j] = src[j·stride + kk]` for kk < k, j < n (a transposed copy, 8 × 8
+    /// blocks at a time through the registers); lanes n..padded of each row get zeros or
+    /// nothing. `padded` is `n` rounded up to whole vectors.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn pack_transposed(
+        src: *const f32,
+        stride: usize,
+        k: usize,
+        n: usize,
+        dst: *mut f32,
+        padded: usize,
+    ) {
+        let mut j = 0;
+        while j < n {
+            let rows = (n - j).min(L);
+            let mut kk = 0;
+            while kk < k {
+                let cols = (k - kk).min(L);
+                let mask = tail_mask(cols % L);
+                let part = (cols < L).then_some(mask);
+                // Rows past n are zeros, not reads.
+                let mut r: [__m256; L] = std::array::from_fn(|q| {
+                    if q < rows {
+                        load(src.add((j + q) * stride + kk), part)
+                    } else {
+                        _mm256_setzero_ps()
+                    }
+                });
+                transpose8(&mut r);
+                for (q, v) in r.iter().enumerate().take(cols) {
+                    _mm256_storeu_ps(dst.add((kk + q) * padded + j), *v);
+                }
+                kk += L;
+            }
+            j += L;
+        }
+    }
+
+    /// Transposes the 8 × 8 block whose rows are `r`.
+    #[inline(always)]
+    unsafe fn transpose8(r: &mut [__m256; L]) {
+        let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+        let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+        let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+        let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+        let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+        let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+        let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+        let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+        let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+        let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+        let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+        let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+        let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+        let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+        let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+        let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+        r[0] = _mm256_permute2f128_ps::<0x20>(u0, u4);
+        r[1] = _mm256_permute2f128_ps::<0x20>(u1, u5);
+        r[2] = _mm256_permute2f128_ps::<0x20>(u2, u6);
+        r[3] = _mm256_permute2f128_ps::<0x20>(u3, u7);
+        r[4] = _mm256_permute2f128_ps::<0x31>(u0, u4);
+        r[5] = _mm256_permute2f128_ps::<0x31>(u1, u5);
+        r[6] = _mm256_permute2f128_ps::<0x31>(u2, u6);
+        r[7] = _mm256_permute2f128_ps::<0x31>(u3, u7);
+    }
+
+    /// Lanes `0..tail` on (all eight when `tail` is 0).
+    #[inline(always)]
+    unsafe fn tail_mask(tail: usize) -> __m256i {
+        let lanes = if tail == 0 { L } else { tail } as i32;
+        let idx = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        _mm256_cmpgt_epi32(_mm256_set1_epi32(lanes), idx)
+    }
+
+    /// Loads a vector, masked when it is the partial last one (masked lanes read 0 and
+    /// touch no memory).
+    #[inline(always)]
+    unsafe fn load(p: *const f32, mask: Option<__m256i>) -> __m256 {
+        match mask {
+            Some(m) => _mm256_maskload_ps(p, m),
+            None => _mm256_loadu_ps(p),
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn store(p: *mut f32, v: __m256, mask: Option<__m256i>) {
+        match mask {
+            Some(m) => _mm256_maskstore_ps(p, m, v),
+            None => _mm256_storeu_ps(p, v),
+        }
+    }
+
+    /// One tile: `RR` rows from `a`'s row at `a`, `C` vectors of columns from `b`'s column
+    /// at `b`, into `dst`; `last` masks the tile's last vector.
+    #[inline(always)]
+    unsafe fn tile<const RR: usize, const C: usize>(
+        s: Shape,
+        dst: *mut f32,
+        a: *const f32,
+        b: *const f32,
+        alpha: f32,
+        add: bool,
+        last: Option<__m256i>,
+    ) {
+        let masks: [Option<__m256i>; C] = std::array::from_fn(|c| if c + 1 == C { last } else { None });
+        let mut acc = [[_mm256_setzero_ps(); C]; RR];
+        let mut kk = 0;
+        if s.k <= FIXED_DEPTH {
+            let bv: [__m256; C] = std::array::from_fn(|c| load(b.add(c * L), masks[c]));
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let av = _mm256_set1_ps(*a.add(r * s.ars));
+                for c in 0..C {
+                    acc[c] = _mm256_mul_ps(bv[c], av);
+                }
+            }
+            kk = 1;
+        }
+        while kk < s.k {
+            let row = b.add(kk * s.bs);
+            let bv: [__m256; C] = std::array::from_fn(|c| load(row.add(c * L), masks[c]));
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let av = _mm256_set1_ps(*a.add(r * s.ars + kk * s.acs));
+                for c in 0..C {
+                    acc[c] = _mm256_fmadd_ps(bv[c], av, acc[c]);
+                }
+            }
+            kk += 1;
+        }
+        let al = _mm256_set1_ps(alpha);
+        for (r, acc) in acc.iter().enumerate() {
+            for c in 0..C {
+                let p = dst.add(r * s.ds + c * L);
+                let v = if add {
+                    _mm256_fmadd_ps(al, acc[c], load(p, masks[c]))
+                } else {
+                    _mm256_mul_ps(al, acc[c])
+                };
+                store(p, v, masks[c]);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::faer_matmul;
+    use super::*;
+
+    /// Deterministic values with exact zeros of both signs among them (the sign of an
+    /// all-zero sum is where nano-gemm's two kernel kinds differ).
+    fn values(len: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+        (0..len)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                match s % 11 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    _ => ((s >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 3.0,
+                }
+            })
+            .collect()
+    }
+
+    /// One product both ways, every layout of a and b (dense or inside wider rows, read as
+    /// stored or transposed) and both modes, on mixed values and (`zeros`) on products that
+    /// are all −0; panics on the first differing bit.
+    fn check(m: usize, n: usize, k: usize, seed: u64) {
+        check_values(m, n, k, seed, false);
+        check_values(m, n, k, seed, true);
+    }
+
+    fn check_values(m: usize, n: usize, k: usize, seed: u64, zeros: bool) {
+        for (at, bt, pad) in [(false, false, 0), (true, false, 3), (false, true, 1), (true, true, 0)] {
+            let (ar, ac) = if at { (k, m) } else { (m, k) };
+            let (br, bc) = if bt { (n, k) } else { (k, n) };
+            let (mut ad, mut bd) = (values(ar * (ac + pad), seed), values(br * (bc + pad), seed + 1));
+            if zeros {
+                // Every product −0: a sum of negative zeros stays −0 from a first multiply and
+                // turns +0 from a zeroed register.
+                ad.fill(0.0);
+                bd.iter_mut().for_each(|x| *x = -x.abs() - 0.5);
+            }
+            let av = View::strided(&ad, ar, ac, ac + pad);
+            let bv = View::strided(&bd, br, bc, bc + pad);
+            let (av, bv) = (if at { av.t() } else { av }, if bt { bv.t() } else { bv });
+            for (accumulate, alpha) in [(false, 1.0), (false, 0.25), (true, 1.0), (true, -1.7)] {
+                let ds = n + pad;
+                let start = values(m * ds, seed + 2);
+                let (mut ours, mut theirs) = (start.clone(), start);
+                let took = try_gemm(&mut ours, ds, accumulate, av, bv, alpha);
+                faer_matmul(&mut theirs, ds, accumulate, av, bv, alpha);
+                assert_eq!(took, taken_here(m, n, k), "{m}x{n}x{k}: taken");
+                if !took {
+                    assert_eq!(ours, values(m * ds, seed + 2), "untouched when not taken");
+                    continue;
+                }
+                for (idx, (x, y)) in ours.iter().zip(&theirs).enumerate() {
+                    assert_eq!(
+                        x.to_bits(),
+                        y.to_bits(),
+                        "{m}x{n}x{k} a.t {at} b.t {bt} pad {pad} zeros {zeros} acc {accumulate} alpha {alpha}: \
+                         element {idx}: {x} vs faer {y}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// Whether this machine takes an m×n×k product here: faer's nano-gemm sizes, on AVX2
+    /// with FMA.
+    fn taken_here(m: usize, n: usize, k: usize) -> bool {
+        let sizes = m >= 2 && n >= 2 && (2..=MAX_DEPTH).contains(&k) && m * n * k <= NANO_LIMIT;
+        #[cfg(target_arch = "x86_64")]
+        let cpu = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+        #[cfg(not(target_arch = "x86_64"))]
+        let cpu = false;
+        sizes && cpu
+    }
+
+    #[test]
+    fn small_products_have_faers_bits_in_every_shape_layout_and_mode() {
+        // Every shape up to 17 on each side (fixed and any-depth kernels, every tail width),
+        // MAST's attention shapes, and depths up to the limit.
+        for m in 1..=17 {
+            for n in 1..=17 {
+                for k in 1..=17 {
+                    if m * n * k <= NANO_LIMIT + 64 {
+                        check(m, n, k, (m * 400 + n * 20 + k) as u64);
+                    }
+                }
+            }
+        }
+        for (m, n, k) in [(16, 16, 16), (15, 15, 16), (16, 15, 16), (2, 62, 16), (62, 2, 16), (2, 16, 62)] {
+            check(m, n, k, 7);
+        }
+        for k in [18, 31, 32, 33, 63, 64, 65] {
+            for (m, n) in [(2, 2), (2, 9), (7, 3), (4, 16)] {
+                check(m, n, k, k as u64);
+            }
+        }
+    }
+
+    #[test]
+    fn products_faer_keeps_are_left_untouched() {
+        let d = values(4096, 3);
+        let mut out = vec![1.0f32; 4096];
+        // M·N·K past the bound, depth past 64, and a matrix-vector product.
+        for (m, n, k) in [(17, 16, 16), (2, 2, 65), (1, 16, 16), (16, 1, 16), (16, 16, 1)] {
+            let (a, b) = (View::new(&d[..m * k], m, k), View::new(&d[..k * n], k, n));
+            assert!(!try_gemm(&mut out, n, false, a, b, 1.0), "{m}x{n}x{k}");
+        }
+        assert!(out.iter().all(|&x| x == 1.0));
+    }
+}
