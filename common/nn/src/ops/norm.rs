@@ -20,9 +20,9 @@ impl Tape<'_> {
             }
         }
         let (xv, gv, bv) = (self.value(x).data(), self.value(gain).data(), self.value(bias).data());
-        let mut out = xv.to_vec();
+        let mut out = Vec::with_capacity(xv.len());
         let mut stats = vec![0.0; 2 * sx.rows()];
-        layer_norm_rows(&mut out, gv, bv, eps, &mut stats);
+        layer_norm_rows_into(xv, &mut out, gv, bv, eps, &mut stats);
         let y = Tensor::from_parts(sx, out);
         Ok(self.push(y, &[x, gain, bias], || Op::LayerNorm { x, gain, bias, stats }))
     }
@@ -46,17 +46,7 @@ simd_dispatch! {
 fn layer_norm_rows_body(x: &mut [f32], gain: &[f32], bias: &[f32], eps: f32, stats: &mut [f32]) {
     let d = gain.len();
     for (r, row) in x.chunks_exact_mut(d).enumerate() {
-        let mean = sum8(row) / d as f32;
-        let mut acc = [0.0f32; 8];
-        let chunks = row.chunks_exact(8);
-        let tail: f32 = chunks.remainder().iter().map(|v| (v - mean) * (v - mean)).sum();
-        for c in chunks {
-            for i in 0..8 {
-                acc[i] += (c[i] - mean) * (c[i] - mean);
-            }
-        }
-        let var = (acc.iter().sum::<f32>() + tail) / d as f32;
-        let rstd = 1.0 / (var + eps).sqrt();
+        let (mean, rstd) = row_stats(row, eps);
         for ((v, g), b) in row.iter_mut().zip(gain).zip(bias) {
             *v = (*v - mean) * rstd * g + b;
         }
@@ -64,6 +54,54 @@ fn layer_norm_rows_body(x: &mut [f32], gain: &[f32], bias: &[f32], eps: f32, sta
             (stats[2 * r], stats[2 * r + 1]) = (mean, rstd);
         }
     }
+}
+
+simd_dispatch! {
+    /// [`layer_norm_rows`] from `x` onto the end of `out` (the tape op's output, written
+    /// once instead of copied and then normalised in place), keeping (μ, 1/σ) per row in
+    /// `stats`. The same operations per element, so the same bits.
+    fn layer_norm_rows_into(
+        x: &[f32],
+        out: &mut Vec<f32>,
+        gain: &[f32],
+        bias: &[f32],
+        eps: f32,
+        stats: &mut [f32],
+    ) => layer_norm_rows_into_body
+}
+
+#[inline(always)]
+fn layer_norm_rows_into_body(
+    x: &[f32],
+    out: &mut Vec<f32>,
+    gain: &[f32],
+    bias: &[f32],
+    eps: f32,
+    stats: &mut [f32],
+) {
+    let d = gain.len();
+    for (row, st) in x.chunks_exact(d).zip(stats.chunks_exact_mut(2)) {
+        let (mean, rstd) = row_stats(row, eps);
+        out.extend(row.iter().zip(gain).zip(bias).map(|((v, g), b)| (v - mean) * rstd * g + b));
+        (st[0], st[1]) = (mean, rstd);
+    }
+}
+
+/// (μ, 1/√(σ² + ε)) of one row; the sums run over eight partial accumulators.
+#[inline(always)]
+fn row_stats(row: &[f32], eps: f32) -> (f32, f32) {
+    let d = row.len();
+    let mean = sum8(row) / d as f32;
+    let mut acc = [0.0f32; 8];
+    let chunks = row.chunks_exact(8);
+    let tail: f32 = chunks.remainder().iter().map(|v| (v - mean) * (v - mean)).sum();
+    for c in chunks {
+        for i in 0..8 {
+            acc[i] += (c[i] - mean) * (c[i] - mean);
+        }
+    }
+    let var = (acc.iter().sum::<f32>() + tail) / d as f32;
+    (mean, 1.0 / (var + eps).sqrt())
 }
 
 simd_dispatch! {
@@ -188,6 +226,23 @@ mod tests {
             for (a, w) in t.value(y).data().iter().zip(&want) {
                 prop_assert!((*a as f64 - w).abs() < 1e-3 * (1.0 + w.abs()), "{a} vs {w}");
             }
+        }
+
+        /// The tape's out-of-place rows and the inference path's in-place rows: the same bits
+        /// and the same statistics.
+        #[test]
+        fn prop_out_of_place_rows_match_in_place_bit_for_bit(rows in 1usize..6, d in 1usize..40, seed in 0u64..1000) {
+            let x = randn(&[rows, d], seed);
+            let (g, b) = (randn(&[d], seed + 1), randn(&[d], seed + 2));
+            let mut inplace = x.data().to_vec();
+            let mut stats_in = vec![0.0; 2 * rows];
+            super::layer_norm_rows(&mut inplace, g.data(), b.data(), 1e-5, &mut stats_in);
+            let mut out = Vec::new();
+            let mut stats_out = vec![0.0; 2 * rows];
+            super::layer_norm_rows_into(x.data(), &mut out, g.data(), b.data(), 1e-5, &mut stats_out);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            prop_assert_eq!(bits(&out), bits(&inplace));
+            prop_assert_eq!(bits(&stats_out), bits(&stats_in));
         }
 
         #[test]
