@@ -1,14 +1,15 @@
 //! Small products without faer's per-call cost, bit for bit what faer computes.
 //!
 //! faer 0.24 hands every product with M·N·K ≤ 16³ (and M, N, K ≥ 2) to nano-gemm, which
-//! plans the call, picks microkernels, and copies its left operand when that is not
-//! column-major. At MAST's per-head attention sizes (16×16×16 scores, 2×62×16 decoder
-//! queries, …) that plan, dispatch and scalar copy cost as much as the arithmetic: the
-//! learner spent about a third of its PPO update in attention, a quarter of that in
-//! nano-gemm's operand copy. This module runs those products as one loop over register
-//! tiles instead, with each output element's arithmetic exactly as nano-gemm's AVX2
-//! microkernels do it (faer transposes a row-major product so that nano-gemm's lanes run
-//! along our output's columns; the order of the lanes never changes an element):
+//! plans the call, picks microkernels, and copies its left operand element by element when
+//! that is not column-major. At MAST's per-head attention sizes (16×16×16 scores, 2×16×62
+//! decoder scores, …) the plan, dispatch and copy cost about as much as the arithmetic
+//! (`examples/gemm_peak.rs`, its "small" rows, times both paths in one process). This
+//! module runs those products as one loop over register tiles instead, an operand read
+//! transposed packed 8 × 8 at a time through the registers, with each output element's
+//! arithmetic exactly as nano-gemm's AVX2 microkernels do it (faer transposes a row-major
+//! product so that nano-gemm's lanes run along our output's columns; the order of the
+//! lanes never changes an element):
 //!
 //! - acc = b[0,j]·a[i,0], then acc = fma(b[k,j], a[i,k], acc) for k = 1..K when K ≤ 16
 //!   (its fixed-depth kernels); from +0 with an fma for every k when K > 16 (its
