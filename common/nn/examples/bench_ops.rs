@@ -24,6 +24,9 @@
 //!   (tenth session, three interleaved runs of each build, release, with the learner's
 //!   malloc settings `GLIBC_TUNABLES=glibc.malloc.mmap_threshold=33554432:glibc.malloc.
 //!   trim_threshold=2147483647`): fwd 269–273 → 180–193 us, fwd+bwd 692–702 → 556–574 us.
+//!   LayerNorm [1024,64], before / after the forward that writes its output once from the
+//!   input (twelfth session, AMD EPYC Zen 5, three interleaved runs of each build against
+//!   0aa5ce2's, release): fwd 39–48 → 29–37 us, fwd+bwd 164–227 → 142–167 us.
 
 use std::time::Instant;
 
