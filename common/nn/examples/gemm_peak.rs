@@ -31,6 +31,13 @@ fn main() {
         ("P V", 2, 62, 16, false, false),
     ] {
         let (faer, ours) = mastavn_nn::bench::small_product_gflops(m, k, n, at, bt, seconds);
-        println!("small {name} {m}x{k}x{n}: faer {faer:.1}, gemm {ours:.1} GFLOP/s");
+        let builds: Vec<String> = mastavn_nn::bench::small_product_builds_gflops(m, k, n, at, bt, seconds)
+            .iter()
+            .map(|(build, g)| format!("{build} {g:.1}"))
+            .collect();
+        println!(
+            "small {name} {m}x{k}x{n}: faer {faer:.1}, gemm {ours:.1} GFLOP/s (its loop's builds: {})",
+            builds.join(", ")
+        );
     }
 }

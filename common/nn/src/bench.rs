@@ -14,7 +14,7 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-use crate::gemm::{faer_gemm, faer_matmul, gemm, View};
+use crate::gemm::{faer_gemm, faer_matmul, gemm, small, View};
 
 /// Floating-point operations of one (m×k)·(k×n) product: 2·m·k·n.
 pub fn gemm_flops(m: usize, k: usize, n: usize) -> f64 {
@@ -92,6 +92,54 @@ pub fn small_product_gflops(
     if m == 0 || k == 0 || n == 0 {
         return (0.0, 0.0);
     }
+    let faer = small_product_rate(m, k, n, a_trans, b_trans, seconds, |c, av, bv| {
+        faer_matmul(c, n, false, av, bv, 1.0)
+    });
+    let ours = small_product_rate(m, k, n, a_trans, b_trans, seconds, |c, av, bv| {
+        faer_gemm(c, n, false, av, bv, 1.0)
+    });
+    (faer, ours)
+}
+
+/// GFLOP/s of the product of [`small_product_gflops`] on each build of the `gemm`
+/// module's small-product loop this CPU runs, narrowest first, by name (`"avx2"`,
+/// `"avx512"`): the crate's path runs the last. Empty where the loop does not take the
+/// product (it is faer's) or the CPU has no build of it.
+pub fn small_product_builds_gflops(
+    m: usize,
+    k: usize,
+    n: usize,
+    a_trans: bool,
+    b_trans: bool,
+    seconds: f64,
+) -> Vec<(&'static str, f64)> {
+    let probe = vec![0.0f32; (m * k).max(k * n)];
+    let (a, b) = (View::new(&probe[..m * k], m, k), View::new(&probe[..k * n], k, n));
+    let mut out = vec![0.0f32; m * n];
+    let isas = small::Isa::available();
+    if isas.is_empty() || m == 0 || !small::try_gemm_on(isas[0], &mut out, n, false, a, b, 1.0) {
+        return Vec::new();
+    }
+    isas.iter()
+        .map(|&isa| {
+            let rate = small_product_rate(m, k, n, a_trans, b_trans, seconds, |c, av, bv| {
+                small::try_gemm_on(isa, c, n, false, av, bv, 1.0);
+            });
+            (isa.name(), rate)
+        })
+        .collect()
+}
+
+/// GFLOP/s of `product(dst, a, b)` on the operands of [`small_product_gflops`].
+fn small_product_rate(
+    m: usize,
+    k: usize,
+    n: usize,
+    a_trans: bool,
+    b_trans: bool,
+    seconds: f64,
+    mut product: impl FnMut(&mut [f32], View<'_>, View<'_>),
+) -> f64 {
     let fill = |len: usize, salt: usize| -> Vec<f32> {
         (0..len).map(|i| ((i * 7 + salt) % 13) as f32 / 13.0 - 0.5).collect()
     };
@@ -105,19 +153,12 @@ pub fn small_product_gflops(
             View::new(data, rows, cols)
         }
     }
-    let mut rate = |ours: bool| {
-        calls_per_second(seconds, || {
-            let (av, bv) = (view(&a, m, k, a_trans), view(&b, k, n, b_trans));
-            if ours {
-                faer_gemm(&mut c, n, false, av, bv, 1.0);
-            } else {
-                faer_matmul(&mut c, n, false, av, bv, 1.0);
-            }
-            black_box(&mut c);
-        }) * gemm_flops(m, k, n)
-            / 1e9
-    };
-    (rate(false), rate(true))
+    calls_per_second(seconds, || {
+        let (av, bv) = (view(&a, m, k, a_trans), view(&b, k, n, b_trans));
+        product(&mut c, av, bv);
+        black_box(&mut c);
+    }) * gemm_flops(m, k, n)
+        / 1e9
 }
 
 /// Calls `f` repeatedly for at least `seconds` of wall time (after a warm-up of about a
@@ -178,6 +219,19 @@ mod tests {
             assert!(faer.is_finite() && faer > 0.0 && ours.is_finite() && ours > 0.0, "{faer} {ours}");
         }
         assert_eq!(small_product_gflops(16, 0, 15, false, false, 0.01), (0.0, 0.0));
+    }
+
+    #[test]
+    fn small_product_builds_are_timed_where_the_loop_takes_the_product() {
+        let builds = small_product_builds_gflops(16, 16, 15, false, true, 0.01);
+        assert_eq!(builds.len(), small::Isa::available().len());
+        for (name, rate) in &builds {
+            assert!(rate.is_finite() && *rate > 0.0, "{name}: {rate}");
+        }
+        // Past nano-gemm's bound and a matrix-vector product: faer's, so no builds.
+        assert!(small_product_builds_gflops(17, 16, 16, false, false, 0.01).is_empty());
+        assert!(small_product_builds_gflops(1, 16, 16, false, false, 0.01).is_empty());
+        assert!(small_product_builds_gflops(0, 16, 16, false, false, 0.01).is_empty());
     }
 
     #[test]

@@ -12,7 +12,7 @@
 //! ~45–50 GFLOP/s and the second at ~90
 //! (`cargo run --release -p mastavn-nn --example gemm_peak`, the "weight gradient" rows).
 
-mod small;
+pub(crate) mod small;
 
 use std::cell::RefCell;
 

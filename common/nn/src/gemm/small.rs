@@ -7,9 +7,9 @@
 //! (`examples/gemm_peak.rs`, its "small" rows, times both paths in one process). This
 //! module runs those products as one loop over register tiles instead, an operand read
 //! transposed packed 8 × 8 at a time through the registers, with each output element's
-//! arithmetic exactly as nano-gemm's AVX2 microkernels do it (faer transposes a row-major
-//! product so that nano-gemm's lanes run along our output's columns; the order of the
-//! lanes never changes an element):
+//! arithmetic exactly as nano-gemm's microkernels do it, AVX2 and AVX-512 alike (faer
+//! transposes a row-major product so that nano-gemm's lanes run along our output's
+//! columns; the order of the lanes never changes an element):
 //!
 //! - acc = b[0,j]·a[i,0], then acc = fma(b[k,j], a[i,k], acc) for k = 1..K when K ≤ 16
 //!   (its fixed-depth kernels); from +0 with an fma for every k when K > 16 (its
@@ -19,7 +19,10 @@
 //!
 //! nano-gemm cuts the depth into blocks of 64 when it copies its operand, and then
 //! accumulates block by block, so products deeper than [`MAX_DEPTH`] stay with faer, as do
-//! CPUs without AVX2 and FMA. `tests` holds every shape, layout and mode to faer's bits.
+//! CPUs without AVX2 and FMA. The loop has an AVX2 build (8 lanes) and an AVX-512 one (16
+//! lanes, the same arithmetic per element: a 16-wide head is one vector per row) that
+//! CPUs with AVX-512F run; the transposed packing is AVX2 in both. `tests` holds every
+//! shape, layout and mode to faer's bits, on every build the CPU runs.
 
 use std::mem::MaybeUninit;
 
@@ -39,9 +42,62 @@ const FIXED_DEPTH: usize = 16;
 const PACK: usize = NANO_LIMIT / 2 + 7 * MAX_DEPTH;
 
 /// Computes `dst = alpha·a·b` or `dst += alpha·a·b` (as [`super::faer_gemm`]) if faer would
-/// send the product to nano-gemm and this CPU runs the loop here; returns false, having
-/// touched nothing, otherwise.
+/// send the product to nano-gemm and this CPU runs the loop here (its widest build);
+/// returns false, having touched nothing, otherwise.
 pub(super) fn try_gemm(
+    dst: &mut [f32],
+    dst_stride: usize,
+    accumulate: bool,
+    a: View<'_>,
+    b: View<'_>,
+    alpha: f32,
+) -> bool {
+    match Isa::best() {
+        Some(isa) => try_gemm_on(isa, dst, dst_stride, accumulate, a, b, alpha),
+        None => false,
+    }
+}
+
+/// The instruction sets the loop has a build for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Isa {
+    /// 8 lanes (AVX2 and FMA).
+    Avx2,
+    /// 16 lanes (AVX-512F, with AVX2 and FMA for the packing).
+    Avx512,
+}
+
+impl Isa {
+    /// The widest build this CPU runs, if any.
+    fn best() -> Option<Isa> {
+        Isa::available().last().copied()
+    }
+
+    /// Every build this CPU runs, narrowest first.
+    pub(crate) fn available() -> &'static [Isa] {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            if has!("avx2") && has!("fma") {
+                return if has!("avx512f") { &[Isa::Avx2, Isa::Avx512] } else { &[Isa::Avx2] };
+            }
+        }
+        &[]
+    }
+
+    /// The build's name as the benches print it.
+    pub(crate) fn name(self) -> &'static str {
+        match self {
+            Isa::Avx2 => "avx2",
+            Isa::Avx512 => "avx512",
+        }
+    }
+}
+
+/// [`try_gemm`] on the loop built for `isa`, which this CPU must run (one of
+/// [`Isa::available`]; panics otherwise).
+pub(crate) fn try_gemm_on(
+    isa: Isa,
     dst: &mut [f32],
     dst_stride: usize,
     accumulate: bool,
@@ -55,7 +111,8 @@ pub(super) fn try_gemm(
         return false;
     }
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+    {
+        assert!(Isa::available().contains(&isa), "small gemm: {isa:?} is not available on this CPU");
         assert!(fits(&a) && fits(&b), "gemm operand view past its data");
         assert!(dst_stride >= n && dst.len() >= (m - 1) * dst_stride + n, "gemm output past its data");
         let (ars, acs) = if a.trans { (1, a.stride) } else { (a.stride, 1) };
@@ -75,14 +132,25 @@ pub(super) fn try_gemm(
             (b.data.as_ptr(), b.stride)
         };
         let shape = Shape { m, n, k, ars, acs, bs, ds: dst_stride };
-        // SAFETY: AVX2 and FMA are present (checked above); every index the loop reads or
-        // writes lies inside the views just checked, or inside the k packed rows, whose first
-        // n lanes are all written (the loop's masked loads read no lane past n).
-        unsafe { avx2::product(shape, dst.as_mut_ptr(), a.data.as_ptr(), bp, alpha, accumulate) };
+        // SAFETY: the ISA's features are present (checked above and by `Isa::best`); every
+        // index the loop reads or writes lies inside the views just checked, or inside the k
+        // packed rows, whose first n lanes are all written (the loops' masked loads read no
+        // lane past n).
+        unsafe {
+            match isa {
+                Isa::Avx512 => {
+                    avx512::product(shape, dst.as_mut_ptr(), a.data.as_ptr(), bp, alpha, accumulate)
+                }
+                Isa::Avx2 => avx2::product(shape, dst.as_mut_ptr(), a.data.as_ptr(), bp, alpha, accumulate),
+            }
+        };
         return true;
     }
-    let _ = (dst, dst_stride, accumulate, alpha);
-    false
+    #[allow(unreachable_code)]
+    {
+        let _ = (isa, dst, dst_stride, accumulate, alpha);
+        false
+    }
 }
 
 /// Whether every element of `v` as stored (`rows × cols` at row stride `stride`) is inside
@@ -300,6 +368,136 @@ mod avx2 {
     }
 }
 
+/// The same loop on 16 lanes: each output element's arithmetic is the AVX2 loop's (and
+/// nano-gemm's), only more of them per instruction.
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    use super::{Shape, FIXED_DEPTH};
+
+    /// Lanes of a vector.
+    const L: usize = 16;
+
+    /// All lanes on.
+    const FULL: __mmask16 = !0;
+
+    /// The whole product: columns a pair of vectors at a time in tiles of 4 rows while two
+    /// or more vectors are left, then one vector in tiles of 8 rows (eight fma chains in
+    /// flight either way); the last vector masked when `n` is not a multiple of the lanes.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub(super) unsafe fn product(
+        s: Shape,
+        dst: *mut f32,
+        a: *const f32,
+        b: *const f32,
+        alpha: f32,
+        add: bool,
+    ) {
+        let vectors = s.n.div_ceil(L);
+        let tail = s.n % L;
+        let last_mask: __mmask16 = if tail == 0 { FULL } else { (1u16 << tail) - 1 };
+        let mut v = 0;
+        while v < vectors {
+            let pair = v + 1 < vectors;
+            let width = 1 + usize::from(pair);
+            let last = if v + width == vectors { last_mask } else { FULL };
+            let tile_rows = if pair { 4 } else { 8 };
+            let mut i = 0;
+            while i < s.m {
+                let rows = (s.m - i).min(tile_rows);
+                let (d, ap, bp) = (dst.add(i * s.ds + v * L), a.add(i * s.ars), b.add(v * L));
+                match (rows, pair) {
+                    (4, true) => tile::<4, 2>(s, d, ap, bp, alpha, add, last),
+                    (3, true) => tile::<3, 2>(s, d, ap, bp, alpha, add, last),
+                    (2, true) => tile::<2, 2>(s, d, ap, bp, alpha, add, last),
+                    (_, true) => tile::<1, 2>(s, d, ap, bp, alpha, add, last),
+                    (8, false) => tile::<8, 1>(s, d, ap, bp, alpha, add, last),
+                    (7, false) => tile::<7, 1>(s, d, ap, bp, alpha, add, last),
+                    (6, false) => tile::<6, 1>(s, d, ap, bp, alpha, add, last),
+                    (5, false) => tile::<5, 1>(s, d, ap, bp, alpha, add, last),
+                    (4, false) => tile::<4, 1>(s, d, ap, bp, alpha, add, last),
+                    (3, false) => tile::<3, 1>(s, d, ap, bp, alpha, add, last),
+                    (2, false) => tile::<2, 1>(s, d, ap, bp, alpha, add, last),
+                    (_, false) => tile::<1, 1>(s, d, ap, bp, alpha, add, last),
+                }
+                i += rows;
+            }
+            v += width;
+        }
+    }
+
+    /// Loads a vector, masked when it is the partial last one (masked lanes read 0 and
+    /// touch no memory).
+    #[inline(always)]
+    unsafe fn load(p: *const f32, mask: __mmask16) -> __m512 {
+        if mask == FULL {
+            _mm512_loadu_ps(p)
+        } else {
+            _mm512_maskz_loadu_ps(mask, p)
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn store(p: *mut f32, v: __m512, mask: __mmask16) {
+        if mask == FULL {
+            _mm512_storeu_ps(p, v)
+        } else {
+            _mm512_mask_storeu_ps(p, mask, v)
+        }
+    }
+
+    /// One tile: `RR` rows from `a`'s row at `a`, `C` vectors of columns from `b`'s column
+    /// at `b`, into `dst`; `last` masks the tile's last vector.
+    #[inline(always)]
+    unsafe fn tile<const RR: usize, const C: usize>(
+        s: Shape,
+        dst: *mut f32,
+        a: *const f32,
+        b: *const f32,
+        alpha: f32,
+        add: bool,
+        last: __mmask16,
+    ) {
+        let masks: [__mmask16; C] = std::array::from_fn(|c| if c + 1 == C { last } else { FULL });
+        let mut acc = [[_mm512_setzero_ps(); C]; RR];
+        let mut kk = 0;
+        if s.k <= FIXED_DEPTH {
+            let bv: [__m512; C] = std::array::from_fn(|c| load(b.add(c * L), masks[c]));
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let av = _mm512_set1_ps(*a.add(r * s.ars));
+                for c in 0..C {
+                    acc[c] = _mm512_mul_ps(bv[c], av);
+                }
+            }
+            kk = 1;
+        }
+        while kk < s.k {
+            let row = b.add(kk * s.bs);
+            let bv: [__m512; C] = std::array::from_fn(|c| load(row.add(c * L), masks[c]));
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let av = _mm512_set1_ps(*a.add(r * s.ars + kk * s.acs));
+                for c in 0..C {
+                    acc[c] = _mm512_fmadd_ps(bv[c], av, acc[c]);
+                }
+            }
+            kk += 1;
+        }
+        let al = _mm512_set1_ps(alpha);
+        for (r, acc) in acc.iter().enumerate() {
+            for c in 0..C {
+                let p = dst.add(r * s.ds + c * L);
+                let v = if add {
+                    _mm512_fmadd_ps(al, acc[c], load(p, masks[c]))
+                } else {
+                    _mm512_mul_ps(al, acc[c])
+                };
+                store(p, v, masks[c]);
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::faer_matmul;
@@ -348,22 +546,32 @@ mod tests {
             for (accumulate, alpha) in [(false, 1.0), (false, 0.25), (true, 1.0), (true, -1.7)] {
                 let ds = n + pad;
                 let start = values(m * ds, seed + 2);
-                let (mut ours, mut theirs) = (start.clone(), start);
-                let took = try_gemm(&mut ours, ds, accumulate, av, bv, alpha);
+                let mut theirs = start.clone();
                 faer_matmul(&mut theirs, ds, accumulate, av, bv, alpha);
+                let mut ours = start.clone();
+                let took = try_gemm(&mut ours, ds, accumulate, av, bv, alpha);
                 assert_eq!(took, taken_here(m, n, k), "{m}x{n}x{k}: taken");
                 if !took {
-                    assert_eq!(ours, values(m * ds, seed + 2), "untouched when not taken");
+                    assert_eq!(ours, start, "untouched when not taken");
                     continue;
                 }
-                for (idx, (x, y)) in ours.iter().zip(&theirs).enumerate() {
-                    assert_eq!(
-                        x.to_bits(),
-                        y.to_bits(),
-                        "{m}x{n}x{k} a.t {at} b.t {bt} pad {pad} zeros {zeros} acc {accumulate} alpha {alpha}: \
-                         element {idx}: {x} vs faer {y}"
-                    );
+                // The widest build (what try_gemm ran) and every narrower one this CPU has.
+                for &isa in Isa::available() {
+                    let mut ours = start.clone();
+                    assert!(try_gemm_on(isa, &mut ours, ds, accumulate, av, bv, alpha));
+                    for (idx, (x, y)) in ours.iter().zip(&theirs).enumerate() {
+                        assert_eq!(
+                            x.to_bits(),
+                            y.to_bits(),
+                            "{isa:?} {m}x{n}x{k} a.t {at} b.t {bt} pad {pad} zeros {zeros} acc {accumulate} \
+                             alpha {alpha}: element {idx}: {x} vs faer {y}"
+                        );
+                    }
                 }
+                assert_eq!(
+                    ours.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                    theirs.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+                );
             }
         }
     }
@@ -410,6 +618,9 @@ mod tests {
         for (m, n, k) in [(17, 16, 16), (2, 2, 65), (1, 16, 16), (16, 1, 16), (16, 16, 1)] {
             let (a, b) = (View::new(&d[..m * k], m, k), View::new(&d[..k * n], k, n));
             assert!(!try_gemm(&mut out, n, false, a, b, 1.0), "{m}x{n}x{k}");
+            for &isa in Isa::available() {
+                assert!(!try_gemm_on(isa, &mut out, n, false, a, b, 1.0), "{isa:?} {m}x{n}x{k}");
+            }
         }
         assert!(out.iter().all(|&x| x == 1.0));
     }
