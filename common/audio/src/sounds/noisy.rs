@@ -134,7 +134,7 @@ pub(super) fn clicks(c: &mut Ctx) -> Vec<f64> {
         match kind {
             0 => {
                 // Tick and tock differ in pitch.
-                let shift = if beat % 2 == 0 { 1.0 } else { 0.78 };
+                let shift = if beat.is_multiple_of(2) { 1.0 } else { 0.78 };
                 for (f, a) in &modes {
                     c.add_mode(&mut out, t, f * shift, *a, 0.004);
                 }
@@ -151,7 +151,7 @@ pub(super) fn clicks(c: &mut Ctx) -> Vec<f64> {
                 t += if c.rng.chance(0.15) { c.rng.range(0.3, 0.7) } else { c.rng.range(0.07, 0.2) };
             }
             2 => {
-                let accent = if beat % beats_per_bar == 0 { 1.5 } else { 1.0 };
+                let accent = if beat.is_multiple_of(beats_per_bar) { 1.5 } else { 1.0 };
                 c.add_mode(&mut out, t, modes[0].0 * 0.5 * accent, 1.0, 0.025);
                 c.add_mode(&mut out, t, modes[1].0 * 0.5 * accent, 0.4, 0.015);
                 t += period * 1.2;

@@ -74,7 +74,7 @@ pub(super) fn alarm(c: &mut Ctx) -> Vec<f64> {
             // Temporal-three pattern: three beeps, then a pause as long as two of them.
             3 => {
                 let slot = (t * rate * 2.0) % 8.0;
-                let on = slot < 5.0 && (slot as usize) % 2 == 0;
+                let on = slot < 5.0 && (slot as usize).is_multiple_of(2);
                 (beep_hz, if on { gate(slot.fract(), 0.0, 0.999, 0.02) } else { 0.0 })
             }
             _ => (lo * (hi / lo).powf(cyc / 0.8), gate(cyc, 0.0, 0.8, 0.02)),
