@@ -172,21 +172,183 @@ struct Shape {
     ds: usize,
 }
 
+/// The loop, generic over the vector it runs on: each build below instantiates it inside
+/// a function compiled for its instruction set, which everything here is inlined into.
+#[cfg(target_arch = "x86_64")]
+mod lanes {
+    use super::{Shape, FIXED_DEPTH};
+
+    /// A vector of `L` f32 lanes and its operations, as intrinsics of one instruction set
+    /// (callers hold its features).
+    pub(super) trait Lanes: Copy {
+        /// Lanes of a vector.
+        const L: usize;
+        /// Which lanes a partial vector's loads and stores touch.
+        type Mask: Copy;
+        /// Lanes `0..tail`, for `tail` in `1..L`.
+        unsafe fn tail_mask(tail: usize) -> Self::Mask;
+        unsafe fn zero() -> Self;
+        unsafe fn splat(x: f32) -> Self;
+        /// A vector from `p`, masked lanes read as 0 and touching no memory.
+        unsafe fn load(p: *const f32, mask: Option<Self::Mask>) -> Self;
+        /// `v` to `p`, masked lanes left as they are.
+        unsafe fn store(p: *mut f32, v: Self, mask: Option<Self::Mask>);
+        unsafe fn mul(a: Self, b: Self) -> Self;
+        /// `a·b + c`, one rounding.
+        unsafe fn fma(a: Self, b: Self, c: Self) -> Self;
+    }
+
+    /// The whole product: columns a pair of vectors at a time in tiles of 4 rows while two
+    /// or more vectors are left, then one vector in tiles of 8 rows (eight fma chains in
+    /// flight either way); the last vector masked when `n` is not a multiple of the lanes.
+    #[inline(always)]
+    pub(super) unsafe fn product<V: Lanes>(
+        s: Shape,
+        dst: *mut f32,
+        a: *const f32,
+        b: *const f32,
+        alpha: f32,
+        add: bool,
+    ) {
+        let vectors = s.n.div_ceil(V::L);
+        let tail = s.n % V::L;
+        let mask = (tail != 0).then(|| V::tail_mask(tail));
+        let mut v = 0;
+        while v < vectors {
+            let pair = v + 1 < vectors;
+            let width = 1 + usize::from(pair);
+            let last = if v + width == vectors { mask } else { None };
+            let tile_rows = if pair { 4 } else { 8 };
+            let mut i = 0;
+            while i < s.m {
+                let rows = (s.m - i).min(tile_rows);
+                let (d, ap, bp) = (dst.add(i * s.ds + v * V::L), a.add(i * s.ars), b.add(v * V::L));
+                match (rows, pair) {
+                    (4, true) => tile::<V, 4, 2>(s, d, ap, bp, alpha, add, last),
+                    (3, true) => tile::<V, 3, 2>(s, d, ap, bp, alpha, add, last),
+                    (2, true) => tile::<V, 2, 2>(s, d, ap, bp, alpha, add, last),
+                    (_, true) => tile::<V, 1, 2>(s, d, ap, bp, alpha, add, last),
+                    (8, false) => tile::<V, 8, 1>(s, d, ap, bp, alpha, add, last),
+                    (7, false) => tile::<V, 7, 1>(s, d, ap, bp, alpha, add, last),
+                    (6, false) => tile::<V, 6, 1>(s, d, ap, bp, alpha, add, last),
+                    (5, false) => tile::<V, 5, 1>(s, d, ap, bp, alpha, add, last),
+                    (4, false) => tile::<V, 4, 1>(s, d, ap, bp, alpha, add, last),
+                    (3, false) => tile::<V, 3, 1>(s, d, ap, bp, alpha, add, last),
+                    (2, false) => tile::<V, 2, 1>(s, d, ap, bp, alpha, add, last),
+                    (_, false) => tile::<V, 1, 1>(s, d, ap, bp, alpha, add, last),
+                }
+                i += rows;
+            }
+            v += width;
+        }
+    }
+
+    /// One tile: `RR` rows from `a`'s row at `a`, `C` vectors of columns from `b`'s column
+    /// at `b`, into `dst`; `last` masks the tile's last vector.
+    #[inline(always)]
+    unsafe fn tile<V: Lanes, const RR: usize, const C: usize>(
+        s: Shape,
+        dst: *mut f32,
+        a: *const f32,
+        b: *const f32,
+        alpha: f32,
+        add: bool,
+        last: Option<V::Mask>,
+    ) {
+        let masks: [Option<V::Mask>; C] = std::array::from_fn(|c| if c + 1 == C { last } else { None });
+        let mut acc = [[V::zero(); C]; RR];
+        let mut kk = 0;
+        if s.k <= FIXED_DEPTH {
+            let bv: [V; C] = std::array::from_fn(|c| V::load(b.add(c * V::L), masks[c]));
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let av = V::splat(*a.add(r * s.ars));
+                for c in 0..C {
+                    acc[c] = V::mul(bv[c], av);
+                }
+            }
+            kk = 1;
+        }
+        while kk < s.k {
+            let row = b.add(kk * s.bs);
+            let bv: [V; C] = std::array::from_fn(|c| V::load(row.add(c * V::L), masks[c]));
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let av = V::splat(*a.add(r * s.ars + kk * s.acs));
+                for c in 0..C {
+                    acc[c] = V::fma(bv[c], av, acc[c]);
+                }
+            }
+            kk += 1;
+        }
+        let al = V::splat(alpha);
+        for (r, acc) in acc.iter().enumerate() {
+            for c in 0..C {
+                let p = dst.add(r * s.ds + c * V::L);
+                let v = if add { V::fma(al, acc[c], V::load(p, masks[c])) } else { V::mul(al, acc[c]) };
+                V::store(p, v, masks[c]);
+            }
+        }
+    }
+}
+
+/// The AVX2 build (8 lanes) and the transposed packing both builds use.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::{Shape, FIXED_DEPTH};
+    use super::lanes::{self, Lanes};
+    use super::Shape;
 
     /// Lanes of a vector.
     const L: usize = 8;
 
-    /// Rows of a register tile: 4 rows × 2 vectors keep eight fma chains in flight.
-    const R: usize = 4;
+    impl Lanes for __m256 {
+        const L: usize = L;
+        type Mask = __m256i;
 
-    /// The whole product, tile after tile: rows in fours (then the rest one by one), columns
-    /// in pairs of vectors, then one vector, the last one masked when `n` is not a multiple
-    /// of the lanes.
+        #[inline(always)]
+        unsafe fn tail_mask(tail: usize) -> __m256i {
+            let idx = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+            _mm256_cmpgt_epi32(_mm256_set1_epi32(tail as i32), idx)
+        }
+
+        #[inline(always)]
+        unsafe fn zero() -> Self {
+            _mm256_setzero_ps()
+        }
+
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> Self {
+            _mm256_set1_ps(x)
+        }
+
+        #[inline(always)]
+        unsafe fn load(p: *const f32, mask: Option<__m256i>) -> Self {
+            match mask {
+                Some(m) => _mm256_maskload_ps(p, m),
+                None => _mm256_loadu_ps(p),
+            }
+        }
+
+        #[inline(always)]
+        unsafe fn store(p: *mut f32, v: Self, mask: Option<__m256i>) {
+            match mask {
+                Some(m) => _mm256_maskstore_ps(p, m, v),
+                None => _mm256_storeu_ps(p, v),
+            }
+        }
+
+        #[inline(always)]
+        unsafe fn mul(a: Self, b: Self) -> Self {
+            _mm256_mul_ps(a, b)
+        }
+
+        #[inline(always)]
+        unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
+            _mm256_fmadd_ps(a, b, c)
+        }
+    }
+
+    /// The whole product on 8 lanes ([`lanes::product`]).
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn product(
         s: Shape,
@@ -196,32 +358,7 @@ mod avx2 {
         alpha: f32,
         add: bool,
     ) {
-        let vectors = s.n.div_ceil(L);
-        let tail = s.n % L;
-        let mask = tail_mask(tail);
-        let mut i = 0;
-        while i < s.m {
-            let rows = (s.m - i).min(R);
-            let mut v = 0;
-            while v < vectors {
-                let pair = v + 1 < vectors;
-                // Only the last vector can be partial.
-                let last = if v + 1 + usize::from(pair) == vectors && tail != 0 { Some(mask) } else { None };
-                let (d, ap, bp) = (dst.add(i * s.ds + v * L), a.add(i * s.ars), b.add(v * L));
-                match (rows, pair) {
-                    (4, true) => tile::<4, 2>(s, d, ap, bp, alpha, add, last),
-                    (4, false) => tile::<4, 1>(s, d, ap, bp, alpha, add, last),
-                    (3, true) => tile::<3, 2>(s, d, ap, bp, alpha, add, last),
-                    (3, false) => tile::<3, 1>(s, d, ap, bp, alpha, add, last),
-                    (2, true) => tile::<2, 2>(s, d, ap, bp, alpha, add, last),
-                    (2, false) => tile::<2, 1>(s, d, ap, bp, alpha, add, last),
-                    (_, true) => tile::<1, 2>(s, d, ap, bp, alpha, add, last),
-                    (_, false) => tile::<1, 1>(s, d, ap, bp, alpha, add, last),
-                }
-                v += 1 + usize::from(pair);
-            }
-            i += rows;
-        }
+        lanes::product::<__m256>(s, dst, a, b, alpha, add)
     }
 
     /// `dst[kk·padded + j] = src[j·stride + kk]` for kk < k, j < n (a transposed copy, 8 × 8
@@ -242,12 +379,11 @@ mod avx2 {
             let mut kk = 0;
             while kk < k {
                 let cols = (k - kk).min(L);
-                let mask = tail_mask(cols % L);
-                let part = (cols < L).then_some(mask);
+                let part = (cols < L).then(|| __m256::tail_mask(cols));
                 // Rows past n are zeros, not reads.
                 let mut r: [__m256; L] = std::array::from_fn(|q| {
                     if q < rows {
-                        load(src.add((j + q) * stride + kk), part)
+                        __m256::load(src.add((j + q) * stride + kk), part)
                     } else {
                         _mm256_setzero_ps()
                     }
@@ -290,101 +426,63 @@ mod avx2 {
         r[6] = _mm256_permute2f128_ps::<0x31>(u2, u6);
         r[7] = _mm256_permute2f128_ps::<0x31>(u3, u7);
     }
-
-    /// Lanes `0..tail` on (all eight when `tail` is 0).
-    #[inline(always)]
-    unsafe fn tail_mask(tail: usize) -> __m256i {
-        let lanes = if tail == 0 { L } else { tail } as i32;
-        let idx = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-        _mm256_cmpgt_epi32(_mm256_set1_epi32(lanes), idx)
-    }
-
-    /// Loads a vector, masked when it is the partial last one (masked lanes read 0 and
-    /// touch no memory).
-    #[inline(always)]
-    unsafe fn load(p: *const f32, mask: Option<__m256i>) -> __m256 {
-        match mask {
-            Some(m) => _mm256_maskload_ps(p, m),
-            None => _mm256_loadu_ps(p),
-        }
-    }
-
-    #[inline(always)]
-    unsafe fn store(p: *mut f32, v: __m256, mask: Option<__m256i>) {
-        match mask {
-            Some(m) => _mm256_maskstore_ps(p, m, v),
-            None => _mm256_storeu_ps(p, v),
-        }
-    }
-
-    /// One tile: `RR` rows from `a`'s row at `a`, `C` vectors of columns from `b`'s column
-    /// at `b`, into `dst`; `last` masks the tile's last vector.
-    #[inline(always)]
-    unsafe fn tile<const RR: usize, const C: usize>(
-        s: Shape,
-        dst: *mut f32,
-        a: *const f32,
-        b: *const f32,
-        alpha: f32,
-        add: bool,
-        last: Option<__m256i>,
-    ) {
-        let masks: [Option<__m256i>; C] = std::array::from_fn(|c| if c + 1 == C { last } else { None });
-        let mut acc = [[_mm256_setzero_ps(); C]; RR];
-        let mut kk = 0;
-        if s.k <= FIXED_DEPTH {
-            let bv: [__m256; C] = std::array::from_fn(|c| load(b.add(c * L), masks[c]));
-            for (r, acc) in acc.iter_mut().enumerate() {
-                let av = _mm256_set1_ps(*a.add(r * s.ars));
-                for c in 0..C {
-                    acc[c] = _mm256_mul_ps(bv[c], av);
-                }
-            }
-            kk = 1;
-        }
-        while kk < s.k {
-            let row = b.add(kk * s.bs);
-            let bv: [__m256; C] = std::array::from_fn(|c| load(row.add(c * L), masks[c]));
-            for (r, acc) in acc.iter_mut().enumerate() {
-                let av = _mm256_set1_ps(*a.add(r * s.ars + kk * s.acs));
-                for c in 0..C {
-                    acc[c] = _mm256_fmadd_ps(bv[c], av, acc[c]);
-                }
-            }
-            kk += 1;
-        }
-        let al = _mm256_set1_ps(alpha);
-        for (r, acc) in acc.iter().enumerate() {
-            for c in 0..C {
-                let p = dst.add(r * s.ds + c * L);
-                let v = if add {
-                    _mm256_fmadd_ps(al, acc[c], load(p, masks[c]))
-                } else {
-                    _mm256_mul_ps(al, acc[c])
-                };
-                store(p, v, masks[c]);
-            }
-        }
-    }
 }
 
-/// The same loop on 16 lanes: each output element's arithmetic is the AVX2 loop's (and
-/// nano-gemm's), only more of them per instruction.
+/// The AVX-512 build (16 lanes): a 16-wide head is one vector per row.
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
     use std::arch::x86_64::*;
 
-    use super::{Shape, FIXED_DEPTH};
+    use super::lanes::{self, Lanes};
+    use super::Shape;
 
-    /// Lanes of a vector.
-    const L: usize = 16;
+    impl Lanes for __m512 {
+        const L: usize = 16;
+        type Mask = __mmask16;
 
-    /// All lanes on.
-    const FULL: __mmask16 = !0;
+        #[inline(always)]
+        unsafe fn tail_mask(tail: usize) -> __mmask16 {
+            (1u16 << tail) - 1
+        }
 
-    /// The whole product: columns a pair of vectors at a time in tiles of 4 rows while two
-    /// or more vectors are left, then one vector in tiles of 8 rows (eight fma chains in
-    /// flight either way); the last vector masked when `n` is not a multiple of the lanes.
+        #[inline(always)]
+        unsafe fn zero() -> Self {
+            _mm512_setzero_ps()
+        }
+
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> Self {
+            _mm512_set1_ps(x)
+        }
+
+        #[inline(always)]
+        unsafe fn load(p: *const f32, mask: Option<__mmask16>) -> Self {
+            match mask {
+                Some(m) => _mm512_maskz_loadu_ps(m, p),
+                None => _mm512_loadu_ps(p),
+            }
+        }
+
+        #[inline(always)]
+        unsafe fn store(p: *mut f32, v: Self, mask: Option<__mmask16>) {
+            match mask {
+                Some(m) => _mm512_mask_storeu_ps(p, m, v),
+                None => _mm512_storeu_ps(p, v),
+            }
+        }
+
+        #[inline(always)]
+        unsafe fn mul(a: Self, b: Self) -> Self {
+            _mm512_mul_ps(a, b)
+        }
+
+        #[inline(always)]
+        unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
+            _mm512_fmadd_ps(a, b, c)
+        }
+    }
+
+    /// The whole product on 16 lanes ([`lanes::product`]).
     #[target_feature(enable = "avx512f,avx2,fma")]
     pub(super) unsafe fn product(
         s: Shape,
@@ -394,107 +492,7 @@ mod avx512 {
         alpha: f32,
         add: bool,
     ) {
-        let vectors = s.n.div_ceil(L);
-        let tail = s.n % L;
-        let last_mask: __mmask16 = if tail == 0 { FULL } else { (1u16 << tail) - 1 };
-        let mut v = 0;
-        while v < vectors {
-            let pair = v + 1 < vectors;
-            let width = 1 + usize::from(pair);
-            let last = if v + width == vectors { last_mask } else { FULL };
-            let tile_rows = if pair { 4 } else { 8 };
-            let mut i = 0;
-            while i < s.m {
-                let rows = (s.m - i).min(tile_rows);
-                let (d, ap, bp) = (dst.add(i * s.ds + v * L), a.add(i * s.ars), b.add(v * L));
-                match (rows, pair) {
-                    (4, true) => tile::<4, 2>(s, d, ap, bp, alpha, add, last),
-                    (3, true) => tile::<3, 2>(s, d, ap, bp, alpha, add, last),
-                    (2, true) => tile::<2, 2>(s, d, ap, bp, alpha, add, last),
-                    (_, true) => tile::<1, 2>(s, d, ap, bp, alpha, add, last),
-                    (8, false) => tile::<8, 1>(s, d, ap, bp, alpha, add, last),
-                    (7, false) => tile::<7, 1>(s, d, ap, bp, alpha, add, last),
-                    (6, false) => tile::<6, 1>(s, d, ap, bp, alpha, add, last),
-                    (5, false) => tile::<5, 1>(s, d, ap, bp, alpha, add, last),
-                    (4, false) => tile::<4, 1>(s, d, ap, bp, alpha, add, last),
-                    (3, false) => tile::<3, 1>(s, d, ap, bp, alpha, add, last),
-                    (2, false) => tile::<2, 1>(s, d, ap, bp, alpha, add, last),
-                    (_, false) => tile::<1, 1>(s, d, ap, bp, alpha, add, last),
-                }
-                i += rows;
-            }
-            v += width;
-        }
-    }
-
-    /// Loads a vector, masked when it is the partial last one (masked lanes read 0 and
-    /// touch no memory).
-    #[inline(always)]
-    unsafe fn load(p: *const f32, mask: __mmask16) -> __m512 {
-        if mask == FULL {
-            _mm512_loadu_ps(p)
-        } else {
-            _mm512_maskz_loadu_ps(mask, p)
-        }
-    }
-
-    #[inline(always)]
-    unsafe fn store(p: *mut f32, v: __m512, mask: __mmask16) {
-        if mask == FULL {
-            _mm512_storeu_ps(p, v)
-        } else {
-            _mm512_mask_storeu_ps(p, mask, v)
-        }
-    }
-
-    /// One tile: `RR` rows from `a`'s row at `a`, `C` vectors of columns from `b`'s column
-    /// at `b`, into `dst`; `last` masks the tile's last vector.
-    #[inline(always)]
-    unsafe fn tile<const RR: usize, const C: usize>(
-        s: Shape,
-        dst: *mut f32,
-        a: *const f32,
-        b: *const f32,
-        alpha: f32,
-        add: bool,
-        last: __mmask16,
-    ) {
-        let masks: [__mmask16; C] = std::array::from_fn(|c| if c + 1 == C { last } else { FULL });
-        let mut acc = [[_mm512_setzero_ps(); C]; RR];
-        let mut kk = 0;
-        if s.k <= FIXED_DEPTH {
-            let bv: [__m512; C] = std::array::from_fn(|c| load(b.add(c * L), masks[c]));
-            for (r, acc) in acc.iter_mut().enumerate() {
-                let av = _mm512_set1_ps(*a.add(r * s.ars));
-                for c in 0..C {
-                    acc[c] = _mm512_mul_ps(bv[c], av);
-                }
-            }
-            kk = 1;
-        }
-        while kk < s.k {
-            let row = b.add(kk * s.bs);
-            let bv: [__m512; C] = std::array::from_fn(|c| load(row.add(c * L), masks[c]));
-            for (r, acc) in acc.iter_mut().enumerate() {
-                let av = _mm512_set1_ps(*a.add(r * s.ars + kk * s.acs));
-                for c in 0..C {
-                    acc[c] = _mm512_fmadd_ps(bv[c], av, acc[c]);
-                }
-            }
-            kk += 1;
-        }
-        let al = _mm512_set1_ps(alpha);
-        for (r, acc) in acc.iter().enumerate() {
-            for c in 0..C {
-                let p = dst.add(r * s.ds + c * L);
-                let v = if add {
-                    _mm512_fmadd_ps(al, acc[c], load(p, masks[c]))
-                } else {
-                    _mm512_mul_ps(al, acc[c])
-                };
-                store(p, v, masks[c]);
-            }
-        }
+        lanes::product::<__m512>(s, dst, a, b, alpha, add)
     }
 }
 
