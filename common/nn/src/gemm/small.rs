@@ -53,7 +53,7 @@ pub(super) fn try_gemm(
     alpha: f32,
 ) -> bool {
     match Isa::best() {
-        Some(isa) => try_gemm_on(isa, dst, dst_stride, accumulate, a, b, alpha),
+        Some(isa) => run(isa, dst, dst_stride, accumulate, a, b, alpha),
         None => false,
     }
 }
@@ -105,6 +105,20 @@ pub(crate) fn try_gemm_on(
     b: View<'_>,
     alpha: f32,
 ) -> bool {
+    assert!(Isa::available().contains(&isa), "small gemm: {isa:?} is not available on this CPU");
+    run(isa, dst, dst_stride, accumulate, a, b, alpha)
+}
+
+/// [`try_gemm_on`] for an `isa` the caller has checked this CPU runs.
+fn run(
+    isa: Isa,
+    dst: &mut [f32],
+    dst_stride: usize,
+    accumulate: bool,
+    a: View<'_>,
+    b: View<'_>,
+    alpha: f32,
+) -> bool {
     let (m, k, n) = (a.out_rows(), a.out_cols(), b.out_cols());
     // M or N of 1 goes to faer's matrix-vector code and K of 1 to its rank update.
     if m < 2 || n < 2 || !(2..=MAX_DEPTH).contains(&k) || m * n * k > NANO_LIMIT {
@@ -112,7 +126,6 @@ pub(crate) fn try_gemm_on(
     }
     #[cfg(target_arch = "x86_64")]
     {
-        assert!(Isa::available().contains(&isa), "small gemm: {isa:?} is not available on this CPU");
         assert!(fits(&a) && fits(&b), "gemm operand view past its data");
         assert!(dst_stride >= n && dst.len() >= (m - 1) * dst_stride + n, "gemm output past its data");
         let (ars, acs) = if a.trans { (1, a.stride) } else { (a.stride, 1) };
@@ -132,10 +145,10 @@ pub(crate) fn try_gemm_on(
             (b.data.as_ptr(), b.stride)
         };
         let shape = Shape { m, n, k, ars, acs, bs, ds: dst_stride };
-        // SAFETY: the ISA's features are present (checked above and by `Isa::best`); every
-        // index the loop reads or writes lies inside the views just checked, or inside the k
-        // packed rows, whose first n lanes are all written (the loops' masked loads read no
-        // lane past n).
+        // SAFETY: the ISA's features are present (the callers' check: `Isa::best` or
+        // `Isa::available`); every index the loop reads or writes lies inside the views just
+        // checked, or inside the k packed rows, whose first n lanes are all written (the
+        // loops' masked loads read no lane past n).
         unsafe {
             match isa {
                 Isa::Avx512 => {
@@ -144,9 +157,9 @@ pub(crate) fn try_gemm_on(
                 Isa::Avx2 => avx2::product(shape, dst.as_mut_ptr(), a.data.as_ptr(), bp, alpha, accumulate),
             }
         };
-        return true;
+        true
     }
-    #[allow(unreachable_code)]
+    #[cfg(not(target_arch = "x86_64"))]
     {
         let _ = (isa, dst, dst_stride, accumulate, alpha);
         false
