@@ -541,8 +541,10 @@ fn bench_e2e_reports_a_real_run_between_two_learner_spells() {
             "e2e",
             "--config",
             cfg.to_str().unwrap(),
+            // The run's deadline counts from its launch, the actor's start-up included, which
+            // took most of 3 s on a loaded 2-core CI machine (a run with no update).
             "--seconds",
-            "3",
+            "8",
             "--actors",
             "1",
             "--json",
