@@ -411,6 +411,7 @@ fn malformed_rollouts_are_rejected_and_counted() {
         config: config.clone(),
         out: run.out.clone(),
         resume: false,
+        loop_seconds: None,
     };
     let state_len = build_policy(&config, obs_spec_for(&config)).unwrap().state_len();
     let dims = actor_dims(&spec, state_len);
@@ -541,10 +542,10 @@ fn bench_e2e_reports_a_real_run_between_two_learner_spells() {
             "e2e",
             "--config",
             cfg.to_str().unwrap(),
-            // The run's deadline counts from its launch, the actor's start-up included, which
-            // took most of 3 s on a loaded 2-core CI machine (a run with no update).
+            // The run's window counts from the first rollout, so a slow start-up on a loaded
+            // machine still leaves it an update.
             "--seconds",
-            "8",
+            "2",
             "--actors",
             "1",
             "--json",
@@ -558,6 +559,9 @@ fn bench_e2e_reports_a_real_run_between_two_learner_spells() {
     let r: Value = serde_json::from_str(stdout.trim()).expect("one JSON object");
     let f = |key: &str| r[key].as_f64().unwrap_or_else(|| panic!("{key} missing: {r}"));
     assert!(r["updates"].as_u64().unwrap() >= 1 && f("e2e_agent_steps_per_s") > 0.0, "{r}");
+    // The learner stopped itself once 2 s had passed since its first rollout.
+    assert_eq!(r["window_reached"], Value::Bool(true), "{r}");
+    assert!(f("seconds") >= 2.0, "{r}");
     assert_eq!(r["leftover_services"], Value::Array(vec![]));
     assert_eq!(r["restarts"], serde_json::json!([0]));
     // The learner alone before and after the run: their union's rate lies between theirs,

@@ -283,8 +283,9 @@ pub enum BenchCommand {
 
 #[derive(Args, Debug)]
 pub struct BenchE2eArgs {
-    /// Seconds of the real run (each standalone measurement takes a third
-    /// of this; the learner's in two halves, before and after the run).
+    /// Seconds of the real run, counted from the learner's first rollout
+    /// (the actors' start-up comes on top; each standalone measurement takes
+    /// a third of this, the learner's in two halves, before and after the run).
     #[arg(long, default_value_t = 60.0)]
     pub seconds: f64,
     /// Actor processes.

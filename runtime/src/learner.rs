@@ -77,7 +77,9 @@ pub struct LearnerReport {
     pub train_seconds: f64,
     /// Stopped by a signal before the budget was reached.
     pub interrupted: bool,
-    /// The final evaluation, if configured and not interrupted.
+    /// Stopped by the spec's `loop_seconds` before the budget was reached.
+    pub timed_out: bool,
+    /// The final evaluation, if configured and neither interrupted nor timed out.
     pub eval: Option<Summary>,
 }
 
@@ -283,6 +285,14 @@ pub fn run_learner(
             save_policy(&ckpt, cfg, policy.as_ref(), Some(&adam), u + 1, env_steps)
                 .map_err(mastavn_learner::train::TrainError::from)?;
         }
+        if let Some(limit) = spec.loop_seconds {
+            let trained_for = start.elapsed().as_secs_f64() - report.startup_seconds;
+            if trained_for >= limit && u + 1 < updates {
+                tracing::info!(seconds = trained_for, updates = u + 1, "loop time limit reached; stopping");
+                report.timed_out = true;
+                break;
+            }
+        }
     }
     report.seconds = start.elapsed().as_secs_f64();
     report.updates = report.updates.max(done_updates);
@@ -292,7 +302,7 @@ pub fn run_learner(
     report.rejected = receiver.rejected().iter().map(|(why, n)| (format!("{why:?}"), *n)).collect();
     save_policy(&ckpt, cfg, policy.as_ref(), Some(&adam), report.updates, env_steps)
         .map_err(mastavn_learner::train::TrainError::from)?;
-    if !report.interrupted {
+    if !report.interrupted && !report.timed_out {
         let world = build_world(cfg, &[(cfg.eval.split, cfg.eval.sounds)])?;
         report.eval = final_eval(cfg, &world, policy.as_ref())?;
     }

@@ -58,6 +58,11 @@ pub struct RunSpec {
     pub out: PathBuf,
     /// Continue from `out/checkpoint.safetensors`.
     pub resume: bool,
+    /// Seconds of training from the first rollout after which the learner
+    /// stops as on SIGTERM (checkpoint, no evaluation): `bench e2e --seconds`,
+    /// whose window must not include the actors' start-up. `None`: the
+    /// env-step budget alone ends the run.
+    pub loop_seconds: Option<f64>,
 }
 
 impl RunSpec {
@@ -95,7 +100,13 @@ mod tests {
         let mut config = TrainConfig::load("smoke").unwrap();
         config.runtime.actors = 3;
         config.env.reward.time_penalty = 0.25;
-        let spec = RunSpec { run_id: new_run_id(), config, out: "runs/x".into(), resume: true };
+        let spec = RunSpec {
+            run_id: new_run_id(),
+            config,
+            out: "runs/x".into(),
+            resume: true,
+            loop_seconds: Some(2.5),
+        };
         let back = RunSpec::read_from(&spec.encode()[..]).unwrap();
         assert_eq!(back, spec);
         let err = RunSpec::read_from(&spec.encode()[..10]).unwrap_err();

@@ -9,7 +9,8 @@
 //!    single-core GEMM peak before and after, since this machine's speed moves
 //!    by tens of percent within minutes).
 //! 3. **run** (skipped with `--standalone`): `mastavn train` with K actor processes for `--seconds`
-//!    (stopped as by SIGTERM), agent-steps trained per second of the
+//!    from the learner's first rollout (then the learner stops after its update in progress,
+//!    as on SIGTERM; a run that makes no update is an error), agent-steps trained per second of the
 //!    learner's loop from the first rollout on; the learner's busy fraction (time in PPO updates),
 //!    its rate in those updates, and the share of actor time spent sending rollouts over iceoryx2.
 //!
@@ -118,9 +119,13 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
         config: cfg.clone(),
         out: out.clone(),
         resume: false,
+        // The window counts from the first rollout: the actors' start-up (building scenes and
+        // sounds) is not throughput, and on a slow machine it can outlast a short `--seconds`.
+        loop_seconds: Some(a.seconds),
     };
-    let opts =
-        LaunchOptions { deadline: Some(Duration::from_secs_f64(a.seconds)), ..LaunchOptions::current()? };
+    // A watchdog only: the learner stops itself `--seconds` after the first rollout.
+    let watchdog = Duration::from_secs_f64(a.seconds) + STARTUP_ALLOWANCE;
+    let opts = LaunchOptions { deadline: Some(watchdog), ..LaunchOptions::current()? };
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("tokio runtime")?;
     let launched = rt.block_on(launch(&spec, &opts))?;
     let read = |name: &str| -> Result<serde_json::Value> {
@@ -137,6 +142,16 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
     let (learner_skipped, active) = (learner.skipped_fraction(), learner.active);
     let learner = read("learner.json")?;
     let f = |v: &serde_json::Value, key: &str| v[key].as_f64().unwrap_or(0.0);
+    if learner["updates"].as_u64().unwrap_or(0) == 0 {
+        let _ = std::fs::remove_dir_all(&out);
+        anyhow::bail!(
+            "the run made no PPO update: its actors sent no rollout within {:.0} s of start-up \
+             (`--seconds {}` plus a {} s allowance); see the actors' logs, or a smaller config",
+            watchdog.as_secs_f64(),
+            a.seconds,
+            STARTUP_ALLOWANCE.as_secs()
+        );
+    }
     // From the first rollout on: the actors' start-up (building scenes and
     // sounds) is not throughput.
     let loop_seconds = f(&learner, "seconds") - f(&learner, "startup_seconds");
@@ -171,6 +186,8 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
         "cores": std::thread::available_parallelism().map_or(1, |c| c.get()),
         "actor_env_threads": env_threads,
         "seconds": loop_seconds,
+        // The learner ended the window itself (not the launcher's watchdog).
+        "window_reached": learner["timed_out"],
         "updates": learner["updates"],
         "e2e_agent_steps_per_s": e2e,
         "actor_standalone_agent_steps_per_s": actor_rate,
@@ -210,6 +227,10 @@ fn print(a: &BenchE2eArgs, report: &serde_json::Value) -> Result<()> {
     }
     Ok(())
 }
+
+/// How long the run may take beyond `--seconds` before the launcher stops it: the actors'
+/// start-up and the learner's last update.
+const STARTUP_ALLOWANCE: Duration = Duration::from_secs(300);
 
 /// Seconds the GEMM peak is probed for, before and after the run.
 const GEMM_PROBE_SECONDS: f64 = 0.5;

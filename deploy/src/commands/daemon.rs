@@ -62,6 +62,7 @@ pub fn learner(a: LearnerArgs) -> Result<()> {
         updates = report.updates,
         env_steps = report.env_steps,
         interrupted = report.interrupted,
+        timed_out = report.timed_out,
         "learner done"
     );
     Ok(())

@@ -140,7 +140,8 @@ fn run_distributed(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
         env_steps = cfg.total_env_steps,
         "training"
     );
-    let spec = RunSpec { run_id, config: cfg.clone(), out: a.out.clone(), resume: a.resume };
+    let spec =
+        RunSpec { run_id, config: cfg.clone(), out: a.out.clone(), resume: a.resume, loop_seconds: None };
     if let Some(path) = &a.write_spec {
         std::fs::write(path, spec.encode()).with_context(|| format!("cannot write {}", path.display()))?;
         println!(
