@@ -144,9 +144,13 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
     let f = |v: &serde_json::Value, key: &str| v[key].as_f64().unwrap_or(0.0);
     if learner["updates"].as_u64().unwrap_or(0) == 0 {
         let _ = std::fs::remove_dir_all(&out);
+        let consumed: f64 =
+            learner["consumed"].as_array().into_iter().flatten().filter_map(|c| c.as_f64()).sum();
+        let what =
+            if consumed == 0.0 { "its actors sent no rollout" } else { "its first update did not finish" };
         anyhow::bail!(
-            "the run made no PPO update: its actors sent no rollout within {:.0} s of start-up \
-             (`--seconds {}` plus a {} s allowance); see the actors' logs, or a smaller config",
+            "the run made no PPO update: {what} within {:.0} s (`--seconds {}` plus {} s for start-up \
+             and the last update); see the learner's and actors' logs, or try a smaller config",
             watchdog.as_secs_f64(),
             a.seconds,
             STARTUP_ALLOWANCE.as_secs()
