@@ -376,6 +376,32 @@ pub enum ScenesCommand {
     List(ListArgs),
     /// Draw a scene from above with its navigation graph.
     Draw(DrawArgs),
+    /// How much direction one audio observation carries: the spectrogram's
+    /// interaural level difference against the source's azimuth over
+    /// random (scene, source, listener, heading, sound) samples.
+    Cue(CueArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CueArgs {
+    /// Scene set.
+    #[arg(long)]
+    pub set: SetArg,
+    /// Scenes of this split.
+    #[arg(long, default_value = "train")]
+    pub split: SplitArg,
+    /// Samples drawn (cycling through the split's scenes).
+    #[arg(long, default_value_t = 2000)]
+    pub samples: usize,
+    /// Seed of the draw.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Sample rate in Hz (default: the set's).
+    #[arg(long)]
+    pub sample_rate: Option<u32>,
+    /// One JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Scene set names as typed on the command line.

@@ -9,6 +9,8 @@
 pub mod bands;
 pub mod cache;
 pub mod convolve;
+pub mod cue;
+pub mod decay;
 pub mod error;
 pub mod geometry;
 pub mod head;

@@ -1,5 +1,6 @@
 //! Physical checks of the synthesised impulse responses (issue: acoustics).
 
+use mastavn_acoustics::decay::decay_time;
 use mastavn_acoustics::paths::PathKind;
 use mastavn_acoustics::rir::{Ears, Rir};
 use mastavn_acoustics::scene::SceneAcoustics;
@@ -52,27 +53,7 @@ fn direct_path_arrives_at_d_over_c_with_one_over_d_amplitude() {
 
 /// RT60 by Schroeder backward integration, from the −5 to −25 dB slope.
 fn schroeder_rt60(h: &[f32], fs: f32) -> f32 {
-    let mut edc = vec![0.0f64; h.len()];
-    let mut acc = 0.0;
-    for i in (0..h.len()).rev() {
-        acc += h[i] as f64 * h[i] as f64;
-        edc[i] = acc;
-    }
-    let db: Vec<f64> = edc.iter().map(|&e| 10.0 * (e / edc[0]).log10()).collect();
-    let t5 = db.iter().position(|&v| v <= -5.0).unwrap();
-    let t25 = db.iter().position(|&v| v <= -25.0).unwrap();
-    // Least-squares slope over [t5, t25].
-    let n = (t25 - t5 + 1) as f64;
-    let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
-    for (i, &y) in db.iter().enumerate().take(t25 + 1).skip(t5) {
-        let x = i as f64 / fs as f64;
-        sx += x;
-        sy += y;
-        sxx += x * x;
-        sxy += x * y;
-    }
-    let slope = (n * sxy - sx * sy) / (n * sxx - sx * sx);
-    (-60.0 / slope) as f32
+    decay_time(h, fs, 5.0, 25.0).expect("a decaying response")
 }
 
 #[test]

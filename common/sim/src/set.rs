@@ -326,4 +326,28 @@ mod tests {
         }
         assert_ne!(SceneSet::Mp3dLike.generate(0).digest(), SceneSet::Mp3dLike.generate(1).digest());
     }
+
+    /// The layouts (geometry, materials, furniture boxes, graph) of both
+    /// sets and an episode set drawn on them, pinned: acoustic detail added
+    /// to the scenes must leave what agents see and where they walk alone.
+    #[test]
+    fn layouts_and_episodes_are_pinned() {
+        let layouts = SceneSet::ALL
+            .map(|set| (0..set.len()).fold(0u64, |h, i| h.rotate_left(5) ^ set.generate(i).digest()));
+        let store = SceneStore::new(SceneSet::Mp3dLike);
+        let spec = crate::episode::EpisodeSpec {
+            set: SceneSet::Mp3dLike,
+            split: Split::Train,
+            sounds: crate::episode::Sounds::Heard,
+            seed: 3,
+            agents: 2,
+        };
+        let eps = crate::episode::EpisodeSet::generate(&store, spec, 60).unwrap();
+        let episodes = crate::rng::seed_from(&[&serde_json::to_string(&eps).unwrap().as_str()]);
+        assert_eq!(
+            (layouts, episodes),
+            ([0x0556_b62f_2af9_c7f0, 0xf8f6_2529_862c_0f0d], 0xeb08_39fd_8173_fd5b),
+            "{layouts:#x?} {episodes:#x}"
+        );
+    }
 }

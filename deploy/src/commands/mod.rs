@@ -23,6 +23,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Scenes(ScenesCommand::List(a)) => scenes::list(a),
         Command::Scenes(ScenesCommand::Draw(a)) => scenes::draw(a),
+        Command::Scenes(ScenesCommand::Cue(a)) => scenes::cue(a),
         Command::Render(a) => render::run(a),
         Command::Episodes(a) => episodes::run(a),
         Command::Eval(a) => eval::run(a),

@@ -1,13 +1,19 @@
-//! `mastavn scenes list|draw`.
+//! `mastavn scenes list|draw|cue`.
+
+use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 
+use mastavn_acoustics::cue;
+use mastavn_acoustics::hearing::{Acoustics, CacheConfig};
+use mastavn_acoustics::RirConfig;
+use mastavn_audio::SoundLibrary;
 use mastavn_sim::draw::{draw_map, Overlay};
 use mastavn_sim::set::SceneStore;
-use mastavn_sim::{EpisodeSet, SceneSet, Split};
+use mastavn_sim::{EpisodeSet, SceneSet, Sounds, Split};
 
-use crate::cli::{DrawArgs, ListArgs};
+use crate::cli::{CueArgs, DrawArgs, ListArgs};
 
 #[derive(Serialize)]
 struct SceneRow {
@@ -104,5 +110,46 @@ pub fn draw(a: DrawArgs) -> Result<()> {
     }
     draw_map(scene, &overlay, a.px_per_cell).save(&a.out)?;
     println!("wrote {}", a.out.display());
+    Ok(())
+}
+
+pub fn cue(a: CueArgs) -> Result<()> {
+    if a.samples < 4 {
+        bail!("--samples {}: the survey needs at least 4 samples", a.samples);
+    }
+    let set: SceneSet = a.set.into();
+    let split: Split = a.split.into();
+    let fs = a.sample_rate.unwrap_or(set.sample_rate());
+    let rir = RirConfig::for_rate(fs);
+    rir.validate()?;
+    // The split's heard sounds (the training sounds); the rest stay silent
+    // and are never drawn.
+    let lib = SoundLibrary::procedural();
+    let pool: Vec<u32> = Sounds::Heard.pool(Split::Train)?.collect();
+    let sounds: Vec<Arc<[f32]>> = (0..lib.len() as u32)
+        .map(|id| if pool.contains(&id) { lib.samples(id as usize, fs).into() } else { vec![0.0f32].into() })
+        .collect();
+    let engine = Acoustics::new(rir, set.len(), sounds, CacheConfig::default());
+    let store = SceneStore::new(set);
+    let samples = cue::sample(&engine, &store, &set.scenes_in(split), &pool, a.samples, a.seed);
+    let summary = cue::summarise(&samples);
+    if a.json {
+        println!("{}", serde_json::to_string(&summary)?);
+        return Ok(());
+    }
+    println!(
+        "{set} {split}: {} samples at {fs} Hz, {} with line of sight",
+        summary.samples, summary.line_of_sight
+    );
+    println!("  correlation of ILD (≥ 1 kHz, dB) with sin(azimuth)   {:.3}", summary.ild_correlation);
+    println!("  mean |ILD| of sources clearly to one side (dB)       {:.2}", summary.lateral_mean_abs_ild_db);
+    println!(
+        "  left/right from the ILD's sign, |sin az| ≥ 0.5 (%)   {:.1} (line of sight {:.1}, occluded {:.1})",
+        summary.sign_accuracy, summary.sign_accuracy_line_of_sight, summary.sign_accuracy_occluded
+    );
+    println!(
+        "  linear probe on per-row ILDs, held out: left/right {:.1}%, R² {:.3}",
+        summary.probe_accuracy, summary.probe_r2
+    );
     Ok(())
 }
