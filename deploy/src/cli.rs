@@ -199,6 +199,10 @@ pub struct RirArgs {
     /// Absorption of every surface of the shoebox, in (0, 1).
     #[arg(long, requires = "shoebox")]
     pub absorption: Option<f32>,
+    /// Absorption area of furniture standing in the shoebox, m² in every
+    /// band (it shortens the late tail).
+    #[arg(long, requires = "shoebox", default_value_t = 0.0)]
+    pub furniture_m2: f32,
     /// One omnidirectional channel, no head model (shoebox mode).
     #[arg(long, requires = "shoebox")]
     pub omni: bool,
@@ -380,6 +384,32 @@ pub enum ScenesCommand {
     /// interaural level difference against the source's azimuth over
     /// random (scene, source, listener, heading, sound) samples.
     Cue(CueArgs),
+    /// Room acoustics: per room its volume, surfaces, furniture and soft
+    /// furnishings, Eyring RT60 per octave band, the T30 measured from a
+    /// synthesised response, and the critical distance; the set's spread.
+    Acoustics(AcousticsArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct AcousticsArgs {
+    /// Scene set.
+    #[arg(long)]
+    pub set: SetArg,
+    /// Only this scene.
+    #[arg(long)]
+    pub scene: Option<String>,
+    /// Only scenes of this split.
+    #[arg(long, conflicts_with = "scene")]
+    pub split: Option<SplitArg>,
+    /// Skip the synthesised responses (Eyring figures only).
+    #[arg(long)]
+    pub no_measure: bool,
+    /// Sample rate of the measured responses in Hz (default: the set's).
+    #[arg(long)]
+    pub sample_rate: Option<u32>,
+    /// One JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug)]

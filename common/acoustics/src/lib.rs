@@ -21,6 +21,7 @@ pub mod rir;
 pub mod room;
 pub mod scene;
 pub mod spectrogram;
+pub mod survey;
 pub mod synth;
 
 use serde::{Deserialize, Serialize};

@@ -8,8 +8,15 @@ use crate::geometry::{dist2, walls_crossed, Jambs};
 use crate::paths::{
     add_images, air, corner_loss, direct, tail, ImageRoom, Path, PathKind, Propagation, DOOR_AREA, WALL_TL_DB,
 };
-use crate::room::{absorption, reflection, RoomAcoustics};
+use crate::room::{
+    absorption, extend, furniture_absorption, lined, opening_absorption, reflection, Absorbers, RoomAcoustics,
+};
 use crate::{RirConfig, SPEED_OF_SOUND};
+use mastavn_sim::material::Material;
+use mastavn_sim::scene::Axis;
+
+/// Height of a doorway's opening, metres (capped by the lower room's ceiling).
+pub const DOOR_HEIGHT: f32 = 2.1;
 
 /// Per-scene acoustic precomputation: room acoustics and door jambs.
 pub struct SceneAcoustics {
@@ -22,26 +29,75 @@ pub struct SceneAcoustics {
 }
 
 impl SceneAcoustics {
-    /// Analyses `scene`.
+    /// Analyses `scene`: each room's surfaces (walls with their curtains,
+    /// floor with its rugs, ceiling), what stands in it (furniture boxes by
+    /// kind, loose textiles) and its doorways.
     pub fn new(scene: &Scene) -> SceneAcoustics {
         let g = scene.grid;
+        let mut objects = vec![[0.0f32; MAX_BANDS]; scene.rooms.len()];
+        let mut furniture_volume = vec![0.0f32; scene.rooms.len()];
+        for f in &scene.furniture {
+            let Some(r) = scene.room_at(f.rect.x0, f.rect.y0) else { continue };
+            let size = [f.rect.w() as f32 * g, f.rect.h() as f32 * g, f.height];
+            let a = furniture_absorption(f.kind, size);
+            for (o, v) in objects[r as usize].iter_mut().zip(a) {
+                *o += v;
+            }
+            furniture_volume[r as usize] += size[0] * size[1] * size[2];
+        }
+        // Each room's surfaces (curtains and rugs lining them) and contents.
+        let mut surfaces = Vec::new();
+        let mut own = Vec::new();
+        for (i, r) in scene.rooms.iter().enumerate() {
+            let size = [r.rect.w() as f32 * g, r.rect.h() as f32 * g, r.height];
+            let soft = scene.furnishings[i];
+            let wall_area = 2.0 * (size[0] + size[1]) * size[2];
+            let floor_area = size[0] * size[1];
+            let wall = lined(extend(r.wall.wall_absorption()), wall_area, Material::Curtain, soft.curtain_m2);
+            let floor = lined(absorption(r.floor), floor_area, Material::Rug, soft.rug_m2);
+            let ceiling = absorption(r.ceiling);
+            let textile = absorption(Material::Textile);
+            for (o, t) in objects[i].iter_mut().zip(textile) {
+                *o += soft.textile_m2 * t;
+            }
+            let sabine: BandGains = std::array::from_fn(|b| {
+                wall_area * wall[b] + floor_area * (floor[b] + ceiling[b]) + objects[i][b]
+            });
+            surfaces.push((size, wall, floor, ceiling));
+            own.push(sabine);
+        }
+        // Doorways, each absorbing for the rooms on both sides of it.
+        let mut openings = vec![[0.0f32; MAX_BANDS]; scene.rooms.len()];
+        for o in &scene.openings {
+            let (a, b) = match o.axis {
+                Axis::Vertical => (scene.room_at(o.pos - 1, o.from), scene.room_at(o.pos, o.from)),
+                Axis::Horizontal => (scene.room_at(o.from, o.pos - 1), scene.room_at(o.from, o.pos)),
+            };
+            let (Some(a), Some(b)) = (a, b) else { continue };
+            let (a, b) = (a as usize, b as usize);
+            let height = DOOR_HEIGHT.min(scene.rooms[a].height).min(scene.rooms[b].height);
+            let area = (o.to - o.from) as f32 * g * height;
+            for (here, there) in [(a, b), (b, a)] {
+                let d = opening_absorption(area, &own[there]);
+                for (x, v) in openings[here].iter_mut().zip(d) {
+                    *x += v;
+                }
+            }
+        }
         let mut rooms = Vec::new();
         let mut boxes = Vec::new();
-        for r in &scene.rooms {
-            let size = [r.rect.w() as f32 * g, r.rect.h() as f32 * g, r.height];
-            rooms.push(RoomAcoustics::shoebox(
-                size,
-                absorption(r.wall),
-                absorption(r.floor),
-                absorption(r.ceiling),
-            ));
+        for (i, r) in scene.rooms.iter().enumerate() {
+            let (size, wall, floor, ceiling) = surfaces[i];
+            let absorbers =
+                Absorbers { objects: objects[i], openings: openings[i], volume: furniture_volume[i] };
+            rooms.push(RoomAcoustics::furnished(size, wall, floor, ceiling, &absorbers));
             boxes.push(ImageRoom {
                 min: [r.rect.x0 as f32 * g, r.rect.y0 as f32 * g],
                 max: [r.rect.x1 as f32 * g, r.rect.y1 as f32 * g],
                 height: r.height,
-                walls: reflection(r.wall),
-                floor: reflection(r.floor),
-                ceiling: reflection(r.ceiling),
+                walls: reflection(&wall),
+                floor: reflection(&floor),
+                ceiling: reflection(&ceiling),
             });
         }
         SceneAcoustics { rooms, boxes, jambs: Jambs::of(scene) }
@@ -160,16 +216,19 @@ pub fn propagate(
 }
 
 /// Paths in a closed box of `size` metres with one absorption for every
-/// surface and band (the `--shoebox` mode, for validation).
+/// surface and band, holding furniture of `objects_m2` m² absorption area in
+/// every band (the `--shoebox` mode, for validation; the furniture absorbs
+/// in the late tail, its boxes reflect nothing).
 pub fn propagate_shoebox(
     size: [f32; 3],
     alpha: f32,
+    objects_m2: f32,
     source: [f32; 3],
     listener: [f32; 3],
     cfg: &RirConfig,
 ) -> Propagation {
     let a = [alpha; MAX_BANDS];
-    let beta = [(1.0 - alpha).sqrt(); MAX_BANDS];
+    let beta = reflection(&a);
     let bx = ImageRoom {
         min: [0.0, 0.0],
         max: [size[0], size[1]],
@@ -184,7 +243,8 @@ pub fn propagate_shoebox(
     prop.paths.push(d);
     add_images(&mut prop.paths, &bx, source, listener, cfg.max_order, &[1.0; MAX_BANDS], 0.0);
     if cfg.tail {
-        let room = RoomAcoustics::shoebox(size, a, a, a);
+        let absorbers = Absorbers { objects: [objects_m2; MAX_BANDS], ..Absorbers::default() };
+        let room = RoomAcoustics::furnished(size, a, a, a, &absorbers);
         prop.tail = Some(tail(&room, origin, &[1.0; MAX_BANDS], cfg.max_order, 1));
     }
     prop

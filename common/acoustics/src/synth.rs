@@ -56,16 +56,18 @@ pub fn check_shoebox(
 }
 
 /// The RIR of a closed box (`--shoebox`): `size`, one absorption for all
-/// surfaces, positions in metres (x east, y south, z up), heard with `ears`.
+/// surfaces, furniture of `objects_m2` m² absorption area, positions in
+/// metres (x east, y south, z up), heard with `ears`.
 pub fn shoebox_rir(
     size: [f32; 3],
     alpha: f32,
+    objects_m2: f32,
     source: [f32; 3],
     listener: [f32; 3],
     ears: Ears,
     cfg: &RirConfig,
 ) -> Rir {
-    let prop = propagate_shoebox(size, alpha, source, listener, cfg);
+    let prop = propagate_shoebox(size, alpha, objects_m2, source, listener, cfg);
     let channels = if matches!(ears, Ears::Omni) { 1 } else { 2 };
     let mut rir = Rir::zeros(cfg.sample_rate, channels, cfg.len());
     render(&prop, ears, &tables(cfg.sample_rate), &mut rir);

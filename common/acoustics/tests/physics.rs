@@ -1,6 +1,6 @@
 //! Physical checks of the synthesised impulse responses (issue: acoustics).
 
-use mastavn_acoustics::decay::decay_time;
+use mastavn_acoustics::decay::{decay_time, t30};
 use mastavn_acoustics::paths::PathKind;
 use mastavn_acoustics::rir::{Ears, Rir};
 use mastavn_acoustics::scene::SceneAcoustics;
@@ -30,7 +30,7 @@ fn direct_path_arrives_at_d_over_c_with_one_over_d_amplitude() {
     let mut dc = Vec::new();
     for d in [1.3f32, 2.6, 5.2] {
         let src = [10.0 + d, 10.0, 1.5];
-        let rir = shoebox_rir(room, 0.5, src, listener, Ears::Omni, &cfg);
+        let rir = shoebox_rir(room, 0.5, 0.0, src, listener, Ears::Omni, &cfg);
         let expect = d / SPEED_OF_SOUND * 44_100.0;
         let peak = argmax(rir.channel(0)) as f32;
         assert!((peak - expect).abs() <= 1.0, "d = {d}: peak {peak}, d/c = {expect}");
@@ -42,6 +42,7 @@ fn direct_path_arrives_at_d_over_c_with_one_over_d_amplitude() {
     let full = shoebox_rir(
         [6.0, 5.0, 3.0],
         0.3,
+        0.0,
         [1.0, 1.0, 1.5],
         [4.0, 3.5, 1.2],
         Ears::Omni,
@@ -66,11 +67,33 @@ fn shoebox_rt60_matches_eyring_within_twenty_percent() {
         let sabine = 0.161 * v / (s * alpha);
         let mut cfg = RirConfig::for_rate(fs);
         cfg.seconds = (eyring * 1.6).max(0.5);
-        let rir = shoebox_rir(size, alpha, [1.2, 1.1, 1.4], [4.3, 2.7, 1.6], Ears::Omni, &cfg);
+        let rir = shoebox_rir(size, alpha, 0.0, [1.2, 1.1, 1.4], [4.3, 2.7, 1.6], Ears::Omni, &cfg);
         let rt = schroeder_rt60(rir.channel(0), fs as f32);
         assert!(
             (rt / eyring - 1.0).abs() < 0.2,
             "α = {alpha}: measured {rt:.3} s, Eyring {eyring:.3} s, Sabine {sabine:.3} s"
+        );
+    }
+}
+
+/// Furniture's absorption area joins the surfaces': the measured decay
+/// follows Eyring with ᾱ = (S α + A_obj) / S.
+#[test]
+fn a_furnished_shoebox_decays_as_eyring_with_the_added_absorption_area() {
+    let fs = 16_000;
+    let size = [6.0, 4.0, 3.0];
+    let (v, s) = (72.0f32, 108.0f32);
+    let alpha = 0.05;
+    for objects in [0.0f32, 6.0, 15.0] {
+        let a = (s * alpha + objects) / s;
+        let eyring = 0.161 * v / (-s * (1.0 - a).ln());
+        let mut cfg = RirConfig::for_rate(fs);
+        cfg.seconds = eyring * 1.6;
+        let rir = shoebox_rir(size, alpha, objects, [1.2, 1.1, 1.4], [4.3, 2.7, 1.6], Ears::Omni, &cfg);
+        let rt = t30(rir.channel(0), fs as f32).unwrap();
+        assert!(
+            (rt / eyring - 1.0).abs() < 0.1,
+            "A_obj = {objects} m²: measured {rt:.3} s, Eyring {eyring:.3} s"
         );
     }
 }
@@ -84,7 +107,7 @@ fn interaural_cues_follow_the_source_direction() {
     let room = [20.0, 20.0, 10.0];
     let listener = [10.0, 10.0, 1.5];
     // Facing north, the left ear points west: a source 2 m west is at 90°.
-    let left = shoebox_rir(room, 0.5, [8.0, 10.0, 1.5], listener, WEST_EAR, &cfg);
+    let left = shoebox_rir(room, 0.5, 0.0, [8.0, 10.0, 1.5], listener, WEST_EAR, &cfg);
     let (l, r) = (left.channel(0), left.channel(1));
     let itd = (argmax(r) as f32 - argmax(l) as f32) / fs as f32;
     let woodworth = 0.0875 / SPEED_OF_SOUND * (std::f32::consts::FRAC_PI_2 + 1.0);
@@ -92,7 +115,7 @@ fn interaural_cues_follow_the_source_direction() {
     assert!((itd / woodworth - 1.0).abs() < 0.1, "ITD {itd} vs Woodworth {woodworth}");
     assert!(energy(l) > 2.0 * energy(r), "left louder: {} vs {}", energy(l), energy(r));
     // Straight ahead: identical channels.
-    let ahead = shoebox_rir(room, 0.5, [10.0, 7.0, 1.5], listener, WEST_EAR, &cfg);
+    let ahead = shoebox_rir(room, 0.5, 0.0, [10.0, 7.0, 1.5], listener, WEST_EAR, &cfg);
     assert_eq!(ahead.channel(0), ahead.channel(1));
 }
 

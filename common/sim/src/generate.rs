@@ -9,11 +9,14 @@
 //! one connected component by construction.
 //!
 //! Everything is drawn from one [`Rng`] seeded by the scene's set and index:
-//! the same scene comes out on every machine.
+//! the same scene comes out on every machine. Last, each room gets its soft
+//! furnishings (rugs, curtains, textiles: acoustics only) from a second
+//! stream derived from the same seed, so the layout draws are untouched by
+//! them.
 
 use crate::material::Material;
-use crate::rng::Rng;
-use crate::scene::{Axis, Furniture, Opening, Rect, Room, RoomKind, Scene};
+use crate::rng::{seed_from, Rng};
+use crate::scene::{Axis, Furnishings, Furniture, FurnitureKind, Opening, Rect, Room, RoomKind, Scene};
 
 /// The style of building a scene is drawn as.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -185,7 +188,9 @@ pub fn generate(name: &str, style: Style, grid: f32, seed: u64) -> Scene {
     let openings = place_doors(&mut rng, &rooms, door, style);
     let bare = Scene::build(name.to_string(), grid, w, h, rooms.clone(), Vec::new(), openings.clone());
     let furniture = place_furniture(&mut rng, &bare, grid);
-    Scene::build(name.to_string(), grid, w, h, rooms, furniture, openings)
+    let scene = Scene::build(name.to_string(), grid, w, h, rooms, furniture, openings);
+    let furnishings = furnish(&mut Rng::new(seed_from(&[&"furnishings", &seed])), &scene);
+    scene.with_furnishings(furnishings)
 }
 
 /// Splits `rect` into up to `target` rectangles with no side below `min`,
@@ -357,17 +362,22 @@ fn place_doors(rng: &mut Rng, rooms: &[Room], door: u32, style: Style) -> Vec<Op
     openings
 }
 
-/// Furniture templates: size in metres (along, across) and height.
-fn templates(kind: RoomKind) -> &'static [(f64, f64, f32, [u8; 3])] {
-    const BED: (f64, f64, f32, [u8; 3]) = (2.0, 1.5, 0.55, [200, 190, 230]);
-    const SOFA: (f64, f64, f32, [u8; 3]) = (2.0, 0.9, 0.8, [90, 120, 90]);
-    const TABLE: (f64, f64, f32, [u8; 3]) = (1.2, 0.8, 0.75, [140, 100, 60]);
-    const CABINET: (f64, f64, f32, [u8; 3]) = (1.0, 0.5, 2.0, [110, 80, 50]);
-    const DESK: (f64, f64, f32, [u8; 3]) = (1.5, 0.7, 0.75, [160, 140, 110]);
-    const SHELF: (f64, f64, f32, [u8; 3]) = (1.0, 0.5, 1.8, [120, 90, 70]);
-    const PLANT: (f64, f64, f32, [u8; 3]) = (0.5, 0.5, 1.2, [60, 140, 60]);
-    const COUNTER: (f64, f64, f32, [u8; 3]) = (2.0, 0.6, 0.9, [180, 180, 170]);
-    const SINK: (f64, f64, f32, [u8; 3]) = (0.6, 0.5, 0.85, [230, 230, 235]);
+/// A furniture template: kind, size in metres (along, across), height and
+/// display colour.
+type Template = (FurnitureKind, f64, f64, f32, [u8; 3]);
+
+/// Furniture templates of a room kind.
+fn templates(kind: RoomKind) -> &'static [Template] {
+    use FurnitureKind as K;
+    const BED: Template = (K::Bed, 2.0, 1.5, 0.55, [200, 190, 230]);
+    const SOFA: Template = (K::Sofa, 2.0, 0.9, 0.8, [90, 120, 90]);
+    const TABLE: Template = (K::Table, 1.2, 0.8, 0.75, [140, 100, 60]);
+    const CABINET: Template = (K::Cabinet, 1.0, 0.5, 2.0, [110, 80, 50]);
+    const DESK: Template = (K::Desk, 1.5, 0.7, 0.75, [160, 140, 110]);
+    const SHELF: Template = (K::Shelf, 1.0, 0.5, 1.8, [120, 90, 70]);
+    const PLANT: Template = (K::Plant, 0.5, 0.5, 1.2, [60, 140, 60]);
+    const COUNTER: Template = (K::Counter, 2.0, 0.6, 0.9, [180, 180, 170]);
+    const SINK: Template = (K::Sink, 0.6, 0.5, 0.85, [230, 230, 235]);
     match kind {
         RoomKind::Living => &[SOFA, TABLE, SHELF, PLANT, CABINET],
         RoomKind::Kitchen => &[COUNTER, TABLE, CABINET],
@@ -414,7 +424,7 @@ fn place_furniture(rng: &mut Rng, bare: &Scene, grid: f32) -> Vec<Furniture> {
             if placed == wanted {
                 break;
             }
-            let &(along, across, height, colour) = rng.pick(templates(room.kind));
+            let &(kind, along, across, height, colour) = rng.pick(templates(room.kind));
             let (mut fw, mut fh) = (cells(along), cells(across));
             if rng.chance(0.5) {
                 std::mem::swap(&mut fw, &mut fh);
@@ -452,10 +462,83 @@ fn place_furniture(rng: &mut Rng, bare: &Scene, grid: f32) -> Vec<Furniture> {
             blocked_total += (fw * fh) as usize;
             placed += 1;
             let jitter = rng.uniform(-0.05, 0.05) as f32;
-            furniture.push(Furniture { rect, height: height + jitter, colour });
+            furniture.push(Furniture { kind, rect, height: height + jitter, colour });
         }
     }
     furniture
+}
+
+/// How a room kind is furnished beyond its furniture boxes.
+struct Soft {
+    /// Chance of a rug (on a carpeted floor, a third of it), and the share
+    /// of the floor it covers.
+    rug: (f64, (f64, f64)),
+    /// Chance that a window has curtains.
+    curtains: f64,
+    /// Loose textiles, m² of cloth.
+    textile_m2: (f64, f64),
+}
+
+/// One window per this many metres of exterior wall (rounded), at least one
+/// where there are [`MIN_WINDOW_WALL_M`], at most [`MAX_WINDOWS`] a room.
+const WALL_M_PER_WINDOW: f32 = 4.5;
+const MIN_WINDOW_WALL_M: f32 = 1.5;
+const MAX_WINDOWS: usize = 3;
+
+/// A pair of curtains, drawn open beside its window: two 0.75 m wide panels
+/// from 0.2 m below the ceiling to 0.2 m above the floor.
+fn curtain_pair_m2(height: f32) -> f32 {
+    2.0 * 0.75 * (height - 0.4)
+}
+
+fn soft(kind: RoomKind) -> Soft {
+    match kind {
+        RoomKind::Living => Soft { rug: (0.85, (0.25, 0.45)), curtains: 0.85, textile_m2: (1.0, 2.5) },
+        RoomKind::Bedroom | RoomKind::HotelRoom => {
+            Soft { rug: (0.6, (0.15, 0.3)), curtains: 0.9, textile_m2: (1.0, 2.5) }
+        }
+        RoomKind::Kitchen => Soft { rug: (0.25, (0.05, 0.1)), curtains: 0.4, textile_m2: (0.2, 0.5) },
+        // A bath mat and towels; the fraction is of a 1 m² mat.
+        RoomKind::Bathroom => Soft { rug: (1.0, (0.6, 1.2)), curtains: 0.0, textile_m2: (1.5, 3.0) },
+        // Bare windows; the upholstered chairs as textiles.
+        RoomKind::Office | RoomKind::Meeting => {
+            Soft { rug: (0.0, (0.0, 0.0)), curtains: 0.0, textile_m2: (0.5, 1.5) }
+        }
+        RoomKind::Corridor => Soft { rug: (0.5, (0.15, 0.3)), curtains: 0.0, textile_m2: (0.3, 1.0) },
+        RoomKind::Storage => Soft { rug: (0.0, (0.0, 0.0)), curtains: 0.0, textile_m2: (0.5, 2.0) },
+    }
+}
+
+/// The soft furnishings of every room of `scene`.
+fn furnish(rng: &mut Rng, scene: &Scene) -> Vec<Furnishings> {
+    scene
+        .rooms
+        .iter()
+        .enumerate()
+        .map(|(i, room)| {
+            let s = soft(room.kind);
+            let floor_m2 = room.rect.area() as f32 * scene.grid * scene.grid;
+            let rug_chance = if room.floor == Material::Carpet { s.rug.0 / 3.0 } else { s.rug.0 };
+            let share = rng.uniform(s.rug.1 .0, s.rug.1 .1) as f32;
+            let rug_m2 = if !rng.chance(rug_chance) {
+                0.0
+            } else if room.kind == RoomKind::Bathroom {
+                share.min(floor_m2 / 2.0)
+            } else {
+                share * floor_m2
+            };
+            let wall = scene.exterior_wall_m(i);
+            let windows = if wall < MIN_WINDOW_WALL_M {
+                0
+            } else {
+                ((wall / WALL_M_PER_WINDOW).round() as usize).clamp(1, MAX_WINDOWS)
+            };
+            let curtained = (0..windows).filter(|_| rng.chance(s.curtains)).count();
+            let curtain_m2 = curtained as f32 * curtain_pair_m2(room.height);
+            let textile_m2 = rng.uniform(s.textile_m2.0, s.textile_m2.1) as f32;
+            Furnishings { rug_m2, curtain_m2, textile_m2 }
+        })
+        .collect()
 }
 
 /// Size of the walkable component containing the first free cell.

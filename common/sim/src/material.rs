@@ -1,9 +1,14 @@
 //! Surface materials: absorption per octave band and a display colour.
 //!
-//! Absorption coefficients α are typical textbook values (random-incidence,
-//! octave bands 125 Hz – 4 kHz). The acoustics uses them for image-source
-//! reflection gains β = √(1−α) and for Sabine/Eyring RT60; the renderer and
-//! the map use the colour.
+//! Absorption coefficients α are random-incidence values per octave band
+//! (125 Hz – 4 kHz). The room surfaces' values are typical textbook ones;
+//! those of what furnishes a room (rugs, textiles, upholstery, bedding,
+//! furniture wood) are from M. Vorländer, *Auralization* (Springer 2008),
+//! Appendix A, as tabulated in pyroomacoustics' `data/materials.json` (the
+//! entry each one takes is named at its row). Seating and bedding
+//! coefficients there are per m² of floor the seats stand on. The
+//! acoustics uses them for image-source reflection gains β = √(1−α) and for
+//! Sabine/Eyring RT60; the renderer and the map use the colour.
 
 use serde::{Deserialize, Serialize};
 
@@ -28,7 +33,7 @@ pub enum Material {
     AcousticPanel,
     /// Ceramic tiles (bathrooms, kitchens).
     Tile,
-    /// Carpet on concrete.
+    /// Thin carpet (tiles) cemented to concrete.
     Carpet,
     /// Wooden floor.
     WoodFloor,
@@ -36,6 +41,16 @@ pub enum Material {
     CeilingTile,
     /// Heavy curtains.
     Curtain,
+    /// A pile rug on the floor.
+    Rug,
+    /// Loose cotton textiles (cushions, throws, towels, clothes).
+    Textile,
+    /// Cloth upholstery of sofas and armchairs (per m² of floor covered).
+    Upholstery,
+    /// A mattress with bedding (per m² of floor covered).
+    Bedding,
+    /// Wooden furniture boards.
+    FurnitureWood,
 }
 
 impl Material {
@@ -65,10 +80,39 @@ impl Material {
             Material::Glass => [0.35, 0.25, 0.18, 0.12, 0.07, 0.04],
             Material::AcousticPanel => [0.25, 0.45, 0.80, 0.90, 0.85, 0.80],
             Material::Tile => [0.01, 0.01, 0.01, 0.02, 0.02, 0.02],
-            Material::Carpet => [0.02, 0.06, 0.14, 0.37, 0.60, 0.65],
+            // Vorländer's "Thin carpet, cemented to concrete".
+            Material::Carpet => [0.02, 0.04, 0.08, 0.20, 0.35, 0.40],
             Material::WoodFloor => [0.15, 0.11, 0.10, 0.07, 0.06, 0.07],
             Material::CeilingTile => [0.50, 0.70, 0.60, 0.70, 0.70, 0.50],
             Material::Curtain => [0.07, 0.31, 0.49, 0.75, 0.70, 0.60],
+            // "9 mm tufted pile carpet on felt underlay".
+            Material::Rug => [0.08, 0.08, 0.30, 0.60, 0.75, 0.80],
+            // "Cotton curtains (0.5 kg/m2) draped to 3/4 area".
+            Material::Textile => [0.30, 0.45, 0.65, 0.56, 0.59, 0.71],
+            // "Empty chairs, upholstered with cloth cover".
+            Material::Upholstery => [0.44, 0.60, 0.77, 0.89, 0.82, 0.70],
+            // "Heavily upholstered seats, unoccupied": the nearest entry to
+            // a made bed (a thick, cloth-covered, sprung cushion).
+            Material::Bedding => [0.70, 0.76, 0.81, 0.84, 0.84, 0.81],
+            // "16 mm wood on 40 mm studs".
+            Material::FurnitureWood => [0.18, 0.12, 0.10, 0.09, 0.08, 0.07],
+        }
+    }
+
+    /// Absorption of a room's walls finished in this material. Curtains
+    /// and acoustic panels cover part of a wall in real rooms, not all of
+    /// it: a `Curtain` wall is curtained along a third of its area (the rest
+    /// plaster), an `AcousticPanel` wall carries panels over a quarter (the
+    /// rest drywall). Every other material covers the whole wall.
+    pub fn wall_absorption(self) -> [f32; 6] {
+        let mix = |part: Material, share: f32, rest: Material| {
+            let (a, b) = (part.absorption(), rest.absorption());
+            std::array::from_fn(|i| share * a[i] + (1.0 - share) * b[i])
+        };
+        match self {
+            Material::Curtain => mix(Material::Curtain, 1.0 / 3.0, Material::Plaster),
+            Material::AcousticPanel => mix(Material::AcousticPanel, 0.2, Material::Drywall),
+            m => m.absorption(),
         }
     }
 
@@ -92,6 +136,11 @@ impl Material {
             Material::WoodFloor => [176, 130, 84],
             Material::CeilingTile => [245, 245, 240],
             Material::Curtain => [130, 50, 60],
+            Material::Rug => [150, 60, 50],
+            Material::Textile => [210, 200, 180],
+            Material::Upholstery => [90, 120, 90],
+            Material::Bedding => [200, 190, 230],
+            Material::FurnitureWood => [140, 100, 60],
         }
     }
 }
@@ -100,13 +149,20 @@ impl Material {
 mod tests {
     use super::*;
 
+    const FURNISHING: [Material; 5] =
+        [Material::Rug, Material::Textile, Material::Upholstery, Material::Bedding, Material::FurnitureWood];
+
     #[test]
     fn absorption_is_a_fraction() {
-        let all = Material::WALLS.iter().chain(Material::FLOORS.iter()).chain(Material::CEILINGS.iter());
+        let all =
+            Material::WALLS.iter().chain(&Material::FLOORS).chain(&Material::CEILINGS).chain(&FURNISHING);
         for m in all {
-            for a in m.absorption() {
-                assert!(a > 0.0 && a < 1.0, "{m:?}: {a}");
+            for (a, w) in m.absorption().into_iter().zip(m.wall_absorption()) {
+                assert!(a > 0.0 && a < 1.0 && w > 0.0 && w < 1.0, "{m:?}: {a} {w}");
             }
         }
+        // A third curtained, the rest plaster: 0.49/3 + 0.02·2/3 at 500 Hz.
+        assert!((Material::Curtain.wall_absorption()[2] - (0.49 / 3.0 + 0.02 * 2.0 / 3.0)).abs() < 1e-6);
+        assert_eq!(Material::Plaster.wall_absorption(), Material::Plaster.absorption());
     }
 }

@@ -103,15 +103,55 @@ pub struct Room {
     pub ceiling: Material,
 }
 
+/// What a furniture box is: it decides how much sound the box absorbs
+/// (the box itself is what agents see and walk around).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FurnitureKind {
+    /// A bed with mattress and bedding.
+    Bed,
+    /// An upholstered sofa.
+    Sofa,
+    /// A wooden table.
+    Table,
+    /// A tall wooden cabinet or wardrobe.
+    Cabinet,
+    /// A wooden desk.
+    Desk,
+    /// Shelves with books.
+    Shelf,
+    /// A potted plant.
+    Plant,
+    /// A kitchen counter with a stone top.
+    Counter,
+    /// A ceramic wash basin.
+    Sink,
+}
+
 /// A furniture box.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Furniture {
+    /// What it is.
+    pub kind: FurnitureKind,
     /// Cells it stands on.
     pub rect: Rect,
     /// Height of its top in metres.
     pub height: f32,
     /// Display colour.
     pub colour: [u8; 3],
+}
+
+/// The soft furnishings of a room beyond its furniture boxes: rugs on the
+/// floor, curtains at the windows, loose textiles. They only absorb sound;
+/// none of them blocks sight or paths.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Furnishings {
+    /// Floor covered by rugs and mats, m².
+    pub rug_m2: f32,
+    /// Curtain fabric hung at the windows, m².
+    pub curtain_m2: f32,
+    /// Loose textiles (cushions, throws, towels, clothes), m² of cloth.
+    pub textile_m2: f32,
 }
 
 /// Orientation of a cell boundary.
@@ -155,6 +195,8 @@ pub struct Scene {
     pub furniture: Vec<Furniture>,
     /// Doors.
     pub openings: Vec<Opening>,
+    /// Soft furnishings of each room, indexed like [`Scene::rooms`].
+    pub furnishings: Vec<Furnishings>,
     room_of: Vec<u16>,
     furniture_of: Vec<u16>,
     /// Wall on the vertical boundary `x` of row `y`: index `y * (width+1) + x`.
@@ -170,7 +212,8 @@ pub struct Scene {
 impl Scene {
     /// Builds a scene from its layout: derives the walls from the room map
     /// and the openings, and the navigation graph from walls and furniture,
-    /// keeping only the largest connected component of walkable cells.
+    /// keeping only the largest connected component of walkable cells. The
+    /// rooms come bare of soft furnishings ([`Scene::with_furnishings`]).
     pub fn build(
         name: String,
         grid: f32,
@@ -231,6 +274,7 @@ impl Scene {
             grid,
             width,
             height,
+            furnishings: vec![Furnishings::default(); rooms.len()],
             rooms,
             furniture,
             openings,
@@ -244,6 +288,39 @@ impl Scene {
         };
         scene.build_graph();
         scene
+    }
+
+    /// The scene with `furnishings`, one per room.
+    ///
+    /// # Panics
+    /// If their count differs from the rooms'.
+    pub fn with_furnishings(mut self, furnishings: Vec<Furnishings>) -> Scene {
+        assert_eq!(furnishings.len(), self.rooms.len(), "one furnishing per room");
+        self.furnishings = furnishings;
+        self
+    }
+
+    /// Metres of room `room`'s walls that face the outside of the building
+    /// (where windows can be).
+    pub fn exterior_wall_m(&self, room: usize) -> f32 {
+        let r = self.rooms[room].rect;
+        let outside = |x: i64, y: i64| {
+            x < 0
+                || y < 0
+                || x >= self.width as i64
+                || y >= self.height as i64
+                || self.room_of[self.cell_index(x as u32, y as u32)] == NO_ROOM
+        };
+        let mut cells = 0;
+        for x in r.x0..r.x1 {
+            cells +=
+                usize::from(outside(x as i64, r.y0 as i64 - 1)) + usize::from(outside(x as i64, r.y1 as i64));
+        }
+        for y in r.y0..r.y1 {
+            cells +=
+                usize::from(outside(r.x0 as i64 - 1, y as i64)) + usize::from(outside(r.x1 as i64, y as i64));
+        }
+        cells as f32 * self.grid
     }
 
     /// Whether cell `(x, y)` can be stood on (inside a room, no furniture).
@@ -416,8 +493,11 @@ impl Scene {
         (dx * dx + dy * dy).sqrt()
     }
 
-    /// A stable digest of the whole scene (geometry and graph), to check
-    /// that generation is deterministic across runs and machines.
+    /// A stable digest of the scene's layout (geometry, surface materials,
+    /// furniture boxes and graph: what agents see and where they walk), to
+    /// check that generation is deterministic across runs and machines.
+    /// Furniture kinds and soft furnishings, which only change how rooms
+    /// sound, are left out.
     pub fn digest(&self) -> u64 {
         let mut h: u64 = 0xcbf2_9ce4_8422_2325;
         let mut eat = |bytes: &[u8]| {

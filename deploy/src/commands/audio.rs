@@ -40,6 +40,9 @@ pub fn rir(a: RirArgs) -> Result<()> {
         let alpha = a.absorption.context("--shoebox needs --absorption A (0 < A < 1)")?;
         let (src, rcv) = (triple("source", &a.source)?, triple("receiver", &a.receiver)?);
         check_shoebox(size, alpha, src, rcv)?;
+        if !(a.furniture_m2 >= 0.0 && a.furniture_m2.is_finite()) {
+            bail!("--furniture-m2 {}: expected an absorption area ≥ 0 m²", a.furniture_m2);
+        }
         let cfg = RirConfig {
             seconds: a.seconds,
             max_order: a.order,
@@ -48,7 +51,7 @@ pub fn rir(a: RirArgs) -> Result<()> {
         cfg.validate()?;
         let (dx, dy) = heading.left().step();
         let ears = if a.omni { Ears::Omni } else { Ears::Binaural { left: [dx as f32, dy as f32, 0.0] } };
-        (cfg.sample_rate, shoebox_rir(size, alpha, src, rcv, ears, &cfg))
+        (cfg.sample_rate, shoebox_rir(size, alpha, a.furniture_m2, src, rcv, ears, &cfg))
     } else {
         let set: SceneSet = a.set.expect("clap requires --set").into();
         let name = a.scene.as_deref().expect("clap requires --scene");

@@ -7,13 +7,15 @@ use serde::Serialize;
 
 use mastavn_acoustics::cue;
 use mastavn_acoustics::hearing::{Acoustics, CacheConfig};
+use mastavn_acoustics::scene::SceneAcoustics;
+use mastavn_acoustics::survey::{self, RoomReport, Spread};
 use mastavn_acoustics::RirConfig;
 use mastavn_audio::SoundLibrary;
 use mastavn_sim::draw::{draw_map, Overlay};
 use mastavn_sim::set::SceneStore;
 use mastavn_sim::{EpisodeSet, SceneSet, Sounds, Split};
 
-use crate::cli::{CueArgs, DrawArgs, ListArgs};
+use crate::cli::{AcousticsArgs, CueArgs, DrawArgs, ListArgs};
 
 #[derive(Serialize)]
 struct SceneRow {
@@ -148,8 +150,92 @@ pub fn cue(a: CueArgs) -> Result<()> {
         summary.sign_accuracy, summary.sign_accuracy_line_of_sight, summary.sign_accuracy_occluded
     );
     println!(
-        "  linear probe on per-row ILDs, held out: left/right {:.1}%, R² {:.3}",
+        "  linear probe on octave-band ILDs, held out: left/right {:.1}%, R² {:.3}",
         summary.probe_accuracy, summary.probe_r2
+    );
+    Ok(())
+}
+
+/// The kebab-case name a value serialises to.
+fn name(m: &impl Serialize) -> String {
+    serde_json::to_value(m).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()
+}
+
+pub fn acoustics(a: AcousticsArgs) -> Result<()> {
+    let set: SceneSet = a.set.into();
+    let fs = a.sample_rate.unwrap_or(set.sample_rate());
+    RirConfig::for_rate(fs).validate()?;
+    let indices: Vec<usize> = match (&a.scene, a.split) {
+        (Some(name), _) => vec![set.scene_index(name)?],
+        (None, Some(split)) => set.scenes_in(split.into()),
+        (None, None) => (0..set.len()).collect(),
+    };
+    let store = SceneStore::new(set);
+    let mut reports: Vec<RoomReport> = Vec::new();
+    for &i in &indices {
+        let scene = store.get(i);
+        reports.extend(survey::rooms(scene, &SceneAcoustics::new(scene), fs, !a.no_measure));
+    }
+    let summary = survey::summarise(&reports);
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string(
+                &serde_json::json!({ "set": set, "sample_rate": fs, "rooms": reports, "summary": summary })
+            )?
+        );
+        return Ok(());
+    }
+    println!(
+        "{:<16} {:>2} {:<10} {:>14} {:>5} {:<14} {:<11} {:<12} {:>3} {:>4} {:>4} {:>4} {:>5} {:>29} {:>5} {:>4} {:>5}",
+        "scene", "#", "kind", "size (m)", "V m³", "wall", "floor", "ceiling", "fur", "rug", "curt", "text", "A_obj",
+        "Eyring RT60 125…4k Hz (s)", "T30", "r_c", "cut"
+    );
+    for r in &reports {
+        let rt: Vec<String> = r.rt60_s.iter().map(|t| format!("{t:.2}")).collect();
+        println!(
+            "{:<16} {:>2} {:<10} {:>4.1}x{:<4.1}x{:<4.1} {:>5.0} {:<14} {:<11} {:<12} {:>3} {:>4.1} {:>4.1} {:>4.1} {:>5.1} {:>29} {:>5} {:>4.2} {:>5.0}",
+            r.scene,
+            r.room,
+            name(&r.kind),
+            r.size_m[0],
+            r.size_m[1],
+            r.size_m[2],
+            r.volume_m3,
+            name(&r.wall),
+            name(&r.floor),
+            name(&r.ceiling),
+            r.furniture,
+            r.rug_m2,
+            r.curtain_m2,
+            r.textile_m2,
+            (r.objects_m2[2] + r.objects_m2[3]) / 2.0,
+            rt.join(" "),
+            r.mid_t30_s.map_or("-".to_string(), |t| format!("{t:.2}")),
+            r.critical_distance_m,
+            r.tail_cut_db
+        );
+    }
+    let spread = |s: Option<Spread>| {
+        s.map_or("-".to_string(), |s| {
+            format!("median {:.2} s (p10 {:.2}, p90 {:.2}; {} rooms)", s.median, s.p10, s.p90, s.count)
+        })
+    };
+    println!();
+    println!(
+        "mid-band (500 Hz, 1 kHz) RT60 of {} rooms in {} scenes of {set}:",
+        summary.rooms,
+        indices.len()
+    );
+    println!("  Eyring         {}", spread(summary.eyring_mid_s));
+    println!("  measured T30   {}", spread(summary.t30_mid_s));
+    for (kind, s) in &summary.by_kind {
+        println!("  {:<13}  {}", name(kind), spread(Some(*s)));
+    }
+    println!("(A_obj: furniture and textiles' absorption area at mid band, m²; r_c: critical distance at mid band;");
+    println!(
+        " cut: where a {} s training response cuts the mid-band tail, dB)",
+        survey::TRAINING_RIR_SECONDS
     );
     Ok(())
 }
