@@ -484,3 +484,38 @@ fn bench_sim_miss_case_times_spectrogram_misses_by_cache_level() {
         assert!(v[key].as_f64().unwrap() > 0.0, "{key}: {out}");
     }
 }
+
+#[test]
+fn scenes_acoustics_reports_every_room_and_the_spread() {
+    let out = ok(&["scenes", "acoustics", "--set", "replica-like", "--scene", "apartment_0", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let rooms = v["rooms"].as_array().unwrap();
+    assert!(rooms.len() >= 4 && rooms.iter().all(|r| r["scene"] == "apartment_0"));
+    for r in rooms {
+        let (eyring, t30) = (r["mid_rt60_s"].as_f64().unwrap(), r["mid_t30_s"].as_f64().unwrap());
+        assert!((t30 / eyring - 1.0).abs() < 0.25, "{r}");
+        assert_eq!(r["rt60_s"].as_array().unwrap().len(), 6);
+        assert!(r["critical_distance_m"].as_f64().unwrap() > 0.1);
+    }
+    assert_eq!(v["summary"]["rooms"].as_u64().unwrap() as usize, rooms.len());
+    let table = ok(&["scenes", "acoustics", "--set", "mp3d-like", "--split", "val", "--no-measure"]);
+    assert!(
+        table.contains("house_59") && table.contains("in 11 scenes") && table.contains("Eyring"),
+        "{table}"
+    );
+    assert!(
+        fails(&["scenes", "acoustics", "--set", "replica-like", "--scene", "nowhere"]).contains("nowhere")
+    );
+}
+
+#[test]
+fn scenes_cue_measures_the_level_difference() {
+    let args = ["scenes", "cue", "--set", "mp3d-like", "--split", "val", "--samples", "200", "--json"];
+    let out = ok(&args);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["samples"], 200);
+    let acc = v["sign_accuracy"].as_f64().unwrap();
+    assert!(acc > 60.0, "the level difference tells left from right better than a coin: {v}");
+    assert_eq!(ok(&args), out, "the same draw for the same seed");
+    assert!(fails(&["scenes", "cue", "--set", "mp3d-like", "--samples", "2"]).contains("--samples 2"));
+}

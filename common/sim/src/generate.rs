@@ -468,6 +468,26 @@ fn place_furniture(rng: &mut Rng, bare: &Scene, grid: f32) -> Vec<Furniture> {
     furniture
 }
 
+// Soft furnishings and acoustics targets. What a room kind holds (below) is
+// sized so that rooms reverberate as furnished rooms do, at mid band
+// (500 Hz and 1 kHz, T30), checked on every room of both sets by
+// `common/acoustics/tests/furnished.rs` and shown by `mastavn scenes acoustics`:
+// - living rooms and bedrooms: 0.3–0.7 s. Building acoustics takes T0 = 0.5 s
+//   as the reference reverberation time of furnished dwelling rooms
+//   (ISO 16283-1); 50 British living rooms averaged 0.69 s at 125 Hz falling
+//   to 0.4 s at 8 kHz (Jackson and Leventhall), 16 better-furnished ones
+//   measured by BBC engineers 0.35–0.45 s (both as reported in Everest and
+//   Pohlmann, *Master Handbook of Acoustics*, ch. 11); Díaz and Pedrero
+//   (Building Acoustics 15(1), 2008), measuring 11,457 furnished bedrooms and
+//   living rooms, found the two alike at equal size and the time rising with
+//   the room's volume.
+// - kitchens and bathrooms: longer (hard, bare surfaces) but well under the
+//   2–3 s of empty rooms: median below 1.5 s.
+// - corridors and halls: up to about 1 s.
+// - offices: 0.4–0.8 s is the range asked for. Every office here has a
+//   mineral-fibre suspended ceiling over carpet (`make_room`; the layout and
+//   its materials are fixed), and such small rooms come out at 0.25–0.4 s.
+
 /// How a room kind is furnished beyond its furniture boxes.
 struct Soft {
     /// Chance of a rug (on a carpeted floor, a third of it), and the share
