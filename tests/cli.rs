@@ -432,6 +432,26 @@ fn train_inline_runs_end_to_end_on_a_tiny_config() {
     );
     assert_eq!(std::fs::read(format!("{out_dir}/config.toml")).unwrap(), config_before);
     assert!(!Path::new(&format!("{out_dir}/actor-0.json")).exists(), "no actor started");
+    // `--init`: the tiny run's weights start another tiny run; a run of another
+    // model (the default config's) refuses them before anything is written.
+    let again = dir.file("again");
+    let out = ok(&["train", "--inline", "--config", &cfg, "--init", &ckpt, "--out", &again, "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["init"].as_str(), Some(ckpt.as_str()));
+    assert_eq!(v["env_steps"].as_u64(), Some(64), "fresh counters: the whole budget again");
+    let other = dir.file("other");
+    for inline in [true, false] {
+        let mut args = vec!["train", "--init", &ckpt, "--out", &other];
+        if inline {
+            args.push("--inline");
+        }
+        let err = fails(&args);
+        assert!(err.contains("--init: cannot start from it") && err.contains("does not fit"), "{err}");
+        assert!(!Path::new(&other).exists(), "nothing written");
+    }
+    let err =
+        fails(&["train", "--inline", "--config", &cfg, "--init", "missing.safetensors", "--out", &other]);
+    assert!(err.contains("--init: no checkpoint at missing.safetensors"), "{err}");
     let broken = dir.file("broken");
     std::fs::create_dir_all(&broken).unwrap();
     std::fs::write(format!("{broken}/checkpoint.safetensors"), b"garbage\n").unwrap();

@@ -248,6 +248,22 @@ fn one_sync_actor_trains_exactly_like_inline() {
     assert_eq!(dist["learner"]["updates"].as_u64(), Some(6));
     assert_eq!(inline["env_steps"], dist["env_steps"]);
     assert_eq!(inline["weights_hash"], dist["learner"]["weights_hash"]);
+
+    // Started from that run's weights (`--init`), both train alike again, to
+    // other weights than from scratch.
+    let init = dir.path("dist").join("checkpoint.safetensors");
+    let init = init.to_str().unwrap();
+    let again = succeeded(Run::start(&dir, "dist-init", &threads(2), &["--actors", "1", "--init", init]));
+    let out = Command::new(env!("CARGO_BIN_EXE_mastavn"))
+        .args(["train", "--inline", "--config", cfg.to_str().unwrap(), "--init", init])
+        .args(["--out", dir.path("inline-init").to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let inline_again: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(again["learner"]["updates"].as_u64(), Some(6), "fresh counters");
+    assert_eq!(inline_again["weights_hash"], again["learner"]["weights_hash"]);
+    assert_ne!(inline_again["weights_hash"], inline["weights_hash"]);
 }
 
 /// Async mode: actors never wait; every rollout trained on is within the
@@ -411,6 +427,7 @@ fn malformed_rollouts_are_rejected_and_counted() {
         config: config.clone(),
         out: run.out.clone(),
         resume: false,
+        init: None,
         loop_seconds: None,
     };
     let state_len = build_policy(&config, obs_spec_for(&config)).unwrap().state_len();

@@ -153,6 +153,10 @@ pub struct TrainArgs {
     /// Continue the run in --out from its checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// Start from the weights of this checkpoint (a policy of the same model
+    /// kind and shape; the optimiser and counters start fresh).
+    #[arg(long, conflicts_with = "resume")]
+    pub init: Option<PathBuf>,
     /// Run id (prefix of every shared-memory service; default: a fresh one).
     #[arg(long)]
     pub run_id: Option<String>,

@@ -3,6 +3,7 @@
 //! a checkpoint alone rebuilds its policy (`mastavn eval --policy FILE`).
 
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 use mastavn_acoustics::spectrogram::shape;
 use mastavn_model::{ObsSpec, Policy};
@@ -69,6 +70,65 @@ pub fn save_policy(
     Ok(())
 }
 
+/// Loads the weights stored at `path` into `policy`, a fresh policy of the
+/// run configured by `cfg` (`train --init`: the optimiser and counters stay
+/// fresh). A file that is not a policy checkpoint, or one of another model
+/// kind or shape, is refused with the reason and `policy` is left as it was.
+pub fn init_policy(
+    path: &Path,
+    cfg: &TrainConfig,
+    policy: &mut dyn Policy,
+) -> Result<(), PolicyCheckpointError> {
+    let bad = |reason: String| PolicyCheckpointError::Config { path: path.display().to_string(), reason };
+    let info = checkpoint::read_info(path)?;
+    let text = info
+        .metadata
+        .get(CONFIG_KEY)
+        .ok_or_else(|| bad(format!("no `{CONFIG_KEY}` in its metadata: not a MASTAVN policy checkpoint")))?;
+    let theirs = TrainConfig::parse(text, "embedded config").map_err(|e| bad(e.to_string()))?;
+    if theirs.model.kind != cfg.model.kind {
+        return Err(bad(format!(
+            "it holds a {:?} policy, this run trains {:?}",
+            theirs.model.kind, cfg.model.kind
+        )));
+    }
+    // Into a copy first, so a shape mismatch half-way leaves `policy` alone.
+    let mut probe = build_policy(cfg, obs_spec_for(cfg))?;
+    checkpoint::load(path, probe.params_mut(), None)
+        .map_err(|e| bad(format!("its {:?} policy does not fit this run's: {e}", theirs.model.kind)))?;
+    checkpoint::load(path, policy.params_mut(), None)?;
+    Ok(())
+}
+
+/// When a run writes its checkpoint: every `checkpoint_every` updates,
+/// every `checkpoint_minutes` of wall time, or both (whichever comes
+/// first), counted from the last write.
+pub struct CheckpointSchedule {
+    every: u64,
+    period: Option<Duration>,
+    last: Instant,
+}
+
+impl CheckpointSchedule {
+    /// The schedule `cfg` asks for, its clock starting now.
+    pub fn new(cfg: &TrainConfig) -> Self {
+        let period =
+            (cfg.checkpoint_minutes > 0.0).then(|| Duration::from_secs_f64(cfg.checkpoint_minutes * 60.0));
+        CheckpointSchedule { every: cfg.checkpoint_every, period, last: Instant::now() }
+    }
+
+    /// Whether to write after update `done` (counted from 1); restarts the
+    /// clock when it says yes.
+    pub fn due(&mut self, done: u64) -> bool {
+        let by_count = self.every > 0 && done.is_multiple_of(self.every);
+        let by_time = self.period.is_some_and(|p| self.last.elapsed() >= p);
+        if by_count || by_time {
+            self.last = Instant::now();
+        }
+        by_count || by_time
+    }
+}
+
 /// Rebuilds the policy stored at `path` with its config.
 pub fn load_policy(path: &Path) -> Result<(TrainConfig, Box<dyn Policy>, Metadata), PolicyCheckpointError> {
     let info = checkpoint::read_info(path)?;
@@ -132,6 +192,45 @@ mod tests {
         let cut = dir.join("cut.safetensors");
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
         assert!(load_policy(&cut).is_err());
+
+        // `--init`: the weights of a checkpoint of the same model, into a
+        // fresh policy of another seed; those of another shape or kind refused,
+        // the policy untouched.
+        let mut fresh = build_policy(&tiny(), obs_spec_for(&cfg)).unwrap();
+        init_policy(&path, &tiny(), fresh.as_mut()).unwrap();
+        assert_eq!(run(fresh.as_ref()), run(loaded.as_ref()));
+        let mut p = build_policy(&wide, obs_spec_for(&wide)).unwrap();
+        let before = run(p.as_ref());
+        let err = init_policy(&path, &wide, p.as_mut()).unwrap_err().to_string();
+        assert!(err.contains("does not fit") && err.contains("shape"), "{err}");
+        assert_eq!(run(p.as_ref()), before);
+        let mut avnav = tiny();
+        avnav.model.kind = crate::config::ModelKind::AvNav;
+        avnav.env.image_size = 64;
+        let mut p = build_policy(&avnav, obs_spec_for(&avnav)).unwrap();
+        let err = init_policy(&path, &avnav, p.as_mut()).unwrap_err().to_string();
+        assert!(err.contains("holds a Mast policy, this run trains AvNav"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_schedule_writes_by_count_and_by_time() {
+        let mut cfg = tiny();
+        cfg.checkpoint_every = 3;
+        let mut s = CheckpointSchedule::new(&cfg);
+        assert_eq!(
+            (1..=7).map(|u| s.due(u)).collect::<Vec<_>>(),
+            [false, false, true, false, false, true, false]
+        );
+        cfg.checkpoint_every = 0;
+        cfg.checkpoint_minutes = 0.5 / 60.0;
+        let mut s = CheckpointSchedule::new(&cfg);
+        assert!(!s.due(1), "half a second has not passed");
+        std::thread::sleep(Duration::from_millis(600));
+        assert!(s.due(2));
+        assert!(!s.due(3), "the clock restarted");
+        cfg.checkpoint_minutes = 0.0;
+        let mut s = CheckpointSchedule::new(&cfg);
+        assert!((1..100).all(|u| !s.due(u)), "neither: only the final write");
     }
 }

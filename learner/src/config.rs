@@ -249,6 +249,9 @@ pub struct TrainConfig {
     pub rollout_steps: usize,
     /// Write a checkpoint every this many updates (0: only at the end).
     pub checkpoint_every: u64,
+    /// Also write one whenever this many minutes have passed since the last
+    /// (0: off), so a run stopped anywhere loses at most that much.
+    pub checkpoint_minutes: f64,
     /// Environments.
     pub env: EnvSection,
     /// Acoustics.
@@ -270,6 +273,7 @@ impl Default for TrainConfig {
             total_env_steps: 20_000,
             rollout_steps: 32,
             checkpoint_every: 0,
+            checkpoint_minutes: 0.0,
             env: EnvSection::default(),
             audio: AudioSection::default(),
             model: ModelSection::default(),
@@ -384,6 +388,13 @@ impl TrainConfig {
         }
         if self.total_env_steps == 0 {
             return bad("total_env_steps", "0".into(), "must be at least 1");
+        }
+        if !(self.checkpoint_minutes >= 0.0 && self.checkpoint_minutes.is_finite()) {
+            return bad(
+                "checkpoint_minutes",
+                self.checkpoint_minutes.to_string(),
+                "must be a number of minutes ≥ 0",
+            );
         }
         if !(self.audio.rir_seconds > 0.0 && self.audio.rir_seconds <= 10.0) {
             return bad("audio.rir_seconds", self.audio.rir_seconds.to_string(), "must be in (0, 10]");

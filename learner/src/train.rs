@@ -31,7 +31,7 @@ use mastavn_sim::metrics::{EpisodeMetrics, Summary};
 use mastavn_sim::set::SceneStore;
 use mastavn_sim::{Action, Camera, EnvConfig, EpisodeSet, EpisodeSpec, SimError, Sounds, Split, World};
 
-use crate::checkpoint::{save_policy, PolicyCheckpointError};
+use crate::checkpoint::{init_policy, save_policy, CheckpointSchedule, PolicyCheckpointError};
 use crate::config::{ModelKind, TrainConfig};
 use crate::eval::{evaluate, NeuralPolicy};
 
@@ -355,16 +355,22 @@ impl RecentEpisodes {
     }
 }
 
-/// Trains as configured, calling `on_update` after every update; writes a
-/// checkpoint to `checkpoint` every `checkpoint_every` updates and at the
-/// end; returns the trained policy and the report.
+/// Trains as configured, starting from the weights of checkpoint `init`
+/// if given, calling `on_update` after every update; writes a checkpoint
+/// to `checkpoint` on the config's schedule ([`CheckpointSchedule`]) and at
+/// the end; returns the trained policy and the report.
 pub fn train_inline(
     cfg: &TrainConfig,
     checkpoint: Option<&Path>,
+    init: Option<&Path>,
     mut on_update: impl FnMut(&UpdateLog),
 ) -> Result<(Box<dyn Policy>, TrainReport), TrainError> {
     let world = build_world(cfg, &[(cfg.eval.split, cfg.eval.sounds)])?;
     let mut policy = build_policy(cfg, obs_spec(&world))?;
+    if let Some(path) = init {
+        init_policy(path, cfg, policy.as_mut())?;
+    }
+    let mut schedule = CheckpointSchedule::new(cfg);
     let mut collector = actor_collector(cfg, &world, (0, 1), cfg.env_threads(None), policy.state_len())?;
     let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
     let updates = cfg.updates_for(1);
@@ -392,7 +398,7 @@ pub fn train_inline(
         log.push(line);
         let last = u + 1 == updates;
         if let Some(path) = checkpoint {
-            if last || (cfg.checkpoint_every > 0 && (u + 1) % cfg.checkpoint_every == 0) {
+            if schedule.due(u + 1) || last {
                 save_policy(path, cfg, policy.as_ref(), Some(&adam), u + 1, env_steps)?;
             }
         }

@@ -353,6 +353,7 @@ mod tests {
             config: TrainConfig::load("smoke").unwrap(),
             out: "o".into(),
             resume: false,
+            init: None,
             loop_seconds: None,
         };
         spec.config.runtime.actors = 2;

@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use mastavn_actor::segment::Segment;
-use mastavn_learner::checkpoint::{obs_spec_for, save_policy};
+use mastavn_learner::checkpoint::{init_policy, obs_spec_for, save_policy, CheckpointSchedule};
 use mastavn_learner::config::Mode;
 use mastavn_learner::train::{
     build_policy, build_world, final_eval, learn, learn_on, RecentEpisodes, UpdateLog,
@@ -145,7 +145,11 @@ pub fn run_learner(
         done_updates = counter(mastavn_learner::checkpoint::UPDATES_KEY);
         env_steps = counter(mastavn_learner::checkpoint::ENV_STEPS_KEY);
         tracing::info!(updates = done_updates, env_steps, "resumed from {}", ckpt.display());
+    } else if let Some(init) = &spec.init {
+        init_policy(init, cfg, policy.as_mut()).map_err(mastavn_learner::train::TrainError::from)?;
+        tracing::info!("initial weights from {}", init.display());
     }
+    let mut schedule = CheckpointSchedule::new(cfg);
     let dims = actor_dims(spec, policy.state_len());
     let layout = RolloutLayout::new(dims);
     let mut batch = Segment::new(RolloutDims { envs: (k * e) as u32, ..dims });
@@ -281,7 +285,7 @@ pub fn run_learner(
         text.push('\n');
         metrics.write_all(text.as_bytes()).map_err(write_err(&metrics_path))?;
         on_update(&line);
-        if cfg.checkpoint_every > 0 && (u + 1) % cfg.checkpoint_every == 0 {
+        if schedule.due(u + 1) {
             save_policy(&ckpt, cfg, policy.as_ref(), Some(&adam), u + 1, env_steps)
                 .map_err(mastavn_learner::train::TrainError::from)?;
         }

@@ -58,6 +58,9 @@ pub struct RunSpec {
     pub out: PathBuf,
     /// Continue from `out/checkpoint.safetensors`.
     pub resume: bool,
+    /// Start from the weights of this checkpoint (fresh optimiser and
+    /// counters; `train --init`).
+    pub init: Option<PathBuf>,
     /// Seconds of training from the first rollout after which the learner
     /// stops as on SIGTERM (checkpoint, no evaluation): `bench e2e --seconds`,
     /// whose window must not include the actors' start-up. `None`: the
@@ -105,6 +108,7 @@ mod tests {
             config,
             out: "runs/x".into(),
             resume: true,
+            init: Some("runs/y/checkpoint.safetensors".into()),
             loop_seconds: Some(2.5),
         };
         let back = RunSpec::read_from(&spec.encode()[..]).unwrap();

@@ -119,6 +119,7 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
         config: cfg.clone(),
         out: out.clone(),
         resume: false,
+        init: None,
         // The window counts from the first rollout: the actors' start-up (building scenes and
         // sounds) is not throughput, and on a slow machine it can outlast a short `--seconds`.
         loop_seconds: Some(a.seconds),

@@ -5,7 +5,7 @@ use std::io::Write;
 use anyhow::{Context, Result};
 use serde_json::json;
 
-use mastavn_learner::checkpoint::obs_spec_for;
+use mastavn_learner::checkpoint::{init_policy, obs_spec_for};
 use mastavn_learner::config::{Mode, TrainConfig};
 use mastavn_learner::train::{build_policy, train_inline, UpdateLog};
 use mastavn_nn::optim::Adam;
@@ -103,6 +103,9 @@ pub fn log_update(line: &UpdateLog) {
 
 pub fn run(a: TrainArgs) -> Result<()> {
     let cfg = configure(&a)?;
+    if let Some(init) = &a.init {
+        check_init(&cfg, init)?;
+    }
     if a.inline {
         anyhow::ensure!(!a.resume, "--resume needs the distributed runtime (drop --inline)");
         return run_inline(&a, cfg);
@@ -118,6 +121,16 @@ fn check_resumable(cfg: &TrainConfig, ckpt: &std::path::Path) -> Result<()> {
     let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
     mastavn_nn::checkpoint::load(ckpt, policy.params_mut(), Some(&mut adam))
         .context("--resume: cannot continue")?;
+    Ok(())
+}
+
+/// Loads `--init`'s weights into a fresh policy of `cfg`, as the learner
+/// will: a file that is not a checkpoint, or one of another model kind or
+/// shape, is refused before anything is written or started.
+fn check_init(cfg: &TrainConfig, init: &std::path::Path) -> Result<()> {
+    anyhow::ensure!(init.exists(), "--init: no checkpoint at {}", init.display());
+    let mut policy = build_policy(cfg, obs_spec_for(cfg))?;
+    init_policy(init, cfg, policy.as_mut()).context("--init: cannot start from it")?;
     Ok(())
 }
 
@@ -140,8 +153,14 @@ fn run_distributed(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
         env_steps = cfg.total_env_steps,
         "training"
     );
-    let spec =
-        RunSpec { run_id, config: cfg.clone(), out: a.out.clone(), resume: a.resume, loop_seconds: None };
+    let spec = RunSpec {
+        run_id,
+        config: cfg.clone(),
+        out: a.out.clone(),
+        resume: a.resume,
+        init: a.init.clone(),
+        loop_seconds: None,
+    };
     if let Some(path) = &a.write_spec {
         std::fs::write(path, spec.encode()).with_context(|| format!("cannot write {}", path.display()))?;
         println!(
@@ -252,7 +271,7 @@ fn run_inline(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
     let mut write_err = None;
     let checkpoint = a.out.join("checkpoint.safetensors");
     let progress = Progress::new(cfg.updates_for(1));
-    let (policy, report) = train_inline(&cfg, Some(&checkpoint), |line| {
+    let (policy, report) = train_inline(&cfg, Some(&checkpoint), a.init.as_deref(), |line| {
         progress.update(line);
         if let Err(e) = serde_json::to_writer(&mut metrics, line)
             .map_err(std::io::Error::other)
@@ -272,6 +291,7 @@ fn run_inline(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
         "seconds": report.seconds,
         "env_steps_per_s": report.env_steps as f64 / report.seconds,
         "checkpoint": checkpoint,
+        "init": a.init,
         "weights_hash": mastavn_runtime::flat::weights_hash(policy.params()),
         "eval": report.eval.as_ref().map(|s| eval_json(&cfg, s)),
     });
