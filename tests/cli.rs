@@ -539,3 +539,19 @@ fn scenes_cue_measures_the_level_difference() {
     assert_eq!(ok(&args), out, "the same draw for the same seed");
     assert!(fails(&["scenes", "cue", "--set", "mp3d-like", "--samples", "2"]).contains("--samples 2"));
 }
+
+#[test]
+fn scenes_probe_reads_the_teacher_action_from_one_observation() {
+    let args =
+        ["scenes", "probe", "--set", "mp3d-like", "--samples", "600", "--val-samples", "300", "--json"];
+    let out = ok(&args);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let (both, majority) = (v["both"]["accuracy"].as_f64().unwrap(), v["majority"].as_f64().unwrap());
+    // Depth alone tells walls ahead from open floor: well above always
+    // answering the most common action.
+    assert!(both > majority + 5.0 && v["depth"]["accuracy"].as_f64().unwrap() > majority, "{v}");
+    let shares: f64 = v["val_actions"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).sum();
+    assert!((shares - 100.0).abs() < 1e-6, "{v}");
+    assert_eq!(ok(&args), out, "the same draw for the same seed");
+    assert!(fails(&["scenes", "probe", "--set", "mp3d-like", "--samples", "3"]).contains("at least 10"));
+}

@@ -392,6 +392,29 @@ pub enum ScenesCommand {
     /// furnishings, Eyring RT60 per octave band, the T30 measured from a
     /// synthesised response, and the critical distance; the set's spread.
     Acoustics(AcousticsArgs),
+    /// What one step of observation tells about the teacher's (oracle's)
+    /// next action: a memory-less linear probe fitted on the train scenes,
+    /// scored on the val scenes against the majority class.
+    Probe(ProbeArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ProbeArgs {
+    /// Scene set.
+    #[arg(long)]
+    pub set: SetArg,
+    /// Samples from the train scenes (the probe's fit).
+    #[arg(long, default_value_t = 4000)]
+    pub samples: usize,
+    /// Samples from the val scenes (its score).
+    #[arg(long, default_value_t = 2000)]
+    pub val_samples: usize,
+    /// Seed of the draw.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// One JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug)]

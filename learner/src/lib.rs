@@ -6,4 +6,5 @@ pub mod checkpoint;
 pub mod config;
 pub mod eval;
 pub mod plot;
+pub mod probe;
 pub mod train;

@@ -23,6 +23,7 @@ use mastavn_sim::hearing::{Emission, Hearing};
 use mastavn_sim::nav::{Heading, Pose};
 use mastavn_sim::rng::Rng;
 use mastavn_sim::set::SceneStore;
+use mastavn_sim::stats::{correlation, predict, ridge};
 use serde::Serialize;
 
 use crate::hearing::Acoustics;
@@ -164,62 +165,8 @@ pub fn sample(
     out
 }
 
-fn correlation(x: &[f64], y: &[f64]) -> f64 {
-    let n = x.len() as f64;
-    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
-    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
-    for (a, b) in x.iter().zip(y) {
-        sxy += (a - mx) * (b - my);
-        sxx += (a - mx) * (a - mx);
-        syy += (b - my) * (b - my);
-    }
-    sxy / (sxx * syy).sqrt().max(1e-300)
-}
-
 fn percent(hits: usize, of: usize) -> f64 {
     100.0 * hits as f64 / of.max(1) as f64
-}
-
-/// Solves `a x = b` for a symmetric positive definite `a` (`n × n`,
-/// row-major) by Cholesky.
-fn solve_spd(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Vec<f64> {
-    for j in 0..n {
-        let d = (a[j * n + j] - (0..j).map(|k| a[j * n + k] * a[j * n + k]).sum::<f64>()).sqrt();
-        a[j * n + j] = d;
-        for i in j + 1..n {
-            let s = a[i * n + j] - (0..j).map(|k| a[i * n + k] * a[j * n + k]).sum::<f64>();
-            a[i * n + j] = s / d;
-        }
-    }
-    for i in 0..n {
-        b[i] = (b[i] - (0..i).map(|k| a[i * n + k] * b[k]).sum::<f64>()) / a[i * n + i];
-    }
-    for i in (0..n).rev() {
-        b[i] = (b[i] - (i + 1..n).map(|k| a[k * n + i] * b[k]).sum::<f64>()) / a[i * n + i];
-    }
-    b
-}
-
-/// Ridge regression of `y` on `x` with penalty `lambda` on the weights
-/// (not on the bias); the weights with the bias last.
-fn ridge(x: &[&[f32]], y: &[f64], lambda: f64) -> Vec<f64> {
-    let d = x[0].len() + 1;
-    let mut a = vec![0.0f64; d * d];
-    let mut b = vec![0.0f64; d];
-    for (row, &t) in x.iter().zip(y) {
-        let f: Vec<f64> = row.iter().map(|&v| f64::from(v)).chain(std::iter::once(1.0)).collect();
-        for i in 0..d {
-            b[i] += f[i] * t;
-            for j in 0..d {
-                a[i * d + j] += f[i] * f[j];
-            }
-        }
-    }
-    for i in 0..d - 1 {
-        a[i * d + i] += lambda;
-    }
-    a[d * d - 1] += 1e-9;
-    solve_spd(a, b, d)
 }
 
 /// Summarises samples drawn by [`sample`] (at least 4).
@@ -238,11 +185,8 @@ pub fn summarise(samples: &[CueSample]) -> CueSummary {
     let (train, test): (Vec<usize>, Vec<usize>) = (0..samples.len()).partition(|i| i % 2 == 0);
     let x: Vec<&[f32]> = train.iter().map(|&i| samples[i].band_ild_db.as_slice()).collect();
     let y: Vec<f64> = train.iter().map(|&i| az[i]).collect();
-    let w = ridge(&x, &y, 1.0);
-    let predict = |s: &CueSample| {
-        let bias = w[w.len() - 1];
-        bias + s.band_ild_db.iter().zip(&w).map(|(&v, &k)| f64::from(v) * k).sum::<f64>()
-    };
+    let w = ridge(&x, &[&y], 1.0).remove(0);
+    let predict = |s: &CueSample| predict(&w, &s.band_ild_db);
     let mean_test = test.iter().map(|&i| az[i]).sum::<f64>() / test.len() as f64;
     let (mut ss_res, mut ss_tot) = (0.0, 0.0);
     let (mut hits, mut lateral_test) = (0, 0);
@@ -308,21 +252,5 @@ mod tests {
         let s = summarise(&samples);
         assert!(s.sign_accuracy > 90.0 && s.ild_correlation > 0.7, "{s:?}");
         assert!(s.probe_accuracy > 90.0, "{s:?}");
-    }
-
-    #[test]
-    fn the_spd_solver_solves() {
-        // [[4, 2], [2, 3]] x = [2, 1]  →  x = [0.5, 0].
-        let x = solve_spd(vec![4.0, 2.0, 2.0, 3.0], vec![2.0, 1.0], 2);
-        assert!((x[0] - 0.5).abs() < 1e-12 && x[1].abs() < 1e-12, "{x:?}");
-    }
-
-    #[test]
-    fn ridge_recovers_a_linear_map() {
-        let rows: Vec<Vec<f32>> = (0..50).map(|i| vec![i as f32 * 0.1, ((i * 7) % 11) as f32]).collect();
-        let y: Vec<f64> = rows.iter().map(|r| 2.0 * f64::from(r[0]) - 0.5 * f64::from(r[1]) + 3.0).collect();
-        let x: Vec<&[f32]> = rows.iter().map(Vec::as_slice).collect();
-        let w = ridge(&x, &y, 1e-9);
-        assert!((w[0] - 2.0).abs() < 1e-5 && (w[1] + 0.5).abs() < 1e-5 && (w[2] - 3.0).abs() < 1e-4, "{w:?}");
     }
 }

@@ -20,6 +20,7 @@ pub mod nav;
 pub mod rng;
 pub mod scene;
 pub mod set;
+pub mod stats;
 pub mod vision;
 pub mod world;
 

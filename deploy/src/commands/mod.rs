@@ -25,6 +25,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Scenes(ScenesCommand::Draw(a)) => scenes::draw(a),
         Command::Scenes(ScenesCommand::Cue(a)) => scenes::cue(a),
         Command::Scenes(ScenesCommand::Acoustics(a)) => scenes::acoustics(a),
+        Command::Scenes(ScenesCommand::Probe(a)) => scenes::probe(a),
         Command::Render(a) => render::run(a),
         Command::Episodes(a) => episodes::run(a),
         Command::Eval(a) => eval::run(a),

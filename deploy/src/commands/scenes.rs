@@ -15,7 +15,7 @@ use mastavn_sim::draw::{draw_map, Overlay};
 use mastavn_sim::set::SceneStore;
 use mastavn_sim::{EpisodeSet, SceneSet, Sounds, Split};
 
-use crate::cli::{AcousticsArgs, CueArgs, DrawArgs, ListArgs};
+use crate::cli::{AcousticsArgs, CueArgs, DrawArgs, ListArgs, ProbeArgs};
 
 #[derive(Serialize)]
 struct SceneRow {
@@ -237,5 +237,40 @@ pub fn acoustics(a: AcousticsArgs) -> Result<()> {
         " cut: where a {} s training response cuts the mid-band tail, dB)",
         survey::TRAINING_RIR_SECONDS
     );
+    Ok(())
+}
+
+pub fn probe(a: ProbeArgs) -> Result<()> {
+    if a.samples < 10 || a.val_samples < 10 {
+        bail!("--samples {} --val-samples {}: the probe needs at least 10 of each", a.samples, a.val_samples);
+    }
+    let set: SceneSet = a.set.into();
+    // The observations a run of the default config sees on this set.
+    let mut cfg = mastavn_learner::config::TrainConfig::default();
+    cfg.env.set = set;
+    let world = mastavn_learner::train::build_world(&cfg, &[])?;
+    let sounds: Vec<u32> = Sounds::Heard.pool(Split::Train)?.collect();
+    let fs = cfg.sample_rate();
+    let train = mastavn_learner::probe::sample(&world, fs, Split::Train, &sounds, a.samples, a.seed);
+    let val = mastavn_learner::probe::sample(&world, fs, Split::Val, &sounds, a.val_samples, a.seed ^ 0x5eed);
+    let r = mastavn_learner::probe::report(&train, &val);
+    if a.json {
+        println!("{}", serde_json::to_string(&r)?);
+        return Ok(());
+    }
+    let [s, f, l, rt] = r.val_actions;
+    println!(
+        "{set}: fitted on {} samples of the train scenes, scored on {} of the val scenes",
+        r.train_samples, r.val_samples
+    );
+    println!("  teacher actions on val: STOP {s:.1}%, FORWARD {f:.1}%, LEFT {l:.1}%, RIGHT {rt:.1}%");
+    println!("  majority class                      {:>5.1}%", r.majority);
+    for (what, p) in [("depth + audio", r.both), ("depth only", r.depth), ("audio only", r.audio)] {
+        let [ps, pf, pl, pr] = p.per_action;
+        println!(
+            "  probe, {what:<14}              {:>5.1}%   (per action: STOP {ps:.0}, FORWARD {pf:.0}, LEFT {pl:.0}, RIGHT {pr:.0})",
+            p.accuracy
+        );
+    }
     Ok(())
 }
