@@ -355,6 +355,10 @@ epochs = 1
 
 [eval]
 episodes = 2
+
+[validate]
+every = 2
+episodes = 2
 "#;
 
 /// The real training entry point for a few updates (cleanrl-style smoke test).
@@ -373,9 +377,12 @@ fn train_inline_runs_end_to_end_on_a_tiny_config() {
     assert_eq!(lines.len(), 4, "64 env steps / (8 steps × 2 envs) = 4 updates");
     for (i, l) in lines.iter().enumerate() {
         assert_eq!(l["update"].as_u64(), Some(i as u64 + 1));
+        // Validated after updates 2 and 4, on 2 val episodes each way.
+        assert_eq!(l["val"]["episodes"].as_u64(), (i % 2 == 1).then_some(2), "line {i}: {l}");
         assert!(l["ppo"]["entropy"].as_f64().unwrap() > 0.0);
         assert!(l["ppo"]["optimizer_steps"].as_u64().unwrap() >= 1);
     }
+    assert!(Path::new(&format!("{out_dir}/best.safetensors")).exists(), "the best validated policy is kept");
     // The checkpoint evaluates like any policy, deterministically.
     let ckpt = format!("{out_dir}/checkpoint.safetensors");
     let args = [

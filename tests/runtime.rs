@@ -234,8 +234,20 @@ fn one_sync_actor_trains_exactly_like_inline() {
     let dir = TempDir::new("inline");
     let threads = |k: usize| tiny("").replace("envs = 2\n", &format!("envs = 2\nthreads = {k}\n"));
     assert!(threads(2).contains("threads = 2"), "the tiny config sets env.envs");
-    let run = Run::start(&dir, "dist", &threads(2), &["--actors", "1"]);
+    // The distributed run also validates (after updates 3 and 6): that
+    // changes nothing in its training.
+    let validating = threads(2) + "\n[validate]\nevery = 3\nepisodes = 1\n";
+    let run = Run::start(&dir, "dist", &validating, &["--actors", "1"]);
     let dist = succeeded(run);
+    let metrics = std::fs::read_to_string(dir.path("dist").join("metrics.jsonl")).unwrap();
+    let validated: Vec<u64> = metrics
+        .lines()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+        .filter(|l| l["val"]["episodes"] == 1)
+        .map(|l| l["update"].as_u64().unwrap())
+        .collect();
+    assert_eq!(validated, [3, 6]);
+    assert!(dir.path("dist").join("best.safetensors").exists());
     let cfg = dir.path("inline.toml");
     std::fs::write(&cfg, threads(1)).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_mastavn"))

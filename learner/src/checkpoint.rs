@@ -100,24 +100,30 @@ pub fn init_policy(
     Ok(())
 }
 
-/// When a run writes its checkpoint: every `checkpoint_every` updates,
-/// every `checkpoint_minutes` of wall time, or both (whichever comes
-/// first), counted from the last write.
-pub struct CheckpointSchedule {
+/// When something recurs in a run: every `every` updates, every `period`
+/// of wall time, or both (whichever comes first), the clock counted from
+/// the last time.
+pub struct Schedule {
     every: u64,
     period: Option<Duration>,
     last: Instant,
 }
 
-impl CheckpointSchedule {
-    /// The schedule `cfg` asks for, its clock starting now.
-    pub fn new(cfg: &TrainConfig) -> Self {
-        let period =
-            (cfg.checkpoint_minutes > 0.0).then(|| Duration::from_secs_f64(cfg.checkpoint_minutes * 60.0));
-        CheckpointSchedule { every: cfg.checkpoint_every, period, last: Instant::now() }
+impl Schedule {
+    /// Every `every` updates (0: never by count) and every `minutes` (0:
+    /// never by time), the clock starting now.
+    pub fn new(every: u64, minutes: f64) -> Self {
+        let period = (minutes > 0.0).then(|| Duration::from_secs_f64(minutes * 60.0));
+        Schedule { every, period, last: Instant::now() }
     }
 
-    /// Whether to write after update `done` (counted from 1); restarts the
+    /// When a run writes its checkpoint (besides the end):
+    /// `checkpoint_every` updates and `checkpoint_minutes`.
+    pub fn checkpoints(cfg: &TrainConfig) -> Self {
+        Schedule::new(cfg.checkpoint_every, cfg.checkpoint_minutes)
+    }
+
+    /// Whether it is due after update `done` (counted from 1); restarts the
     /// clock when it says yes.
     pub fn due(&mut self, done: u64) -> bool {
         let by_count = self.every > 0 && done.is_multiple_of(self.every);
@@ -217,20 +223,20 @@ mod tests {
     fn the_schedule_writes_by_count_and_by_time() {
         let mut cfg = tiny();
         cfg.checkpoint_every = 3;
-        let mut s = CheckpointSchedule::new(&cfg);
+        let mut s = Schedule::checkpoints(&cfg);
         assert_eq!(
             (1..=7).map(|u| s.due(u)).collect::<Vec<_>>(),
             [false, false, true, false, false, true, false]
         );
         cfg.checkpoint_every = 0;
         cfg.checkpoint_minutes = 0.5 / 60.0;
-        let mut s = CheckpointSchedule::new(&cfg);
+        let mut s = Schedule::checkpoints(&cfg);
         assert!(!s.due(1), "half a second has not passed");
         std::thread::sleep(Duration::from_millis(600));
         assert!(s.due(2));
         assert!(!s.due(3), "the clock restarted");
         cfg.checkpoint_minutes = 0.0;
-        let mut s = CheckpointSchedule::new(&cfg);
+        let mut s = Schedule::checkpoints(&cfg);
         assert!((1..100).all(|u| !s.due(u)), "neither: only the final write");
     }
 }

@@ -180,6 +180,49 @@ pub struct EvalSection {
     pub greedy: bool,
 }
 
+/// Validation while training: a fixed episode set played with the current
+/// policy, greedy and sampled, every `every` updates and/or every `minutes`
+/// (both 0: off). The learner logs `val` in `metrics.jsonl` and keeps the
+/// best policy so far (greedy SR, then SPL) in `best.safetensors` beside the
+/// checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ValidateSection {
+    /// Validate after every this many updates (0: not by count).
+    pub every: u64,
+    /// Validate whenever this many minutes have passed since the last (0:
+    /// not by time).
+    pub minutes: f64,
+    /// Episodes of the validation set.
+    pub episodes: usize,
+    /// Split of its scenes.
+    pub split: Split,
+    /// Heard or unheard sounds.
+    pub sounds: Sounds,
+    /// Seed of the episode set and of the sampled play.
+    pub seed: u64,
+}
+
+impl Default for ValidateSection {
+    fn default() -> Self {
+        ValidateSection {
+            every: 0,
+            minutes: 0.0,
+            episodes: 50,
+            split: Split::Val,
+            sounds: Sounds::Heard,
+            seed: 0,
+        }
+    }
+}
+
+impl ValidateSection {
+    /// Whether validation is on.
+    pub fn enabled(&self) -> bool {
+        self.every > 0 || self.minutes > 0.0
+    }
+}
+
 impl Default for EvalSection {
     fn default() -> Self {
         EvalSection {
@@ -262,6 +305,8 @@ pub struct TrainConfig {
     pub ppo: PpoConfig,
     /// Final evaluation.
     pub eval: EvalSection,
+    /// Validation while training.
+    pub validate: ValidateSection,
     /// Actor and learner processes.
     pub runtime: RuntimeSection,
 }
@@ -279,6 +324,7 @@ impl Default for TrainConfig {
             model: ModelSection::default(),
             ppo: PpoConfig::default(),
             eval: EvalSection::default(),
+            validate: ValidateSection::default(),
             runtime: RuntimeSection::default(),
         }
     }
@@ -388,6 +434,16 @@ impl TrainConfig {
         }
         if self.total_env_steps == 0 {
             return bad("total_env_steps", "0".into(), "must be at least 1");
+        }
+        if !(self.validate.minutes >= 0.0 && self.validate.minutes.is_finite()) {
+            return bad(
+                "validate.minutes",
+                self.validate.minutes.to_string(),
+                "must be a number of minutes ≥ 0",
+            );
+        }
+        if self.validate.enabled() && self.validate.episodes == 0 {
+            return bad("validate.episodes", "0".into(), "must be at least 1 when validation is on");
         }
         if !(self.checkpoint_minutes >= 0.0 && self.checkpoint_minutes.is_finite()) {
             return bad(

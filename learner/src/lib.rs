@@ -8,3 +8,4 @@ pub mod eval;
 pub mod plot;
 pub mod probe;
 pub mod train;
+pub mod validate;

@@ -38,6 +38,8 @@ fn glyph(c: char) -> [u8; 7] {
         'R' => [0x1E, 0x11, 0x11, 0x1E, 0x14, 0x12, 0x11],
         'P' => [0x1E, 0x11, 0x11, 0x1E, 0x10, 0x10, 0x10],
         'L' => [0x10, 0x10, 0x10, 0x10, 0x10, 0x10, 0x1F],
+        'V' => [0x11, 0x11, 0x11, 0x11, 0x11, 0x0A, 0x04],
+        'A' => [0x0E, 0x11, 0x11, 0x1F, 0x11, 0x11, 0x11],
         'e' => [0, 0, 0x0E, 0x11, 0x1F, 0x10, 0x0E],
         'n' => [0, 0, 0x16, 0x19, 0x11, 0x11, 0x11],
         'v' => [0, 0, 0x11, 0x11, 0x11, 0x0A, 0x04],
@@ -107,7 +109,8 @@ impl Canvas {
 }
 
 /// Writes the learning curve of `log` (SR and SPL over the recent training
-/// episodes, %, against env steps) to `path`.
+/// episodes, %, against env steps, and the greedy validation SR where the
+/// log has validations) to `path`.
 pub fn write_curve(path: &Path, log: &[UpdateLog]) -> Result<(), SimError> {
     let mut c = Canvas::new();
     let (pw, ph) = ((W - LEFT - RIGHT) as f64, (H - TOP - BOTTOM) as f64);
@@ -141,6 +144,20 @@ pub fn write_curve(path: &Path, log: &[UpdateLog]) -> Result<(), SimError> {
             let v = |l: &UpdateLog| if pick == 1 { l.sr } else { l.spl };
             c.line(to_px(w[0].env_steps as f64, v(&w[0])), to_px(w[1].env_steps as f64, v(&w[1])), colour, 2);
         }
+    }
+    let val_colour = [44, 160, 44];
+    let vals: Vec<(f64, f64)> =
+        log.iter().filter_map(|l| l.val.map(|v| (l.env_steps as f64, v.sr))).collect();
+    for w in vals.windows(2) {
+        c.line(to_px(w[0].0, w[0].1), to_px(w[1].0, w[1].1), val_colour, 2);
+    }
+    for &(x, y) in &vals {
+        let (px, py) = to_px(x, y);
+        c.line((px - 3.0, py), (px + 3.0, py), val_colour, 6);
+    }
+    if !vals.is_empty() {
+        c.text(LEFT + 215, 8, "VAL SR", 2);
+        c.line(((LEFT + 300) as f64, 15.0), ((LEFT + 330) as f64, 15.0), val_colour, 3);
     }
     c.text(LEFT + 10, 8, "SR", 2);
     c.line(((LEFT + 40) as f64, 15.0), ((LEFT + 70) as f64, 15.0), sr_colour, 3);
@@ -197,6 +214,16 @@ mod tests {
                 spl: i as f64 * 2.0,
                 max_policy_lag: 0,
                 ppo: Default::default(),
+                val: (i % 5 == 4).then_some(crate::validate::ValStats {
+                    episodes: 2,
+                    sr: 50.0,
+                    spl: 40.0,
+                    sna: 30.0,
+                    sampled_sr: 50.0,
+                    sampled_spl: 40.0,
+                    sampled_sna: 30.0,
+                    seconds: 1.0,
+                }),
             })
             .collect();
         let path = std::env::temp_dir().join(format!("mastavn-curve-{}.png", std::process::id()));
@@ -210,6 +237,8 @@ mod tests {
         assert_eq!((info.width, info.height), (W as u32, H as u32));
         let blue = buf.chunks(3).filter(|p| p == &[31, 119, 180]).count();
         assert!(blue > 200, "the SR curve is drawn ({blue} pixels)");
+        let green = buf.chunks(3).filter(|p| p == &[44, 160, 44]).count();
+        assert!(green > 100, "the validation SR is drawn ({green} pixels)");
         std::fs::remove_file(&path).unwrap();
     }
 }

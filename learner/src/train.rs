@@ -31,9 +31,10 @@ use mastavn_sim::metrics::{EpisodeMetrics, Summary};
 use mastavn_sim::set::SceneStore;
 use mastavn_sim::{Action, Camera, EnvConfig, EpisodeSet, EpisodeSpec, SimError, Sounds, Split, World};
 
-use crate::checkpoint::{init_policy, save_policy, CheckpointSchedule, PolicyCheckpointError};
+use crate::checkpoint::{init_policy, save_policy, PolicyCheckpointError, Schedule};
 use crate::config::{ModelKind, TrainConfig};
 use crate::eval::{evaluate, NeuralPolicy};
+use crate::validate::{ValStats, Validator};
 
 /// Errors of a training run.
 #[derive(Debug, thiserror::Error)]
@@ -82,6 +83,9 @@ pub struct UpdateLog {
     pub max_policy_lag: u64,
     /// PPO statistics of this update.
     pub ppo: UpdateStats,
+    /// The validation run after this update, if one was.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val: Option<ValStats>,
 }
 
 /// What a run produced.
@@ -355,22 +359,31 @@ impl RecentEpisodes {
     }
 }
 
+/// Where the best validated policy is kept: `best.safetensors` beside the
+/// checkpoint at `checkpoint`.
+pub fn best_path(checkpoint: &Path) -> std::path::PathBuf {
+    checkpoint.with_file_name("best.safetensors")
+}
+
 /// Trains as configured, starting from the weights of checkpoint `init`
 /// if given, calling `on_update` after every update; writes a checkpoint
-/// to `checkpoint` on the config's schedule ([`CheckpointSchedule`]) and at
-/// the end; returns the trained policy and the report.
+/// to `checkpoint` on the config's schedule ([`Schedule`]) and at the end,
+/// and validates on the config's schedule ([`Validator`]; the best policy
+/// goes to `best.safetensors` beside the checkpoint); returns the trained
+/// policy and the report.
 pub fn train_inline(
     cfg: &TrainConfig,
     checkpoint: Option<&Path>,
     init: Option<&Path>,
     mut on_update: impl FnMut(&UpdateLog),
 ) -> Result<(Box<dyn Policy>, TrainReport), TrainError> {
-    let world = build_world(cfg, &[(cfg.eval.split, cfg.eval.sounds)])?;
+    let world = build_world(cfg, &[(cfg.eval.split, cfg.eval.sounds), Validator::sounds(cfg)])?;
+    let mut validator = Validator::new(cfg, Some(world.clone()))?;
     let mut policy = build_policy(cfg, obs_spec(&world))?;
     if let Some(path) = init {
         init_policy(path, cfg, policy.as_mut())?;
     }
-    let mut schedule = CheckpointSchedule::new(cfg);
+    let mut schedule = Schedule::checkpoints(cfg);
     let mut collector = actor_collector(cfg, &world, (0, 1), cfg.env_threads(None), policy.state_len())?;
     let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
     let updates = cfg.updates_for(1);
@@ -384,7 +397,7 @@ pub fn train_inline(
         let stats = learn(cfg, policy.as_mut(), &mut adam, collector.segment(), u, updates)?;
         recent.extend(collector.finished());
         let (sr, spl) = recent.rates();
-        let line = UpdateLog {
+        let mut line = UpdateLog {
             update: u + 1,
             env_steps,
             env_steps_per_s: env_steps as f64 / start.elapsed().as_secs_f64(),
@@ -393,7 +406,11 @@ pub fn train_inline(
             spl,
             max_policy_lag: 0,
             ppo: stats,
+            val: None,
         };
+        if let (Some(v), Some(path)) = (validator.as_mut(), checkpoint) {
+            line.val = v.maybe_run(u + 1, env_steps, cfg, policy.as_ref(), &best_path(path))?;
+        }
         on_update(&line);
         log.push(line);
         let last = u + 1 == updates;

@@ -25,11 +25,13 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use mastavn_actor::segment::Segment;
-use mastavn_learner::checkpoint::{init_policy, obs_spec_for, save_policy, CheckpointSchedule};
+use mastavn_learner::checkpoint::{init_policy, obs_spec_for, save_policy, Schedule};
 use mastavn_learner::config::Mode;
+use mastavn_learner::train::best_path;
 use mastavn_learner::train::{
     build_policy, build_world, final_eval, learn, learn_on, RecentEpisodes, UpdateLog,
 };
+use mastavn_learner::validate::Validator;
 use mastavn_nn::optim::Adam;
 use mastavn_sim::metrics::Summary;
 use mastavn_wire::weights::{WeightsCounters, WeightsPublisher};
@@ -149,7 +151,8 @@ pub fn run_learner(
         init_policy(init, cfg, policy.as_mut()).map_err(mastavn_learner::train::TrainError::from)?;
         tracing::info!("initial weights from {}", init.display());
     }
-    let mut schedule = CheckpointSchedule::new(cfg);
+    let mut schedule = Schedule::checkpoints(cfg);
+    let mut validator = Validator::new(cfg, None)?;
     let dims = actor_dims(spec, policy.state_len());
     let layout = RolloutLayout::new(dims);
     let mut batch = Segment::new(RolloutDims { envs: (k * e) as u32, ..dims });
@@ -269,7 +272,7 @@ pub fn run_learner(
         weights.publish(version, counters(u + 1, env_steps), |out| write_flat(policy.params(), out))?;
         recent.push(episodes, successes, spl_sum);
         let (sr, spl) = recent.rates();
-        let line = UpdateLog {
+        let mut line = UpdateLog {
             update: u + 1,
             env_steps,
             env_steps_per_s: (env_steps - done_updates * steps_per_update) as f64
@@ -279,7 +282,11 @@ pub fn run_learner(
             spl,
             max_policy_lag: lag,
             ppo: stats,
+            val: None,
         };
+        if let Some(v) = validator.as_mut() {
+            line.val = v.maybe_run(u + 1, env_steps, cfg, policy.as_ref(), &best_path(&ckpt))?;
+        }
         // One write per line, so a killed learner leaves whole lines.
         let mut text = serde_json::to_string(&line).expect("log lines serialise");
         text.push('\n');

@@ -1,0 +1,200 @@
+//! Validation while training ([`crate::config::ValidateSection`]): a fixed
+//! set of episodes on scenes the run does not train on, played with the
+//! current policy greedily and with sampled actions, on the schedule the
+//! config sets. Both training loops (single-process and the learner daemon)
+//! run it between updates, so a validation stalls training for its
+//! duration (`ValStats::seconds`); a small set keeps that short.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use mastavn_model::Policy;
+use mastavn_sim::metrics::Summary;
+use mastavn_sim::{EnvConfig, EpisodeSet, EpisodeSpec, World};
+
+use crate::checkpoint::{save_policy, Schedule};
+use crate::config::TrainConfig;
+use crate::eval::{evaluate, NeuralPolicy};
+use crate::train::{build_world, TrainError};
+
+/// One validation's results (percent).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ValStats {
+    /// Episodes played (each way).
+    pub episodes: usize,
+    /// Greedy success rate.
+    pub sr: f64,
+    /// Greedy SPL.
+    pub spl: f64,
+    /// Greedy SNA.
+    pub sna: f64,
+    /// Success rate with sampled actions.
+    pub sampled_sr: f64,
+    /// SPL with sampled actions.
+    pub sampled_spl: f64,
+    /// SNA with sampled actions.
+    pub sampled_sna: f64,
+    /// Wall time the validation took, seconds.
+    pub seconds: f64,
+}
+
+/// Plays the validation set on schedule and keeps the best policy.
+pub struct Validator {
+    world: Arc<World>,
+    episodes: EpisodeSet,
+    env: EnvConfig,
+    seed: u64,
+    schedule: Schedule,
+    best: Option<(f64, f64)>,
+}
+
+impl Validator {
+    /// The validator `cfg` asks for (`None` when validation is off), over
+    /// `world` if given (it must hold the validation sounds; see
+    /// [`Validator::sounds`]), else over a world of its own.
+    pub fn new(cfg: &TrainConfig, world: Option<Arc<World>>) -> Result<Option<Validator>, TrainError> {
+        let v = &cfg.validate;
+        if !v.enabled() {
+            return Ok(None);
+        }
+        let world = match world {
+            Some(w) => w,
+            None => build_world(cfg, &[Validator::sounds(cfg)])?,
+        };
+        let spec = EpisodeSpec {
+            set: cfg.env.set,
+            split: v.split,
+            sounds: v.sounds,
+            seed: v.seed,
+            agents: cfg.env.agents,
+        };
+        let episodes = EpisodeSet::generate(world.store(), spec, v.episodes)?;
+        let env = EnvConfig { agents: cfg.env.agents, max_steps: cfg.env.max_steps, reward: cfg.env.reward };
+        Ok(Some(Validator {
+            world,
+            episodes,
+            env,
+            seed: v.seed,
+            schedule: Schedule::new(v.every, v.minutes),
+            best: None,
+        }))
+    }
+
+    /// The (split, sounds) whose sounds a shared world must hold.
+    pub fn sounds(cfg: &TrainConfig) -> (mastavn_sim::Split, mastavn_sim::Sounds) {
+        (cfg.validate.split, cfg.validate.sounds)
+    }
+
+    /// Whether a validation is due after update `done` (counted from 1).
+    pub fn due(&mut self, done: u64) -> bool {
+        self.schedule.due(done)
+    }
+
+    /// Plays the set with `policy`, greedy then sampled.
+    pub fn run(&self, policy: &dyn Policy) -> Result<ValStats, TrainError> {
+        let start = Instant::now();
+        let greedy = self.play(&mut NeuralPolicy::new(policy))?;
+        let sampled = self.play(&mut NeuralPolicy::sampling(policy, self.seed))?;
+        Ok(ValStats {
+            episodes: greedy.episodes,
+            sr: greedy.sr.mean,
+            spl: greedy.spl.mean,
+            sna: greedy.sna.mean,
+            sampled_sr: sampled.sr.mean,
+            sampled_spl: sampled.spl.mean,
+            sampled_sna: sampled.sna.mean,
+            seconds: start.elapsed().as_secs_f64(),
+        })
+    }
+
+    fn play(&self, policy: &mut NeuralPolicy<'_>) -> Result<Summary, TrainError> {
+        Ok(evaluate(&self.world, &self.episodes, policy, self.env)?.summary)
+    }
+
+    /// Validates `policy` after update `done` if due; writes it to `best`
+    /// (no optimiser state) when it beats every earlier validation of this
+    /// process (greedy SR, then SPL). Returns what was measured.
+    pub fn maybe_run(
+        &mut self,
+        done: u64,
+        env_steps: u64,
+        cfg: &TrainConfig,
+        policy: &dyn Policy,
+        best: &Path,
+    ) -> Result<Option<ValStats>, TrainError> {
+        if !self.due(done) {
+            return Ok(None);
+        }
+        let stats = self.run(policy)?;
+        let key = (stats.sr, stats.spl);
+        if self.best.is_none_or(|b| key > b) {
+            self.best = Some(key);
+            save_policy(best, cfg, policy, None, done, env_steps)?;
+        }
+        tracing::info!(
+            update = done,
+            val_sr = format!("{:.1}", stats.sr),
+            val_spl = format!("{:.1}", stats.spl),
+            val_sampled_sr = format!("{:.1}", stats.sampled_sr),
+            seconds = format!("{:.1}", stats.seconds),
+            "validation"
+        );
+        Ok(Some(stats))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::checkpoint::{load_policy, obs_spec_for};
+    use crate::train::build_policy;
+
+    fn tiny(validate: &str) -> TrainConfig {
+        let text = format!(
+            "[env]\nset = \"mp3d-like\"\nimage_size = 32\nmax_steps = 12\n[model.mast]\nd_model = 16\nheads = 2\n\
+             mlp_hidden = 16\ndepth_patch = 8\n[validate]\n{validate}"
+        );
+        TrainConfig::parse(&text, "test").unwrap()
+    }
+
+    #[test]
+    fn validation_is_off_by_default_and_deterministic_for_a_seed() {
+        assert!(Validator::new(&tiny(""), None).unwrap().is_none());
+        let cfg = tiny("every = 2\nepisodes = 3\nseed = 4\n");
+        let mut v = Validator::new(&cfg, None).unwrap().unwrap();
+        assert!(v
+            .episodes
+            .episodes
+            .iter()
+            .all(|e| cfg.env.set.split_of(e.scene_index) == mastavn_sim::Split::Val));
+        let policy = build_policy(&cfg, obs_spec_for(&cfg)).unwrap();
+        let a = v.run(policy.as_ref()).unwrap();
+        let b = v.run(policy.as_ref()).unwrap();
+        assert_eq!(
+            (a.episodes, a.sr, a.spl, a.sampled_sr, a.sampled_sna),
+            (3, b.sr, b.spl, b.sampled_sr, b.sampled_sna)
+        );
+
+        let dir = std::env::temp_dir().join(format!("mastavn-validate-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let best = dir.join("best.safetensors");
+        assert_eq!(v.maybe_run(1, 10, &cfg, policy.as_ref(), &best).unwrap(), None, "not due at update 1");
+        assert!(!best.exists());
+        let s = v.maybe_run(2, 20, &cfg, policy.as_ref(), &best).unwrap().expect("due at update 2");
+        assert_eq!(s.sr, a.sr);
+        let (_, _, meta) = load_policy(&best).unwrap();
+        assert_eq!(meta.get(crate::checkpoint::UPDATES_KEY).map(String::as_str), Some("2"));
+        // No better at update 4: the best stays the one of update 2.
+        v.maybe_run(4, 40, &cfg, policy.as_ref(), &best).unwrap().expect("due at update 4");
+        let (_, _, meta) = load_policy(&best).unwrap();
+        assert_eq!(meta.get(crate::checkpoint::UPDATES_KEY).map(String::as_str), Some("2"));
+        std::fs::remove_dir_all(&dir).unwrap();
+
+        let err =
+            TrainConfig::parse("[validate]\nevery = 1\nepisodes = 0\n", "test").unwrap_err().to_string();
+        assert!(err.contains("validate.episodes"), "{err}");
+    }
+}
