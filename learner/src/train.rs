@@ -408,8 +408,9 @@ pub fn train_inline(
             ppo: stats,
             val: None,
         };
-        if let (Some(v), Some(path)) = (validator.as_mut(), checkpoint) {
-            line.val = v.maybe_run(u + 1, env_steps, cfg, policy.as_ref(), &best_path(path))?;
+        if let Some(v) = validator.as_mut() {
+            let best = checkpoint.map(best_path);
+            line.val = v.maybe_run(u + 1, env_steps, cfg, policy.as_ref(), best.as_deref())?;
         }
         on_update(&line);
         log.push(line);

@@ -115,15 +115,16 @@ impl Validator {
     }
 
     /// Validates `policy` after update `done` if due; writes it to `best`
-    /// (no optimiser state) when it beats every earlier validation of this
-    /// process (greedy SR, then SPL). Returns what was measured.
+    /// if given (no optimiser state) when it beats every earlier validation
+    /// of this process (greedy SR, then SPL; a resumed run starts counting
+    /// afresh). Returns what was measured.
     pub fn maybe_run(
         &mut self,
         done: u64,
         env_steps: u64,
         cfg: &TrainConfig,
         policy: &dyn Policy,
-        best: &Path,
+        best: Option<&Path>,
     ) -> Result<Option<ValStats>, TrainError> {
         if !self.due(done) {
             return Ok(None);
@@ -132,7 +133,9 @@ impl Validator {
         let key = (stats.sr, stats.spl);
         if self.best.is_none_or(|b| key > b) {
             self.best = Some(key);
-            save_policy(best, cfg, policy, None, done, env_steps)?;
+            if let Some(path) = best {
+                save_policy(path, cfg, policy, None, done, env_steps)?;
+            }
         }
         tracing::info!(
             update = done,
@@ -181,14 +184,18 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("mastavn-validate-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let best = dir.join("best.safetensors");
-        assert_eq!(v.maybe_run(1, 10, &cfg, policy.as_ref(), &best).unwrap(), None, "not due at update 1");
+        assert_eq!(
+            v.maybe_run(1, 10, &cfg, policy.as_ref(), Some(&best)).unwrap(),
+            None,
+            "not due at update 1"
+        );
         assert!(!best.exists());
-        let s = v.maybe_run(2, 20, &cfg, policy.as_ref(), &best).unwrap().expect("due at update 2");
+        let s = v.maybe_run(2, 20, &cfg, policy.as_ref(), Some(&best)).unwrap().expect("due at update 2");
         assert_eq!(s.sr, a.sr);
         let (_, _, meta) = load_policy(&best).unwrap();
         assert_eq!(meta.get(crate::checkpoint::UPDATES_KEY).map(String::as_str), Some("2"));
         // No better at update 4: the best stays the one of update 2.
-        v.maybe_run(4, 40, &cfg, policy.as_ref(), &best).unwrap().expect("due at update 4");
+        v.maybe_run(4, 40, &cfg, policy.as_ref(), Some(&best)).unwrap().expect("due at update 4");
         let (_, _, meta) = load_policy(&best).unwrap();
         assert_eq!(meta.get(crate::checkpoint::UPDATES_KEY).map(String::as_str), Some("2"));
         std::fs::remove_dir_all(&dir).unwrap();

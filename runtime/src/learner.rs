@@ -285,7 +285,7 @@ pub fn run_learner(
             val: None,
         };
         if let Some(v) = validator.as_mut() {
-            line.val = v.maybe_run(u + 1, env_steps, cfg, policy.as_ref(), &best_path(&ckpt))?;
+            line.val = v.maybe_run(u + 1, env_steps, cfg, policy.as_ref(), Some(&best_path(&ckpt)))?;
         }
         // One write per line, so a killed learner leaves whole lines.
         let mut text = serde_json::to_string(&line).expect("log lines serialise");

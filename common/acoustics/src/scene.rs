@@ -69,9 +69,17 @@ impl SceneAcoustics {
         // Doorways, each absorbing for the rooms on both sides of it.
         let mut openings = vec![[0.0f32; MAX_BANDS]; scene.rooms.len()];
         for o in &scene.openings {
+            // The cells on either side of the opening's first cell (none past
+            // the scene's edge: an opening there leads outside).
+            let room = |x: Option<u32>, y: Option<u32>| match (x, y) {
+                (Some(x), Some(y)) if x < scene.width && y < scene.height => scene.room_at(x, y),
+                _ => None,
+            };
             let (a, b) = match o.axis {
-                Axis::Vertical => (scene.room_at(o.pos - 1, o.from), scene.room_at(o.pos, o.from)),
-                Axis::Horizontal => (scene.room_at(o.from, o.pos - 1), scene.room_at(o.from, o.pos)),
+                Axis::Vertical => (room(o.pos.checked_sub(1), Some(o.from)), room(Some(o.pos), Some(o.from))),
+                Axis::Horizontal => {
+                    (room(Some(o.from), o.pos.checked_sub(1)), room(Some(o.from), Some(o.pos)))
+                }
             };
             let (Some(a), Some(b)) = (a, b) else { continue };
             let (a, b) = (a as usize, b as usize);

@@ -477,10 +477,10 @@ fn place_furniture(rng: &mut Rng, bare: &Scene, grid: f32) -> Vec<Furniture> {
 //   (ISO 16283-1); 50 British living rooms averaged 0.69 s at 125 Hz falling
 //   to 0.4 s at 8 kHz (Jackson and Leventhall), 16 better-furnished ones
 //   measured by BBC engineers 0.35–0.45 s (both as reported in Everest and
-//   Pohlmann, *Master Handbook of Acoustics*, ch. 11); Díaz and Pedrero
-//   (Building Acoustics 15(1), 2008), measuring 11,457 furnished bedrooms and
-//   living rooms, found the two alike at equal size and the time rising with
-//   the room's volume.
+//   Pohlmann, *Master Handbook of Acoustics*, ch. 11); Díaz and Pedrero,
+//   measuring 11,457 furnished bedrooms and living rooms of dwellings
+//   (doi:10.1260/147547308784050179), found the two alike at equal size and
+//   the time rising with the room's volume.
 // - kitchens and bathrooms: longer (hard, bare surfaces) but well under the
 //   2–3 s of empty rooms: median below 1.5 s.
 // - corridors and halls: up to about 1 s.
