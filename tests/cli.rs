@@ -562,3 +562,23 @@ fn scenes_probe_reads_the_teacher_action_from_one_observation() {
     assert_eq!(ok(&args), out, "the same draw for the same seed");
     assert!(fails(&["scenes", "probe", "--set", "mp3d-like", "--samples", "3"]).contains("at least 10"));
 }
+
+/// A reader that stops early (`| head`) ends the command quietly, with no
+/// panic about a broken pipe.
+#[test]
+fn a_closed_output_pipe_ends_the_command_quietly() {
+    use std::io::Read;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mastavn"))
+        .args(["scenes", "acoustics", "--set", "mp3d-like", "--no-measure"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = [0u8; 64];
+    child.stdout.as_mut().unwrap().read_exact(&mut first).unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked") && !stderr.contains("Broken pipe"), "{stderr}");
+    assert_ne!(out.status.code(), Some(101), "no panic exit");
+}

@@ -11,6 +11,9 @@ mod commands;
 fn main() -> ExitCode {
     keep_freed_memory();
     let args = cli::Cli::parse();
+    if !matches!(args.command, cli::Command::Learner(_) | cli::Command::Actor(_)) {
+        quiet_on_closed_pipe();
+    }
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
@@ -42,6 +45,20 @@ fn keep_freed_memory() {
     unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
         libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+    }
+}
+
+/// Restores the default action of SIGPIPE, which Rust's runtime ignores: a
+/// command whose output goes to a reader that has stopped reading (`mastavn
+/// scenes list ... | head -5`) then ends quietly, as Unix tools do, instead
+/// of panicking in `println!` on the broken pipe. The daemons keep ignoring
+/// it: they report a closed pipe as an error of their own.
+fn quiet_on_closed_pipe() {
+    #[cfg(unix)]
+    // SAFETY: setting a signal's disposition to its default is async-signal
+    // safe and is done before any other thread exists.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
 
