@@ -68,7 +68,7 @@ fn oracle_eval_is_perfect_on_every_set_and_split() {
                     "--json",
                 ]);
                 let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
-                for key in ["sr", "spl", "sna"] {
+                for key in ["sr", "spl", "sna", "teacher_agreement"] {
                     assert_eq!(v[key].as_f64(), Some(100.0), "{set} {split} {agents}: {out}");
                 }
                 assert_eq!(v["episodes"].as_u64(), Some(30));

@@ -17,6 +17,10 @@ pub struct EvalReport {
     pub episodes: Vec<EpisodeMetrics>,
     /// Means with 95% intervals.
     pub summary: Summary,
+    /// Share of the decisions of agents still acting that were the
+    /// teacher's (the oracle's action from the same pose), %.
+    #[serde(default)]
+    pub teacher_agreement: f64,
 }
 
 /// Runs `policy` on every episode of `set` in `world`.
@@ -36,17 +40,25 @@ pub fn evaluate(
     let mut actions = vec![Action::Stop; cfg.agents];
     let mut rewards = vec![0.0; cfg.agents];
     let mut episodes = Vec::with_capacity(set.episodes.len());
+    let (mut decisions, mut agreed) = (0u64, 0u64);
     for ep in &set.episodes {
         env.reset(ep, obs.view_mut());
         policy.begin_episode(&env);
         while !env.outcome().done() {
             policy.act(&env, &obs, &mut actions);
+            for (agent, &a) in env.agents().iter().zip(&actions) {
+                if !agent.frozen {
+                    decisions += 1;
+                    agreed += u64::from(env.goal().best_action(env.scene(), agent.pose) == a);
+                }
+            }
             env.step(&actions, obs.view_mut(), &mut rewards);
         }
         episodes.push(EpisodeMetrics::of(&env));
     }
     let summary = Summary::of(&episodes);
-    Ok(EvalReport { episodes, summary })
+    let teacher_agreement = 100.0 * agreed as f64 / decisions.max(1) as f64;
+    Ok(EvalReport { episodes, summary, teacher_agreement })
 }
 
 /// A trained policy acting for one environment's agents in evaluation:
@@ -124,6 +136,7 @@ mod tests {
                         "{set} {split} {agents}"
                     );
                     assert!(r.episodes.iter().all(|m| m.distance_to_goal == 0.0));
+                    assert_eq!(r.teacher_agreement, 100.0, "the oracle is the teacher");
                 }
             }
         }
@@ -145,5 +158,7 @@ mod tests {
         assert_eq!(a.episodes, b.episodes);
         assert!(a.summary.sr.mean < 20.0, "random SR {}", a.summary.sr.mean);
         assert!(a.summary.spl.mean < 10.0, "random SPL {}", a.summary.spl.mean);
+        // One action in four, give or take the poses where several are right.
+        assert!((15.0..40.0).contains(&a.teacher_agreement), "random agreement {}", a.teacher_agreement);
     }
 }

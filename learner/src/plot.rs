@@ -222,6 +222,8 @@ mod tests {
                     sampled_sr: 50.0,
                     sampled_spl: 40.0,
                     sampled_sna: 30.0,
+                    agreement: 40.0,
+                    sampled_agreement: 35.0,
                     seconds: 1.0,
                 }),
             })

@@ -12,12 +12,11 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use mastavn_model::Policy;
-use mastavn_sim::metrics::Summary;
 use mastavn_sim::{EnvConfig, EpisodeSet, EpisodeSpec, World};
 
 use crate::checkpoint::{save_policy, Schedule};
 use crate::config::TrainConfig;
-use crate::eval::{evaluate, NeuralPolicy};
+use crate::eval::{evaluate, EvalReport, NeuralPolicy};
 use crate::train::{build_world, TrainError};
 
 /// One validation's results (percent).
@@ -37,6 +36,13 @@ pub struct ValStats {
     pub sampled_spl: f64,
     /// SNA with sampled actions.
     pub sampled_sna: f64,
+    /// Share of the greedy policy's decisions that were the teacher's
+    /// (the oracle's action from the same pose).
+    #[serde(default)]
+    pub agreement: f64,
+    /// The same for sampled actions.
+    #[serde(default)]
+    pub sampled_agreement: f64,
     /// Wall time the validation took, seconds.
     pub seconds: f64,
 }
@@ -98,20 +104,23 @@ impl Validator {
         let start = Instant::now();
         let greedy = self.play(&mut NeuralPolicy::new(policy))?;
         let sampled = self.play(&mut NeuralPolicy::sampling(policy, self.seed))?;
+        let (g, s) = (&greedy.summary, &sampled.summary);
         Ok(ValStats {
-            episodes: greedy.episodes,
-            sr: greedy.sr.mean,
-            spl: greedy.spl.mean,
-            sna: greedy.sna.mean,
-            sampled_sr: sampled.sr.mean,
-            sampled_spl: sampled.spl.mean,
-            sampled_sna: sampled.sna.mean,
+            episodes: g.episodes,
+            sr: g.sr.mean,
+            spl: g.spl.mean,
+            sna: g.sna.mean,
+            sampled_sr: s.sr.mean,
+            sampled_spl: s.spl.mean,
+            sampled_sna: s.sna.mean,
+            agreement: greedy.teacher_agreement,
+            sampled_agreement: sampled.teacher_agreement,
             seconds: start.elapsed().as_secs_f64(),
         })
     }
 
-    fn play(&self, policy: &mut NeuralPolicy<'_>) -> Result<Summary, TrainError> {
-        Ok(evaluate(&self.world, &self.episodes, policy, self.env)?.summary)
+    fn play(&self, policy: &mut NeuralPolicy<'_>) -> Result<EvalReport, TrainError> {
+        Ok(evaluate(&self.world, &self.episodes, policy, self.env)?)
     }
 
     /// Validates `policy` after update `done` if due; writes it to `best`
@@ -142,6 +151,7 @@ impl Validator {
             val_sr = format!("{:.1}", stats.sr),
             val_spl = format!("{:.1}", stats.spl),
             val_sampled_sr = format!("{:.1}", stats.sampled_sr),
+            val_agreement = format!("{:.1}", stats.agreement),
             seconds = format!("{:.1}", stats.seconds),
             "validation"
         );

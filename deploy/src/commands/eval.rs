@@ -86,6 +86,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
             "sna_ci95": s.sna.ci95,
             "distance_to_goal_m": s.distance_to_goal.mean,
             "mean_steps": s.mean_steps,
+            "teacher_agreement": report.teacher_agreement,
         });
         println!("{out}");
         return Ok(());
