@@ -278,6 +278,54 @@ fn one_sync_actor_trains_exactly_like_inline() {
     assert_ne!(inline_again["weights_hash"], inline["weights_hash"]);
 }
 
+/// DAgger distributed: the actors mix the teacher's actions in with the β
+/// of the weight version they act with and send the teacher's labels with
+/// every rollout; one sync actor trains exactly like `--inline`, and async
+/// actors deliver rollouts the learner takes (none rejected).
+#[test]
+fn dagger_trains_alike_distributed_and_inline() {
+    let dir = TempDir::new("dagger");
+    let dagger = |extra: &str| {
+        tiny(&format!("[dagger]\nbeta_end = 0.2\n{extra}"))
+            .replace("seed = 5\n", "seed = 5\nalgo = \"dagger\"\n")
+            .replace("total_env_steps = 96", "total_env_steps = 192")
+    };
+    assert!(dagger("").contains("algo = \"dagger\""));
+    let dist = succeeded(Run::start(&dir, "dist", &dagger(""), &["--actors", "1"]));
+    let cfg = dir.path("inline.toml");
+    std::fs::write(&cfg, dagger("")).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_mastavn"))
+        .args(["train", "--inline", "--config", cfg.to_str().unwrap()])
+        .args(["--out", dir.path("inline").to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let inline: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(dist["learner"]["updates"].as_u64(), Some(12));
+    assert_eq!(inline["weights_hash"], dist["learner"]["weights_hash"]);
+    let metrics = std::fs::read_to_string(dir.path("dist").join("metrics.jsonl")).unwrap();
+    let beta: Vec<f64> = metrics
+        .lines()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap()["beta"].as_f64().unwrap())
+        .collect();
+    assert_eq!(beta.len(), 12);
+    assert!(beta[0] == 1.0 && beta.windows(2).all(|w| w[1] < w[0]) && beta[11] > 0.2, "{beta:?}");
+    // The same run with PPO trains to other weights.
+    let ppo = succeeded(Run::start(
+        &dir,
+        "ppo",
+        &dagger("").replace("algo = \"dagger\"\n", ""),
+        &["--actors", "1"],
+    ));
+    assert_ne!(ppo["learner"]["weights_hash"], dist["learner"]["weights_hash"]);
+
+    let run = Run::start(&dir, "async", &dagger(""), &["--actors", "2", "--mode", "async"]);
+    let r = succeeded(run);
+    let l = &r["learner"];
+    assert_eq!((l["mode"].as_str(), l["updates"].as_u64()), (Some("async"), Some(6)));
+    assert_eq!(l["rejected"], serde_json::json!({}));
+}
+
 /// Async mode: actors never wait; every rollout trained on is within the
 /// lag bound, and what was sent is accounted for.
 #[test]
@@ -456,6 +504,9 @@ fn malformed_rollouts_are_rejected_and_counted() {
     let lines = |run: &Run| std::fs::read_to_string(run.out.join("metrics.jsonl")).unwrap().lines().count();
     run.wait_updates(lines(&run) + 5);
     forger.send_with_header(|p| p.fill(0.0), |h| h.payload_len -= 1).unwrap();
+    // A teacher label that is no action (the last agent-step's).
+    let teacher_last = mastavn_wire::RolloutLayout::new(dims).log_probs - 1;
+    forger.send(1, stats, |p| p[teacher_last] = 4.0).unwrap();
     let mut other =
         RolloutSender::create(&run.run_id, 1, RolloutDims { steps: 3, ..dims }, senders, queue).unwrap();
     other.send(1, stats, |p| p.fill(0.0)).unwrap();
@@ -464,7 +515,7 @@ fn malformed_rollouts_are_rejected_and_counted() {
     signal(run.pid(), 15);
     let r = succeeded(run);
     let l = &r["learner"];
-    for why in ["NonFinite", "ForeignRun", "Length", "Dims"] {
+    for why in ["NonFinite", "ForeignRun", "Length", "Dims", "Action"] {
         assert_eq!(l["rejected"][why].as_u64(), Some(1), "{why}: {l}");
     }
     // Only the two real actors' rollouts were taken, each in order (the

@@ -15,8 +15,8 @@ use std::time::{Duration, Instant};
 
 use mastavn_wire::layout::Reject;
 use mastavn_wire::{
-    RolloutDims, RolloutReceiver, RolloutSender, SegmentStats, TransportError, WeightsCounters, WeightsError,
-    WeightsPublisher, WeightsSubscriber,
+    RolloutDims, RolloutLayout, RolloutReceiver, RolloutSender, SegmentStats, TransportError,
+    WeightsCounters, WeightsError, WeightsPublisher, WeightsSubscriber, ACTIONS,
 };
 
 const CHILD_ENV: &str = "MASTAVN_WIRE_SENDER";
@@ -27,8 +27,31 @@ fn dims() -> RolloutDims {
     RolloutDims { steps: 4, envs: 3, agents: 2, depth_len: 64, audio_len: 30, state_len: 8 }
 }
 
+/// Float `i` of actor `actor`'s rollout `seq`: the actions and teacher labels
+/// are actions (whole numbers in `0..ACTIONS`, varying with the rollout and
+/// the index), everything else a number that names the sender and sequence.
 fn value(actor: u32, seq: u64, i: usize) -> f32 {
-    (actor * 1000) as f32 + seq as f32 + (i % 7) as f32 * 0.125
+    let layout = RolloutLayout::new(dims());
+    if (layout.actions..layout.log_probs).contains(&i) {
+        ((u64::from(actor) + seq + i as u64 * 3) % ACTIONS as u64) as f32
+    } else {
+        (actor * 1000) as f32 + seq as f32 + (i % 7) as f32 * 0.125
+    }
+}
+
+/// Fills a payload with `v`, its actions and teacher labels with the action
+/// `⌊v⌋ mod ACTIONS` (the receiver refuses a label that is no action).
+fn fill(p: &mut [f32], v: f32) {
+    let layout = RolloutLayout::new(dims());
+    p.fill(v);
+    p[layout.actions..layout.log_probs].fill((v as usize % ACTIONS) as f32);
+}
+
+/// Whether `p` is what [`fill`] with `v` wrote.
+fn filled_with(p: &[f32], v: f32) -> bool {
+    let mut want = vec![0.0; p.len()];
+    fill(&mut want, v);
+    p == want
 }
 
 fn ack_file(run: &str) -> PathBuf {
@@ -48,7 +71,8 @@ fn sender_process() {
         tx.send(seq, stats, |p| p.iter_mut().enumerate().for_each(|(i, v)| *v = value(actor, seq, i)))
             .unwrap();
     }
-    // Forged: a NaN in the payload, and another run's id.
+    // Forged: a NaN in the payload, another run's id, and a teacher label
+    // that is no action.
     tx.send_with_header(
         |p| {
             p.fill(1.0);
@@ -58,6 +82,15 @@ fn sender_process() {
     )
     .unwrap();
     tx.send_with_header(|p| p.fill(1.0), |h| h.run ^= 1).unwrap();
+    let teacher = RolloutLayout::new(dims()).teacher;
+    tx.send_with_header(
+        |p| {
+            p.fill(1.0);
+            p[teacher + 5] = ACTIONS as f32;
+        },
+        |_| {},
+    )
+    .unwrap();
     // Samples live in this process's shared memory: stay until received.
     let deadline = Instant::now() + Duration::from_secs(60);
     while !ack_file(run).exists() && Instant::now() < deadline {
@@ -102,7 +135,7 @@ fn rollouts_cross_processes_exactly_once() {
             .receive(Duration::from_millis(500), |h, payload| {
                 assert!(
                     payload.iter().enumerate().all(|(i, &v)| v == value(h.actor, h.seq, i)),
-                    "payload intact"
+                    "payload intact, actions and teacher labels included"
                 );
                 assert_eq!((h.episodes, h.successes), (1, 1));
                 checked = true;
@@ -117,7 +150,7 @@ fn rollouts_cross_processes_exactly_once() {
     }
     // The forged samples were sent after the valid ones; drain them.
     let drain_until = Instant::now() + Duration::from_secs(10);
-    while rx.rejected().values().sum::<u64>() < 2 * SENDERS as u64 && Instant::now() < drain_until {
+    while rx.rejected().values().sum::<u64>() < 3 * SENDERS as u64 && Instant::now() < drain_until {
         assert!(rx.receive(Duration::from_millis(200), |_, _| {}).unwrap().is_none(), "no valid extras");
     }
     std::fs::write(ack_file(&run), b"done").unwrap();
@@ -136,6 +169,7 @@ fn rollouts_cross_processes_exactly_once() {
     assert!(seen.iter().flatten().all(|&n| n == 1), "every rollout exactly once: {seen:?}");
     assert_eq!(rx.rejected().get(&Reject::NonFinite), Some(&(SENDERS as u64)));
     assert_eq!(rx.rejected().get(&Reject::ForeignRun), Some(&(SENDERS as u64)));
+    assert_eq!(rx.rejected().get(&Reject::Action), Some(&(SENDERS as u64)));
 }
 
 const WEIGHTS_CHILD_ENV: &str = "MASTAVN_WIRE_WEIGHTS";
@@ -281,9 +315,9 @@ fn undelivered_and_abandoned_sends_are_reported() {
     let stats = SegmentStats::default();
     let stop = Arc::new(AtomicBool::new(false));
     let mut tx = RolloutSender::create_stoppable(&run, 0, dims(), 1, 1, stop.clone()).unwrap();
-    assert_eq!(tx.send(1, stats, |p| p.fill(0.5)).unwrap(), None, "no receiver yet");
+    assert_eq!(tx.send(1, stats, |p| fill(p, 0.5)).unwrap(), None, "no receiver yet");
     let mut rx = RolloutReceiver::create(&run, dims(), 1, 1).unwrap();
-    assert_eq!(tx.send(2, stats, |p| p.fill(0.5)).unwrap(), Some(0), "delivered, with the unused number");
+    assert_eq!(tx.send(2, stats, |p| fill(p, 0.5)).unwrap(), Some(0), "delivered, with the unused number");
     // The receiver's queue (one sample) is full now: this send waits until
     // the flag is set.
     let setter = {
@@ -293,10 +327,10 @@ fn undelivered_and_abandoned_sends_are_reported() {
             stop.store(true, Ordering::Relaxed);
         })
     };
-    let err = tx.send(3, stats, |p| p.fill(0.5)).unwrap_err();
+    let err = tx.send(3, stats, |p| fill(p, 0.5)).unwrap_err();
     assert!(matches!(err, TransportError::Stopped), "{err}");
     setter.join().unwrap();
-    let h = rx.receive(Duration::from_secs(5), |_, p| assert!(p.iter().all(|&v| v == 0.5))).unwrap();
+    let h = rx.receive(Duration::from_secs(5), |_, p| assert!(filled_with(p, 0.5))).unwrap();
     assert_eq!(h.map(|h| (h.seq, h.weight_version)), Some((0, 2)));
     assert!(
         rx.receive(Duration::from_millis(100), |_, _| {}).unwrap().is_none(),
@@ -313,9 +347,9 @@ fn loans_zeroed_on_threads_hold_only_zeros() {
     let mut tx = RolloutSender::create(&run, 0, dims(), 1, 1).unwrap();
     let mut rx = RolloutReceiver::create(&run, dims(), 1, 1).unwrap();
     for round in 0..3 {
-        assert_eq!(tx.send(1, SegmentStats::default(), |p| p.fill(7.0)).unwrap(), Some(round));
+        assert_eq!(tx.send(1, SegmentStats::default(), |p| fill(p, 7.0)).unwrap(), Some(round));
         let mut filled = false;
-        let got = rx.receive(Duration::from_secs(5), |_, p| filled = p.iter().all(|&v| v == 7.0)).unwrap();
+        let got = rx.receive(Duration::from_secs(5), |_, p| filled = filled_with(p, 7.0)).unwrap();
         assert!(got.is_some() && filled, "round {round}: the filled rollout arrives");
         let mut loan = tx.loan_on(round as usize + 2).unwrap();
         assert!(loan.payload_mut().iter().all(|&v| v == 0.0), "round {round}: a fresh loan is zeroed");
@@ -332,11 +366,11 @@ fn held_rollouts_are_the_ones_sent() {
     let mut rx = RolloutReceiver::create(&run, dims(), 4, 2).unwrap().with_threads(2);
     for round in 0..3u64 {
         let value = round as f32 + 0.5;
-        assert_eq!(tx.send(7 + round, SegmentStats::default(), |p| p.fill(value)).unwrap(), Some(round));
+        assert_eq!(tx.send(7 + round, SegmentStats::default(), |p| fill(p, value)).unwrap(), Some(round));
         let held = rx.receive_held(Duration::from_secs(5)).unwrap().expect("the rollout arrives");
         let h = held.header();
         assert_eq!((h.actor, h.seq, h.weight_version), (3, round, 7 + round));
-        assert!(held.payload().iter().all(|&v| v == value), "round {round}: the payload as sent");
+        assert!(filled_with(held.payload(), value), "round {round}: the payload as sent");
         drop(held);
     }
     assert!(rx.receive_held(Duration::from_millis(100)).unwrap().is_none(), "nothing else was sent");
@@ -359,15 +393,14 @@ fn loans_to_overwrite_hold_zeros_or_an_earlier_rollout() {
         let p = loan.payload_mut();
         let first = p[0];
         assert!(
-            p.iter().all(|&v| v == first) && (first == 0.0 || (1.0..=round as f32).contains(&first)),
+            filled_with(p, first) && (first == 0.0 || (1.0..=round as f32).contains(&first)),
             "round {round}: the loan holds zeros or one earlier rollout ({first})"
         );
         reused += usize::from(first != 0.0);
-        p.fill(round as f32 + 1.0);
+        fill(p, round as f32 + 1.0);
         assert_eq!(loan.send(1, SegmentStats::default()).unwrap(), Some(round));
         let mut whole = false;
-        let got =
-            rx.receive(Duration::from_secs(5), |_, p| whole = p.iter().all(|&v| v == round as f32 + 1.0));
+        let got = rx.receive(Duration::from_secs(5), |_, p| whole = filled_with(p, round as f32 + 1.0));
         assert!(got.unwrap().is_some() && whole, "round {round}: the rollout arrives whole");
     }
     assert!(reused > 0, "samples are loaned again without zeroing");

@@ -13,6 +13,9 @@ use mastavn_sim::{Action, SimError};
 use mastavn_wire::{RolloutDims, RolloutLayout};
 
 use crate::segment::Segment;
+
+// The wire's label check and the policy's head agree on the action count.
+const _: () = assert!(ACTIONS == mastavn_wire::ACTIONS);
 pub use crate::segment::SeqBuffers;
 use crate::shards::{Group, Shards};
 
@@ -34,8 +37,7 @@ pub fn sample(logits: &[f32], rng: &mut Rng) -> (usize, f32) {
 
 /// [`sample`] with the uniform draw `u` ∈ [0, 1) given.
 pub fn sample_at(logits: &[f32], u: f64) -> (usize, f32) {
-    let max = logits.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
-    let z: f32 = logits.iter().map(|&v| (v - max).exp()).sum();
+    let (max, z) = softmax_norm(logits);
     let log_z = max + z.ln();
     let u = u as f32 * z;
     let mut acc = 0.0;
@@ -50,9 +52,31 @@ pub fn sample_at(logits: &[f32], u: f64) -> (usize, f32) {
     (pick, logits[pick] - log_z)
 }
 
-/// The index of the largest logit (greedy action).
-pub fn greedy(logits: &[f32]) -> usize {
-    (0..logits.len()).max_by(|&a, &b| logits[a].total_cmp(&logits[b]).then(b.cmp(&a))).unwrap_or(0)
+pub use mastavn_ppo::loss::greedy;
+
+/// (max, Σ exp(logit − max)) of a row of logits: log Z = max + ln of the sum.
+fn softmax_norm(logits: &[f32]) -> (f32, f32) {
+    let max = logits.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
+    (max, logits.iter().map(|&v| (v - max).exp()).sum())
+}
+
+/// log softmax(logits)[a], as [`sample_at`] computes it for the action it draws.
+pub fn log_prob_of(logits: &[f32], a: usize) -> f32 {
+    let (max, z) = softmax_norm(logits);
+    logits[a] - (max + z.ln())
+}
+
+/// The behaviour action of one agent-step when the teacher acts with probability
+/// `beta` (DAgger's mixture): with the agent's uniform draw `u` below `beta` the
+/// teacher's action, else a sample from the policy's `logits` with the draw
+/// rescaled to [0, 1) (so each agent-step still takes one draw, and `beta` 0 samples
+/// with `u` itself). Returns it with the policy's log-probability of it.
+pub fn behaviour_action(logits: &[f32], teacher: usize, beta: f64, u: f64) -> (usize, f32) {
+    if u < beta {
+        (teacher, log_prob_of(logits, teacher))
+    } else {
+        sample_at(logits, (u - beta) / (1.0 - beta))
+    }
 }
 
 /// One actor: shards, the segment being collected and the policy's temporal
@@ -67,6 +91,8 @@ pub struct Collector {
     draws: Vec<f64>,
     finished: Vec<EpisodeMetrics>,
     state_len: usize,
+    /// β: the probability that an agent-step's behaviour action is the teacher's.
+    teacher_share: f64,
     /// One per thread the environments are collected on (the shards' thread
     /// count).
     parts: Vec<GroupPart>,
@@ -106,9 +132,10 @@ impl Default for GroupPart {
 
 /// The segment of `group` (its environments stepped alone on this thread, no
 /// barrier with the other groups): `steps` times act on the group's
-/// observations from `state` (its environments' rows), sample each agent's
+/// observations from `state` (its environments' rows), choose each agent's
 /// action with its draw of `draws` (`[t][env][agent]` over all `envs`
-/// environments of `agents` agents), step; each step's observations are
+/// environments of `agents` agents) and the teacher share β
+/// ([`behaviour_action`]), record the teacher's action from the agent's pose, step; each step's observations are
 /// copied into `depth_to[t]` and `audio_to[t]` first. An environment's agents
 /// only attend to each other and a row's products come out the same in a
 /// batch of any size (the model test
@@ -122,7 +149,7 @@ fn collect_group(
     state: &mut [f32],
     depth_to: Vec<&mut [f32]>,
     audio_to: Vec<&mut [f32]>,
-    draws: &[f64],
+    (draws, beta): (&[f64], f64),
     (envs, agents): (usize, usize),
     part: &mut GroupPart,
 ) -> Result<(), CollectError> {
@@ -140,11 +167,15 @@ fn collect_group(
         policy.act(&StepObs { envs: k, depth, audio }, state, &mut part.out)?;
         let draws = &draws[(t * envs + first) * n..][..k * n];
         let start = part.steps.len();
-        for (i, &u) in draws.iter().enumerate() {
-            let (a, log_prob) = sample_at(&part.out.logits[i * ACTIONS..(i + 1) * ACTIONS], u);
+        let poses =
+            group.envs().iter().flat_map(|env| env.agents().iter().map(move |agent| (env, agent.pose)));
+        for (i, (&u, (env, pose))) in draws.iter().zip(poses).enumerate() {
+            let teacher = env.goal().best_action(env.scene(), pose) as usize;
+            let logits = &part.out.logits[i * ACTIONS..(i + 1) * ACTIONS];
+            let (a, log_prob) = behaviour_action(logits, teacher, beta, u);
             part.actions[i] = Action::from_index(a);
             let value = part.out.values[i];
-            part.steps.push(AgentStep { action: a, log_prob, value, reward: 0.0, active: false });
+            part.steps.push(AgentStep { action: a, teacher, log_prob, value, reward: 0.0, active: false });
         }
         group.step(&part.actions)?;
         for ((s, &reward), &active) in part.steps[start..].iter_mut().zip(group.rewards()).zip(group.active())
@@ -194,6 +225,7 @@ impl Collector {
             draws: Vec::with_capacity(steps * e * n),
             finished: Vec::new(),
             state_len,
+            teacher_share: 0.0,
             parts: (0..shards.config().threads.max(1)).map(|_| GroupPart::default()).collect(),
             shards,
         }
@@ -231,6 +263,15 @@ impl Collector {
         self.run(policy, depth, audio)?;
         self.segment.write_payload_rest(layout, payload);
         Ok(())
+    }
+
+    /// Sets β, the probability that the behaviour action of an agent-step is
+    /// the teacher's rather than the policy's sample, for the segments to come
+    /// (0, the default: the policy acts alone; see [`behaviour_action`]).
+    /// Every segment records the teacher's actions either way.
+    pub fn set_teacher_share(&mut self, beta: f64) {
+        assert!((0.0..=1.0).contains(&beta), "teacher share {beta} outside [0, 1]");
+        self.teacher_share = beta;
     }
 
     /// The sizes of this collector's segments.
@@ -276,7 +317,7 @@ impl Collector {
             }
         }
         let per_env = n * self.state_len;
-        let draws = &self.draws;
+        let draws = (&self.draws[..], self.teacher_share);
         std::thread::scope(|s| {
             let mut state = &mut self.state[..];
             let jobs = groups.iter_mut().zip(&mut self.parts).zip(depth_to.into_iter().zip(audio_to));
@@ -457,6 +498,78 @@ mod tests {
         assert!(own.rollout().dones().iter().any(|&d| d), "episodes ended inside the segments");
         let actions = own.rollout().actions();
         assert!(actions.iter().any(|&a| a != actions[0]), "actions depend on the observations");
+    }
+
+    /// With β = 1 the teacher acts for everyone: every action is the label
+    /// recorded beside it and every episode ends in success on a shortest
+    /// path (SPL 1); with β = 0 the policy samples exactly as before.
+    #[test]
+    fn the_teacher_acting_alone_finds_every_target_on_a_shortest_path() {
+        let p = Probe { store: ParamStore::new() };
+        let camera = Camera { width: 8, height: 8, ..Camera::default() };
+        let world = World::new(SceneSet::ReplicaLike, camera).unwrap();
+        let cfg = ShardConfig {
+            envs: 3,
+            first_env: 0,
+            total_envs: 3,
+            env: EnvConfig { agents: 2, max_steps: 500, ..EnvConfig::default() },
+            episodes: EpisodeSpec {
+                set: SceneSet::ReplicaLike,
+                split: Split::Train,
+                sounds: Sounds::Heard,
+                seed: 5,
+                agents: 2,
+            },
+            rgb: false,
+            scene_limit: 0,
+            episode_limit: 0,
+            threads: 2,
+        };
+        let mut c = Collector::new(Shards::new(world, cfg).unwrap(), 16, 1, 11);
+        c.set_teacher_share(1.0);
+        let mut finished = Vec::new();
+        for _ in 0..8 {
+            c.collect(&p).unwrap();
+            let r = c.rollout();
+            assert_eq!(r.actions(), r.teacher());
+            finished.extend(c.finished().iter().cloned());
+        }
+        assert!(finished.len() >= 3, "{} episodes ended", finished.len());
+        for m in &finished {
+            assert!(m.success && (m.spl - 1.0).abs() < 1e-9, "{m:?}");
+        }
+        let labels = c.rollout().teacher();
+        assert!(labels.iter().any(|&a| a != labels[0]), "the labels follow the poses");
+        // β = 0: the same draws sample the policy, actions other than the labels.
+        let mut own = collector();
+        own.set_teacher_share(0.0);
+        own.collect(&p).unwrap();
+        let mut plain = collector();
+        plain.collect(&p).unwrap();
+        assert_eq!(own.rollout(), plain.rollout());
+        assert_ne!(own.rollout().actions(), own.rollout().teacher());
+    }
+
+    #[test]
+    fn the_behaviour_mixture_takes_the_teacher_with_probability_beta() {
+        let logits = [0.0f32, (3.0f32).ln(), -1.0, 0.5];
+        let mut rng = Rng::new(8);
+        for u in [0.0, 0.3, 0.999] {
+            assert_eq!(behaviour_action(&logits, 2, 0.0, u), sample_at(&logits, u));
+            let (a, lp) = behaviour_action(&logits, 2, 1.0, u);
+            assert_eq!((a, lp), (2, log_prob_of(&logits, 2)));
+        }
+        // β = 0.4: P(a = 2) = 0.4 + 0.6 · p(2); the rest follow the softmax.
+        let z: f32 = logits.iter().map(|v| v.exp()).sum();
+        let p2 = (-1.0f32).exp() / z;
+        let n = 100_000;
+        let teacher_picks = (0..n).filter(|_| behaviour_action(&logits, 2, 0.4, rng.unit()).0 == 2).count();
+        let want = 0.4 + 0.6 * p2 as f64;
+        assert!((teacher_picks as f64 / n as f64 - want).abs() < 0.01, "{teacher_picks} vs {want}");
+        for u in [0.1, 0.5, 0.9] {
+            let (a, lp) = sample_at(&logits, u);
+            assert_eq!(lp, log_prob_of(&logits, a));
+        }
     }
 
     #[test]

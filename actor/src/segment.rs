@@ -117,8 +117,10 @@ impl Segment {
                 *o = f32::from(u8::from(b));
             }
         }
-        for (o, &a) in out[layout.actions..layout.actions + steps].iter_mut().zip(r.actions()) {
-            *o = a as f32;
+        for (at, src) in [(layout.actions, r.actions()), (layout.teacher, r.teacher())] {
+            for (o, &a) in out[at..at + steps].iter_mut().zip(src) {
+                *o = a as f32;
+            }
         }
     }
 
@@ -206,6 +208,7 @@ impl Segment {
             for j in 0..k * n {
                 let (i, from) = ((t * e + first) * n + j, t * k * n + j);
                 r.actions_mut()[i] = payload[layout.actions + from] as usize;
+                r.teacher_mut()[i] = payload[layout.teacher + from] as usize;
                 r.active_mut()[i] = payload[layout.active + from] != 0.0;
             }
             for j in 0..k {
@@ -277,6 +280,7 @@ mod tests {
                         a,
                         AgentStep {
                             action: (step + env + a) % 4,
+                            teacher: (step + 2 * env + 3 * a) % 4,
                             log_prob: -k - salt,
                             value: k * 0.25 + salt,
                             reward: k - 3.0,
@@ -325,6 +329,7 @@ mod tests {
                         let (i, j) = (batch.rollout.idx(t, env, n), seg.rollout.idx(t, k, n));
                         let r = &batch.rollout;
                         assert_eq!(r.actions()[i], seg.rollout.actions()[j]);
+                        assert_eq!(r.teacher()[i], seg.rollout.teacher()[j]);
                         assert_eq!(r.log_probs()[i], seg.rollout.log_probs()[j]);
                         assert_eq!(r.values()[i], seg.rollout.values()[j]);
                         assert_eq!(r.rewards()[i], seg.rollout.rewards()[j]);

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use mastavn_model::avnav::AvNavConfig;
 use mastavn_model::mast::{MastConfig, Variant};
-use mastavn_ppo::PpoConfig;
+use mastavn_ppo::{Objective, PpoConfig};
 use mastavn_sim::{RewardConfig, SceneSet, Sounds, Split};
 
 /// Which policy to train.
@@ -236,6 +236,44 @@ impl Default for EvalSection {
     }
 }
 
+/// How the policy learns.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algo {
+    /// PPO on the environment's rewards (the paper's method).
+    #[default]
+    Ppo,
+    /// DAgger (Ross et al. 2011): the oracle is the teacher. Each agent-step's
+    /// behaviour action is the teacher's with probability β (the `[dagger]`
+    /// schedule), else the policy's sample; the update minimises the
+    /// cross-entropy of the policy's logits against the teacher's action over
+    /// active agent-steps, plus the PPO value loss on the environment's returns
+    /// (so the critic is ready for PPO fine-tuning with `train --init`). The
+    /// teacher sees the map and the target, the policy only depth and
+    /// spectrograms: it is privileged during training alone.
+    Dagger,
+}
+
+/// DAgger's teacher share β: the probability that an agent-step's behaviour
+/// action is the teacher's, falling linearly from `beta_start` to `beta_end`
+/// over the first `beta_env_steps` environment steps and staying there.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DaggerSection {
+    /// β at the first update, in [0, 1].
+    pub beta_start: f64,
+    /// β from the end of the fall on, in [0, 1].
+    pub beta_end: f64,
+    /// Environment steps over which β falls (0: the whole run).
+    pub beta_env_steps: u64,
+}
+
+impl Default for DaggerSection {
+    fn default() -> Self {
+        DaggerSection { beta_start: 1.0, beta_end: 0.0, beta_env_steps: 0 }
+    }
+}
+
 /// How the actors' rollouts meet the learner's weight versions.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -286,6 +324,8 @@ impl Default for RuntimeSection {
 pub struct TrainConfig {
     /// Seed of action sampling and minibatch order.
     pub seed: u64,
+    /// "ppo" or "dagger" (imitation of the oracle; see [`Algo`]).
+    pub algo: Algo,
     /// Stop after this many environment steps (steps × environments).
     pub total_env_steps: u64,
     /// Steps per rollout segment (BPTT length).
@@ -301,8 +341,11 @@ pub struct TrainConfig {
     pub audio: AudioSection,
     /// Policy.
     pub model: ModelSection,
-    /// PPO.
+    /// PPO (its optimiser, epochs, minibatches, value and entropy terms serve
+    /// DAgger's update too).
     pub ppo: PpoConfig,
+    /// DAgger's teacher schedule (read when `algo = "dagger"`).
+    pub dagger: DaggerSection,
     /// Final evaluation.
     pub eval: EvalSection,
     /// Validation while training.
@@ -315,6 +358,7 @@ impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
             seed: 0,
+            algo: Algo::Ppo,
             total_env_steps: 20_000,
             rollout_steps: 32,
             checkpoint_every: 0,
@@ -323,6 +367,7 @@ impl Default for TrainConfig {
             audio: AudioSection::default(),
             model: ModelSection::default(),
             ppo: PpoConfig::default(),
+            dagger: DaggerSection::default(),
             eval: EvalSection::default(),
             validate: ValidateSection::default(),
             runtime: RuntimeSection::default(),
@@ -452,6 +497,13 @@ impl TrainConfig {
                 "must be a number of minutes ≥ 0",
             );
         }
+        for (key, beta) in
+            [("dagger.beta_start", self.dagger.beta_start), ("dagger.beta_end", self.dagger.beta_end)]
+        {
+            if !(0.0..=1.0).contains(&beta) {
+                return bad(key, beta.to_string(), "must be a probability in [0, 1]");
+            }
+        }
         if !(self.audio.rir_seconds > 0.0 && self.audio.rir_seconds <= 10.0) {
             return bad("audio.rir_seconds", self.audio.rir_seconds.to_string(), "must be in (0, 10]");
         }
@@ -504,10 +556,59 @@ impl TrainConfig {
         }
     }
 
+    /// What the learner's update minimises.
+    pub fn objective(&self) -> Objective {
+        match self.algo {
+            Algo::Ppo => Objective::Ppo,
+            Algo::Dagger => Objective::Imitation,
+        }
+    }
+
+    /// β for the rollouts of update `u` (0-based; made with weight version
+    /// `u + 1`) of a run with `actors` actors: 0 for PPO, else the `[dagger]`
+    /// schedule, linear in the environment steps trained on before update `u`.
+    pub fn teacher_share(&self, u: u64, actors: usize) -> f64 {
+        if self.algo != Algo::Dagger {
+            return 0.0;
+        }
+        let d = &self.dagger;
+        let per = (self.rollout_steps * self.env.envs * actors.max(1)) as u64;
+        let span = if d.beta_env_steps == 0 { self.total_env_steps } else { d.beta_env_steps };
+        let frac = ((u * per) as f64 / span as f64).min(1.0);
+        d.beta_start + (d.beta_end - d.beta_start) * frac
+    }
+
     /// Number of PPO updates a run with `actors` actors makes (each update
     /// trains on one segment of every actor's `env.envs` environments).
     pub fn updates_for(&self, actors: usize) -> u64 {
         let per = (self.rollout_steps * self.env.envs * actors.max(1)) as u64;
         self.total_env_steps.div_ceil(per)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_teacher_share_falls_linearly_then_holds_and_is_zero_for_ppo() {
+        // 32 steps × 8 envs × 2 actors = 512 env steps per update.
+        let text =
+            "algo = \"dagger\"\ntotal_env_steps = 10240\n[env]\nenvs = 8\n[dagger]\nbeta_env_steps = 2048\n";
+        let cfg = TrainConfig::parse(text, "test").unwrap();
+        assert_eq!(cfg.objective(), Objective::Imitation);
+        let beta: Vec<f64> = (0..6).map(|u| cfg.teacher_share(u, 2)).collect();
+        assert_eq!(beta, [1.0, 0.75, 0.5, 0.25, 0.0, 0.0]);
+        // Over the whole run when beta_env_steps is 0: 20 updates of 512.
+        let whole =
+            TrainConfig { dagger: DaggerSection { beta_env_steps: 0, beta_end: 0.2, ..cfg.dagger }, ..cfg };
+        assert!((whole.teacher_share(10, 2) - 0.6).abs() < 1e-12);
+        assert!((whole.teacher_share(40, 2) - 0.2).abs() < 1e-12);
+        let ppo = TrainConfig { algo: Algo::Ppo, ..whole };
+        assert_eq!((ppo.teacher_share(0, 2), ppo.objective()), (0.0, Objective::Ppo));
+        let err = TrainConfig::parse("[dagger]\nbeta_start = 1.5\n", "test").unwrap_err().to_string();
+        assert!(err.contains("dagger.beta_start") && err.contains("1.5"), "{err}");
+        let err = TrainConfig::parse("algo = \"bc\"\n", "test").unwrap_err().to_string();
+        assert!(err.contains("algo") || err.contains("bc"), "{err}");
     }
 }

@@ -213,6 +213,7 @@ mod tests {
                 sr: i as f64 * 5.0,
                 spl: i as f64 * 2.0,
                 max_policy_lag: 0,
+                beta: 0.0,
                 ppo: Default::default(),
                 val: (i % 5 == 4).then_some(crate::validate::ValStats {
                     episodes: 2,

@@ -25,7 +25,7 @@ use mastavn_model::mast::Mast;
 use mastavn_model::{ModelError, ObsSpec, Policy, SegmentInputs};
 use mastavn_nn::optim::Adam;
 use mastavn_nn::NnError;
-use mastavn_ppo::{update, PpoError, Rollout, UpdateStats};
+use mastavn_ppo::{update_with, PpoError, Rollout, UpdateStats};
 use mastavn_sim::episode::EpisodeStream;
 use mastavn_sim::metrics::{EpisodeMetrics, Summary};
 use mastavn_sim::set::SceneStore;
@@ -81,6 +81,9 @@ pub struct UpdateLog {
     /// in single-process training and in sync mode).
     #[serde(default)]
     pub max_policy_lag: u64,
+    /// DAgger's teacher share β of this update's rollouts (0 for PPO).
+    #[serde(default)]
+    pub beta: f64,
     /// PPO statistics of this update.
     pub ppo: UpdateStats,
     /// The validation run after this update, if one was.
@@ -225,8 +228,9 @@ pub fn actor_collector(
     Ok(Collector::new(shards, cfg.rollout_steps, state_len, actor_seed(cfg.seed, index)))
 }
 
-/// One PPO update `u` of `updates` on `segment` (a batch of any number of
-/// environments), with the learning rate of that update.
+/// One update `u` of `updates` on `segment` (a batch of any number of
+/// environments), with the learning rate of that update: PPO, or imitation
+/// of the segment's teacher labels when `algo = "dagger"`.
 pub fn learn(
     cfg: &TrainConfig,
     policy: &mut dyn Policy,
@@ -262,7 +266,8 @@ pub fn learn_on(
         // mapped again, and some runs took hundreds of thousands of extra page
         // faults (`/usr/bin/time` on `mastavn bench e2e --standalone`).
         p.prepare(inputs, cfg.ppo.threads)?;
-        update(&cfg.ppo, &mut store, adam, rollout, cfg.seed ^ u.wrapping_mul(0x9E37_79B9), |t, s, envs| {
+        let seed = cfg.seed ^ u.wrapping_mul(0x9E37_79B9);
+        update_with(cfg.objective(), &cfg.ppo, &mut store, adam, rollout, seed, |t, s, envs| {
             p.evaluate_envs(t, s, inputs, envs).map_err(as_nn)
         })
     };
@@ -392,6 +397,7 @@ pub fn train_inline(
     let mut log = Vec::new();
     let mut env_steps = 0u64;
     for u in 0..updates {
+        collector.set_teacher_share(cfg.teacher_share(u, 1));
         collector.collect(policy.as_ref())?;
         env_steps += (cfg.rollout_steps * cfg.env.envs) as u64;
         let stats = learn(cfg, policy.as_mut(), &mut adam, collector.segment(), u, updates)?;
@@ -405,6 +411,7 @@ pub fn train_inline(
             sr,
             spl,
             max_policy_lag: 0,
+            beta: cfg.teacher_share(u, 1),
             ppo: stats,
             val: None,
         };

@@ -114,6 +114,8 @@ pub fn run_actor(spec: &RunSpec, index: usize, stop: &Arc<AtomicBool>) -> Result
         // `collect_into` writes every float of the sample.
         let mut loan = sender.loan_overwrite_on(env_threads)?;
         let t1 = std::time::Instant::now();
+        // Version v is the policy after v − 1 updates.
+        collector.set_teacher_share(cfg.teacher_share(version - 1, k));
         collector.collect_into(policy.as_ref(), &layout, loan.payload_mut())?;
         let t2 = std::time::Instant::now();
         let finished = collector.finished();

@@ -281,6 +281,7 @@ pub fn run_learner(
             sr,
             spl,
             max_policy_lag: lag,
+            beta: cfg.teacher_share(u, k),
             ppo: stats,
             val: None,
         };

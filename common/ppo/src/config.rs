@@ -9,6 +9,18 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::PpoError;
 
+/// What an update minimises (see [`crate::loss`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Objective {
+    /// PPO's clipped surrogate, value and entropy terms (paper eq. 2–3).
+    #[default]
+    Ppo,
+    /// Imitation of the teacher's actions (DAgger's update): cross-entropy against the
+    /// teacher label in place of the surrogate, the same value and entropy terms.
+    Imitation,
+}
+
 /// Hyper-parameters of one PPO learner.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -109,9 +109,14 @@ mod tests {
         let a1 = [(-1.0, 2.0, true), (5.0, 7.0, false), (0.5, 1.0, true), (-0.5, 0.0, true)];
         for t in 0..4 {
             let (reward, value) = a0[t];
-            r.record(t, 0, 0, AgentStep { action: 0, log_prob: 0.0, value, reward, active: true });
+            r.record(
+                t,
+                0,
+                0,
+                AgentStep { action: 0, teacher: 0, log_prob: 0.0, value, reward, active: true },
+            );
             let (reward, value, active) = a1[t];
-            r.record(t, 0, 1, AgentStep { action: 0, log_prob: 0.0, value, reward, active });
+            r.record(t, 0, 1, AgentStep { action: 0, teacher: 0, log_prob: 0.0, value, reward, active });
         }
         r.set_done(1, 0, true);
         r.set_bootstrap(0, 0, 3.0, true);

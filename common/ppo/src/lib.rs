@@ -80,13 +80,13 @@ pub mod minibatch;
 pub mod rollout;
 pub mod update;
 
-pub use config::{linear_lr, PpoConfig};
+pub use config::{linear_lr, Objective, PpoConfig};
 pub use error::PpoError;
 pub use gae::{explained_variance, Advantages};
-pub use loss::{ppo_loss, LossStats, PpoLoss};
+pub use loss::{greedy, imitation_loss, ppo_loss, LossStats, PpoLoss};
 pub use minibatch::{minibatch_envs, Batch};
 pub use rollout::{AgentStep, Rollout};
-pub use update::{update, UpdateStats};
+pub use update::{update, update_with, UpdateStats};
 
 /// Proptest settings for this crate's tests: a fixed seed so that CI runs the same cases
 /// every time, and no regression files written into the source tree.

@@ -16,6 +16,12 @@
 //! divide by zero for an agent frozen for a whole minibatch); the pooled mean weights every
 //! decision equally and is what cleanrl/MAPPO-style implementations compute.
 //!
+//! **Imitation** ([`Objective::Imitation`], DAgger's update) replaces the actor term by the
+//! cross-entropy of the logits against the teacher's action, `L_actor = −log π_θ(a*_i|s_i)`,
+//! and keeps the critic and entropy terms and the masked mean as they are: the critic
+//! regresses the environment's returns under the behaviour policy, so that it is ready
+//! when PPO takes over from the imitated weights.
+//!
 //! Inactive rows are neutralised before the mask multiply (their behaviour log-prob is
 //! replaced by the current one, their advantage by 0, their return and old value by the
 //! current value), so that garbage recorded for a frozen agent (a log-prob far from the
@@ -24,7 +30,7 @@
 use mastavn_nn::{Tape, Tensor, Var};
 use serde::Serialize;
 
-use crate::config::PpoConfig;
+use crate::config::{Objective, PpoConfig};
 use crate::error::PpoError;
 use crate::gae::explained_variance;
 use crate::minibatch::Batch;
@@ -47,6 +53,8 @@ pub struct LossStats {
     pub clip_fraction: f32,
     /// Explained variance of the returns by the current values (NaN if undefined).
     pub explained_variance: f32,
+    /// Fraction of rows whose largest logit is the teacher's action.
+    pub teacher_agreement: f32,
     /// Number of active rows the means are over.
     pub active: usize,
 }
@@ -89,6 +97,31 @@ pub fn ppo_loss_part(
     cfg: &PpoConfig,
     minibatch_active: usize,
 ) -> Result<PpoLoss, PpoError> {
+    loss_part(tape, (logits, values), batch, cfg, minibatch_active, Objective::Ppo)
+}
+
+/// The imitation loss of `batch` (see the module docs): [`ppo_loss`] with the actor term
+/// the cross-entropy against `batch.teacher`.
+pub fn imitation_loss(
+    tape: &mut Tape<'_>,
+    logits: Var,
+    values: Var,
+    batch: &Batch,
+    cfg: &PpoConfig,
+) -> Result<PpoLoss, PpoError> {
+    loss_part(tape, (logits, values), batch, cfg, batch.active_count(), Objective::Imitation)
+}
+
+/// The loss of `objective` on one part of a minibatch whose active rows number
+/// `minibatch_active` (see [`ppo_loss_part`]).
+pub fn loss_part(
+    tape: &mut Tape<'_>,
+    (logits, values): (Var, Var),
+    batch: &Batch,
+    cfg: &PpoConfig,
+    minibatch_active: usize,
+    objective: Objective,
+) -> Result<PpoLoss, PpoError> {
     let b = batch.len();
     let ls = tape.shape(logits);
     if ls.rank() != 2 || ls.dims()[0] != b {
@@ -106,6 +139,7 @@ pub fn ppo_loss_part(
         ("batch.returns", batch.returns.len()),
         ("batch.old_values", batch.old_values.len()),
         ("batch.active", batch.active.len()),
+        ("batch.teacher", batch.teacher.len()),
     ] {
         if len != b {
             return Err(shape_err(what, format!("{b} rows (one per action)"), vec![len]));
@@ -128,15 +162,24 @@ pub fn ppo_loss_part(
     let old_v = constant(old_v)?;
     let mask = constant(batch.active.iter().map(|&a| if a { 1.0 } else { 0.0 }).collect())?;
 
-    // Clipped surrogate. `minimum` routes the gradient to the unclipped term on ties, so
-    // inside the clip range the ratio's gradient flows and outside it is cut by the clamp.
-    let log_ratio = tape.sub(logp, old_logp)?;
-    let ratio = tape.exp(log_ratio);
-    let surr = tape.mul(ratio, adv)?;
-    let clipped_ratio = tape.clamp(ratio, 1.0 - cfg.clip, 1.0 + cfg.clip);
-    let surr_clipped = tape.mul(clipped_ratio, adv)?;
-    let surr_min = tape.minimum(surr, surr_clipped)?;
-    let policy_loss = tape.neg(surr_min);
+    let policy_loss = match objective {
+        Objective::Ppo => {
+            // Clipped surrogate. `minimum` routes the gradient to the unclipped term on ties,
+            // so inside the clip range the ratio's gradient flows and outside it is cut by
+            // the clamp.
+            let log_ratio = tape.sub(logp, old_logp)?;
+            let ratio = tape.exp(log_ratio);
+            let surr = tape.mul(ratio, adv)?;
+            let clipped_ratio = tape.clamp(ratio, 1.0 - cfg.clip, 1.0 + cfg.clip);
+            let surr_clipped = tape.mul(clipped_ratio, adv)?;
+            let surr_min = tape.minimum(surr, surr_clipped)?;
+            tape.neg(surr_min)
+        }
+        Objective::Imitation => {
+            let teacher_logp = tape.categorical_log_prob(logits, &batch.teacher)?;
+            tape.neg(teacher_logp)
+        }
+    };
 
     // Clipped value loss.
     let dv = tape.sub(values, old_v)?;
@@ -160,13 +203,15 @@ pub fn ppo_loss_part(
     let total = tape.sum(masked);
     let loss = tape.scale(total, 1.0 / minibatch_active.max(1) as f32);
 
-    let stats = stats(tape, &Rows { loss, logp, values, policy_loss, value_loss, entropy }, batch, cfg.clip);
+    let rows = Rows { loss, logits, logp, values, policy_loss, value_loss, entropy };
+    let stats = stats(tape, &rows, batch, cfg.clip);
     Ok(PpoLoss { loss, stats })
 }
 
 /// The nodes the statistics read.
 struct Rows {
     loss: Var,
+    logits: Var,
     logp: Var,
     values: Var,
     policy_loss: Var,
@@ -188,6 +233,13 @@ fn stats(tape: &Tape<'_>, rows: &Rows, batch: &Batch, clip: f32) -> LossStats {
         kl += (r - 1.0) - log_r;
         clipped += usize::from((r - 1.0).abs() > clip as f64);
     }
+    let logits = tape.value(rows.logits);
+    let width = logits.dims()[1];
+    let agreed = (0..batch.len())
+        .filter(|&i| {
+            batch.active[i] && greedy(&logits.data()[i * width..(i + 1) * width]) == batch.teacher[i]
+        })
+        .count();
     LossStats {
         loss: tape.value(rows.loss).data()[0],
         policy_loss: mean(rows.policy_loss),
@@ -196,8 +248,14 @@ fn stats(tape: &Tape<'_>, rows: &Rows, batch: &Batch, clip: f32) -> LossStats {
         approx_kl: (kl * inv) as f32,
         clip_fraction: (clipped as f64 * inv) as f32,
         explained_variance: explained_variance(tape.value(rows.values).data(), &batch.returns, &batch.active),
+        teacher_agreement: (agreed as f64 * inv) as f32,
         active,
     }
+}
+
+/// The index of the largest logit, the first on ties: the greedy action.
+pub fn greedy(logits: &[f32]) -> usize {
+    (0..logits.len()).max_by(|&a, &b| logits[a].total_cmp(&logits[b]).then(b.cmp(&a))).unwrap_or(0)
 }
 
 #[cfg(test)]

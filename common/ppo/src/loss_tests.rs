@@ -18,6 +18,7 @@ fn batch(r: Rows) -> Batch {
         envs: vec![0],
         steps: r.actions.len(),
         agents: 1,
+        teacher: r.actions.clone(),
         actions: r.actions,
         old_log_probs: r.old_lp,
         advantages: r.adv,
@@ -259,4 +260,121 @@ fn mismatched_shapes_are_refused_with_the_input_named() {
         Err(PpoError::Shape { what: "batch.returns", .. })
     ));
     assert!(ppo_loss(&mut t, l2, v2, &b, &cfg).is_ok());
+}
+
+/// The imitation loss and its gradients w.r.t. logits and values.
+fn imitation_and_grads(logits: &Tensor, values: &Tensor, b: &Batch, cfg: &PpoConfig) -> (LossStats, Tensor) {
+    let mut t = Tape::new();
+    let (l, v) = (t.leaf(logits.clone()), t.leaf(values.clone()));
+    let out = imitation_loss(&mut t, l, v, b, cfg).unwrap();
+    let g = t.backward(out.loss).unwrap();
+    (out.stats, g.wrt(l).cloned().unwrap_or_else(|| Tensor::zeros(logits.dims()).unwrap()))
+}
+
+#[test]
+fn imitation_is_the_cross_entropy_against_the_teacher_over_active_rows() {
+    // Only the actor term: the mean over active rows of −log softmax(z)[a*], whatever the
+    // actions taken, advantages and behaviour log-probs say.
+    let cfg = PpoConfig { value_coef: 0.0, entropy_coef: 0.0, ..PpoConfig::default() };
+    let logits = randn(&[4, 4], 31);
+    let teacher = vec![2, 0, 3, 1];
+    let lp = current_log_probs(&logits, &teacher);
+    let b = Batch {
+        teacher: teacher.clone(),
+        ..batch(Rows {
+            actions: vec![0, 1, 1, 3],
+            old_lp: vec![-1000.0, 0.0, -3.0, 5.0],
+            adv: vec![1e6, -1.0, 2.0, 0.0],
+            ret: vec![0.0; 4],
+            old_v: vec![0.0; 4],
+            active: vec![true, false, true, true],
+        })
+    };
+    let (s, g) = imitation_and_grads(&logits, &Tensor::zeros(&[4]).unwrap(), &b, &cfg);
+    let want = -(lp[0] + lp[2] + lp[3]) / 3.0;
+    assert!((s.loss - want).abs() < 1e-5 && (s.policy_loss - want).abs() < 1e-5, "{s:?} vs {want}");
+    assert_eq!(s.active, 3);
+    // d/dz of −log p[a*] / 3 is (p − onehot(a*)) / 3 on active rows, nothing on the frozen one.
+    let mut tape = Tape::no_grad();
+    let l = tape.constant(logits.clone());
+    let lse: Vec<f32> = (0..4)
+        .map(|r| {
+            let row = &tape.value(l).data()[4 * r..4 * r + 4];
+            let m = row.iter().fold(f32::NEG_INFINITY, |m, &x| m.max(x));
+            m + row.iter().map(|x| (x - m).exp()).sum::<f32>().ln()
+        })
+        .collect();
+    for r in 0..4 {
+        for k in 0..4 {
+            let want = if r == 1 {
+                0.0
+            } else {
+                ((logits.data()[4 * r + k] - lse[r]).exp() - f32::from(u8::from(k == teacher[r]))) / 3.0
+            };
+            assert!(
+                (g.data()[4 * r + k] - want).abs() < 1e-5,
+                "row {r} action {k}: {} vs {want}",
+                g.data()[4 * r + k]
+            );
+        }
+    }
+}
+
+#[test]
+fn imitation_loss_passes_a_finite_difference_check() {
+    let cfg = PpoConfig { value_clip: 0.2, entropy_coef: 0.05, ..PpoConfig::default() };
+    let logits = randn(&[6, 4], 41);
+    let old_v = vec![0.0, 0.5, -0.5, 1.0, 0.2, -1.0];
+    let dv = [0.5, -0.05, 0.05, -0.5, 0.4, 0.1];
+    let values = Tensor::from_vec(&[6], old_v.iter().zip(dv).map(|(o, d)| o + d).collect()).unwrap();
+    let b = Batch {
+        teacher: vec![3, 1, 0, 2, 2, 1],
+        ..batch(Rows {
+            actions: vec![0, 1, 2, 3, 3, 2],
+            old_lp: vec![-1.0; 6],
+            adv: vec![0.0; 6],
+            ret: vec![1.5, 0.0, 1.0, -2.0, -0.5, 1.0],
+            old_v,
+            active: vec![true, true, false, true, true, true],
+        })
+    };
+    let report = check_gradients(&[logits, values], &GradCheckConfig::default(), |t, v| {
+        imitation_loss(t, v[0], v[1], &b, &cfg)
+            .map(|l| l.loss)
+            .map_err(|e| NnError::Invalid { op: "imitation_loss", msg: e.to_string() })
+    })
+    .unwrap();
+    assert!(report.passed(), "{report}");
+    assert_eq!(report.checked, 6 * 4 + 6);
+}
+
+#[test]
+fn teacher_agreement_counts_active_rows_whose_greedy_action_is_the_label() {
+    // Rows' greedy actions 1, 2, 0 (a tie between 0 and 3 goes to 0), 3; labels 1, 0, 0, 3;
+    // the last row is inactive: 2 of 3 active rows agree.
+    let logits =
+        Tensor::from_vec(&[4, 4], vec![0., 2., 1., 0., 0., 1., 3., 0., 5., 1., 1., 5., 0., 0., 0., 1.])
+            .unwrap();
+    let rows = || Rows {
+        actions: vec![0; 4],
+        old_lp: vec![0.0; 4],
+        adv: vec![0.0; 4],
+        ret: vec![0.0; 4],
+        old_v: vec![0.0; 4],
+        active: vec![true, true, true, false],
+    };
+    let b = Batch { teacher: vec![1, 0, 0, 3], ..batch(rows()) };
+    let cfg = PpoConfig::default();
+    let (s, _) = imitation_and_grads(&logits, &Tensor::zeros(&[4]).unwrap(), &b, &cfg);
+    assert!((s.teacher_agreement - 2.0 / 3.0).abs() < 1e-6, "{s:?}");
+    let (p, _, _) = loss_and_grads(&logits, &Tensor::zeros(&[4]).unwrap(), &b, &cfg);
+    assert_eq!(p.teacher_agreement, s.teacher_agreement, "PPO reports the same statistic");
+    assert_eq!(greedy(&[5.0, 1.0, 1.0, 5.0]), 0);
+    let short = Batch { teacher: vec![0], ..b };
+    let mut t = Tape::new();
+    let (l, v) = (t.leaf(logits), t.leaf(Tensor::zeros(&[4]).unwrap()));
+    assert!(matches!(
+        imitation_loss(&mut t, l, v, &short, &cfg),
+        Err(PpoError::Shape { what: "batch.teacher", .. })
+    ));
 }

@@ -53,6 +53,8 @@ pub struct Batch {
     pub agents: usize,
     /// Actions taken.
     pub actions: Vec<usize>,
+    /// The teacher's actions (imitation's labels).
+    pub teacher: Vec<usize>,
     /// Behaviour log-probabilities of the actions.
     pub old_log_probs: Vec<f32>,
     /// Advantages (normalised or not, see [`Batch::normalize_advantages`]).
@@ -75,6 +77,7 @@ impl Batch {
             steps,
             agents,
             actions: Vec::with_capacity(n),
+            teacher: Vec::with_capacity(n),
             old_log_probs: Vec::with_capacity(n),
             advantages: Vec::with_capacity(n),
             returns: Vec::with_capacity(n),
@@ -86,6 +89,7 @@ impl Batch {
                 // Agents of one (t, e) are contiguous in both layouts.
                 let s = rollout.idx(t, e, 0)..rollout.idx(t, e, 0) + agents;
                 b.actions.extend_from_slice(&rollout.actions()[s.clone()]);
+                b.teacher.extend_from_slice(&rollout.teacher()[s.clone()]);
                 b.old_log_probs.extend_from_slice(&rollout.log_probs()[s.clone()]);
                 b.old_values.extend_from_slice(&rollout.values()[s.clone()]);
                 b.active.extend_from_slice(&rollout.active()[s.clone()]);
@@ -107,6 +111,7 @@ impl Batch {
             steps: self.steps,
             agents: n,
             actions: Vec::with_capacity(self.steps * w),
+            teacher: Vec::with_capacity(self.steps * w),
             old_log_probs: Vec::with_capacity(self.steps * w),
             advantages: Vec::with_capacity(self.steps * w),
             returns: Vec::with_capacity(self.steps * w),
@@ -116,6 +121,7 @@ impl Batch {
         for t in 0..self.steps {
             let s = (t * k + js.start) * n..(t * k + js.end) * n;
             b.actions.extend_from_slice(&self.actions[s.clone()]);
+            b.teacher.extend_from_slice(&self.teacher[s.clone()]);
             b.old_log_probs.extend_from_slice(&self.old_log_probs[s.clone()]);
             b.advantages.extend_from_slice(&self.advantages[s.clone()]);
             b.returns.extend_from_slice(&self.returns[s.clone()]);
@@ -206,8 +212,14 @@ mod tests {
             for e in 0..3 {
                 for n in 0..2 {
                     let code = (100 * t + 10 * e + n) as f32;
-                    let s =
-                        AgentStep { action: n, log_prob: code, value: -code, reward: 0.0, active: n == 0 };
+                    let s = AgentStep {
+                        action: n,
+                        teacher: e,
+                        log_prob: code,
+                        value: -code,
+                        reward: 0.0,
+                        active: n == 0,
+                    };
                     r.record(t, e, n, s);
                 }
             }
@@ -219,6 +231,7 @@ mod tests {
         assert_eq!(b.old_values[b.row(1, 0, 1)], -121.0);
         assert_eq!(b.advantages[b.row(1, 1, 0)], r.idx(1, 0, 0) as f32);
         assert_eq!(b.actions, vec![0, 1, 0, 1, 0, 1, 0, 1]);
+        assert_eq!(b.teacher, vec![2, 2, 0, 0, 2, 2, 0, 0]);
         assert_eq!(b.active_count(), 4);
     }
 
@@ -227,6 +240,7 @@ mod tests {
         let mut r = Rollout::new(3, 4, 2);
         for i in 0..r.len() {
             r.actions_mut()[i] = i % 4;
+            r.teacher_mut()[i] = (i / 2) % 4;
             r.log_probs_mut()[i] = i as f32;
             r.active_mut()[i] = i % 3 != 0;
         }

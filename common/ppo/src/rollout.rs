@@ -1,4 +1,4 @@
-//! The rollout buffers: everything PPO needs about one segment of T steps × E environments ×
+//! The rollout buffers: everything PPO (and imitation of a teacher) needs about one segment of T steps × E environments ×
 //! N agents, except the observations (the caller keeps those in whatever layout its model
 //! reads, and re-evaluates the model on them during the update).
 //!
@@ -12,6 +12,9 @@
 pub struct AgentStep {
     /// The action taken.
     pub action: usize,
+    /// The teacher's action from the same pose (the oracle's: the first action of a
+    /// shortest path with the fewest actions), the label imitation trains on.
+    pub teacher: usize,
     /// log π_behaviour(action | observation) under the weights that chose it.
     pub log_prob: f32,
     /// V(observation) under the same weights.
@@ -29,6 +32,7 @@ pub struct Rollout {
     envs: usize,
     agents: usize,
     actions: Vec<usize>,
+    teacher: Vec<usize>,
     log_probs: Vec<f32>,
     values: Vec<f32>,
     rewards: Vec<f32>,
@@ -48,6 +52,7 @@ impl Rollout {
             envs,
             agents,
             actions: vec![0; n],
+            teacher: vec![0; n],
             log_probs: vec![0.0; n],
             values: vec![0.0; n],
             rewards: vec![0.0; n],
@@ -61,6 +66,7 @@ impl Rollout {
     /// Resets every buffer to zero / false, with every agent active, keeping allocations.
     pub fn clear(&mut self) {
         self.actions.fill(0);
+        self.teacher.fill(0);
         self.log_probs.fill(0.0);
         self.values.fill(0.0);
         self.rewards.fill(0.0);
@@ -114,6 +120,7 @@ impl Rollout {
     pub fn record(&mut self, t: usize, e: usize, n: usize, s: AgentStep) {
         let i = self.idx(t, e, n);
         self.actions[i] = s.action;
+        self.teacher[i] = s.teacher;
         self.log_probs[i] = s.log_prob;
         self.values[i] = s.value;
         self.rewards[i] = s.reward;
@@ -147,6 +154,16 @@ impl Rollout {
     /// Actions, `[t][e][n]`, for writing.
     pub fn actions_mut(&mut self) -> &mut [usize] {
         &mut self.actions
+    }
+
+    /// The teacher's actions, `[t][e][n]`.
+    pub fn teacher(&self) -> &[usize] {
+        &self.teacher
+    }
+
+    /// The teacher's actions, for writing.
+    pub fn teacher_mut(&mut self) -> &mut [usize] {
+        &mut self.teacher
     }
 
     /// Behaviour log-probabilities of the actions, `[t][e][n]`.
@@ -252,12 +269,13 @@ mod tests {
     #[test]
     fn record_and_clear_write_in_place() {
         let mut r = Rollout::new(2, 2, 2);
-        let s = AgentStep { action: 3, log_prob: -0.5, value: 1.5, reward: 2.0, active: false };
+        let s = AgentStep { action: 3, teacher: 1, log_prob: -0.5, value: 1.5, reward: 2.0, active: false };
         r.record(1, 0, 1, s);
         r.set_done(1, 1, true);
         r.set_bootstrap(1, 0, 4.0, false);
         let i = r.idx(1, 0, 1);
         assert_eq!((r.actions()[i], r.log_probs()[i], r.values()[i], r.rewards()[i]), (3, -0.5, 1.5, 2.0));
+        assert_eq!(r.teacher()[i], 1);
         assert!(!r.active()[i] && r.active_count() == 7);
         assert!(r.done(1, 1) && !r.done(1, 0) && r.dones()[3]);
         assert_eq!((r.bootstrap_values()[2], r.bootstrap_active()[2]), (4.0, false));

@@ -28,10 +28,10 @@ use mastavn_nn::optim::{clip_grad_norm, Adam};
 use mastavn_nn::{Gradients, ParamStore, Tape, Var};
 use serde::Serialize;
 
-use crate::config::PpoConfig;
+use crate::config::{Objective, PpoConfig};
 use crate::error::PpoError;
 use crate::gae::{explained_variance, Advantages};
-use crate::loss::{ppo_loss_part, LossStats};
+use crate::loss::{loss_part, LossStats};
 use crate::minibatch::{minibatch_envs, Batch};
 use crate::rollout::Rollout;
 
@@ -51,6 +51,10 @@ pub struct UpdateStats {
     pub approx_kl: f32,
     /// Mean fraction of clipped ratios.
     pub clip_fraction: f32,
+    /// Mean share of active agent-steps whose greedy action (the largest logit, before
+    /// each optimiser step) was the teacher's, in [0, 1].
+    #[serde(default)]
+    pub teacher_agreement: f32,
     /// Explained variance of the returns by the rollout's (behaviour) values, over active
     /// agent-steps, as cleanrl logs it; NaN if undefined.
     pub explained_variance: f32,
@@ -76,6 +80,24 @@ pub struct UpdateStats {
 /// closure's contract), at the learning rate in `adam.config.lr`. `seed` fixes the minibatch shuffle; pass a different one per update
 /// (for example `run_seed ^ update_index`) for fresh shuffles.
 pub fn update<F>(
+    cfg: &PpoConfig,
+    store: &mut ParamStore,
+    adam: &mut Adam,
+    rollout: &Rollout,
+    seed: u64,
+    model: F,
+) -> Result<UpdateStats, PpoError>
+where
+    F: for<'a> Fn(&mut Tape<'a>, &'a ParamStore, &[usize]) -> mastavn_nn::Result<(Var, Var)> + Sync,
+{
+    update_with(Objective::Ppo, cfg, store, adam, rollout, seed, model)
+}
+
+/// [`update`] minimising `objective`: with [`Objective::Imitation`] each minibatch's loss is
+/// [`crate::imitation_loss`]'s (the rollout's teacher labels; the advantages go unused,
+/// the returns still train the critic); everything else is the same.
+pub fn update_with<F>(
+    objective: Objective,
     cfg: &PpoConfig,
     store: &mut ParamStore,
     adam: &mut Adam,
@@ -117,7 +139,7 @@ where
             }
 
             store.zero_grad();
-            let s = minibatch_gradients(cfg, store, &batch, &model)?;
+            let s = minibatch_gradients(objective, cfg, store, &batch, &model)?;
             let norm = clip_grad_norm(store, cfg.max_grad_norm);
             adam.step(store)?;
 
@@ -130,6 +152,7 @@ where
             sums.entropy += s.entropy;
             sums.approx_kl += s.approx_kl;
             sums.clip_fraction += s.clip_fraction;
+            sums.teacher_agreement += s.teacher_agreement;
         }
     }
 
@@ -140,6 +163,7 @@ where
     stats.entropy = sums.entropy * inv;
     stats.approx_kl = sums.approx_kl * inv;
     stats.clip_fraction = sums.clip_fraction * inv;
+    stats.teacher_agreement = sums.teacher_agreement * inv;
     stats.grad_norm = (grad_norm_sum * inv as f64) as f32;
     Ok(stats)
 }
@@ -165,6 +189,7 @@ pub fn part_ranges(envs: usize, threads: usize) -> Vec<Range<usize>> {
 /// gradients are added in part order, so the sum does not depend on which thread
 /// finishes first. Returns the minibatch's loss statistics.
 fn minibatch_gradients<F>(
+    objective: Objective,
     cfg: &PpoConfig,
     store: &mut ParamStore,
     batch: &Batch,
@@ -186,7 +211,7 @@ where
         };
         let mut tape = Tape::new();
         let (logits, values) = model(&mut tape, shared, &part.envs)?;
-        let out = ppo_loss_part(&mut tape, logits, values, part, cfg, active)?;
+        let out = loss_part(&mut tape, (logits, values), part, cfg, active, objective)?;
         Ok((tape.backward(out.loss)?, out.stats))
     };
     let results: Vec<Result<(Gradients, LossStats), PpoError>> = std::thread::scope(|scope| {
@@ -209,6 +234,7 @@ where
         sum.entropy += s.entropy * w;
         sum.approx_kl += s.approx_kl * w;
         sum.clip_fraction += s.clip_fraction * w;
+        sum.teacher_agreement += s.teacher_agreement * w;
         sum.active += s.active;
     }
     Ok(sum)
@@ -268,6 +294,25 @@ mod tests {
         // Action 3 has the highest reward, so its logit grows most.
         let d = wa.data();
         assert!(d[3] > d[2] && d[2] > d[1] && d[1] > d[0], "{wa:?}");
+    }
+
+    #[test]
+    fn imitation_moves_the_policy_to_the_teacher_whatever_was_rewarded() {
+        // Rewards favour action 3 (PPO's pick, above); the teacher says 1 everywhere.
+        let cfg = PpoConfig { minibatches: 2, epochs: 3, lr: 1e-2, ..PpoConfig::default() };
+        let mut r = rollout(4);
+        r.teacher_mut().fill(1);
+        let mut store = ParamStore::new();
+        let model = shared_model(&mut store);
+        let mut adam = Adam::new(cfg.adam_config(), &store);
+        let first = update_with(Objective::Imitation, &cfg, &mut store, &mut adam, &r, 5, &model).unwrap();
+        // Its first optimiser step saw uniform logits, whose tie goes to action 0.
+        assert!(first.teacher_agreement < 1.0, "{first:?}");
+        let stats = update_with(Objective::Imitation, &cfg, &mut store, &mut adam, &r, 6, &model).unwrap();
+        let w = store.value(store.id("logits").unwrap()).data().to_vec();
+        assert_eq!(crate::greedy(&w), 1, "{w:?}");
+        assert_eq!(stats.teacher_agreement, 1.0, "{stats:?}");
+        assert!(stats.policy_loss < first.policy_loss && stats.policy_loss < 4f32.ln(), "{stats:?}");
     }
 
     #[test]

@@ -184,6 +184,7 @@ fn ppo_learns_the_optimal_corridor_policy() {
                     let i = e * agents + n;
                     let s = AgentStep {
                         action: actions[i],
+                        teacher: 0,
                         log_prob: logp[i],
                         value: values[i],
                         reward: rewards[n],

@@ -354,6 +354,37 @@ mod graph_tests {
         assert_eq!(f.optimal_actions(p), brute_force_actions(&s, b, p));
     }
 
+    /// The teacher (DAgger's labels) from every pose of a scene: following
+    /// `best_action` reaches the target and stops there after exactly
+    /// `optimal_actions` actions.
+    #[test]
+    fn the_teacher_from_every_pose_reaches_the_target_in_the_oracle_count() {
+        let scene = SceneSet::ReplicaLike.generate(0);
+        let n = scene.num_nodes() as u32;
+        let mut f = GoalField::default();
+        f.compute(&scene, n / 2);
+        let mut poses = 0;
+        for node in (0..n).filter(|&v| f.distance(v) != UNREACHABLE) {
+            for h in Heading::ALL {
+                let start = Pose { node, heading: h };
+                let (mut pose, mut taken) = (start, 0);
+                loop {
+                    taken += 1;
+                    assert!(taken <= f.optimal_actions(start), "{start:?}: more actions than the oracle's");
+                    match f.best_action(&scene, pose) {
+                        Action::Stop => break,
+                        Action::MoveForward => pose.node = scene.neighbour(pose.node, pose.heading),
+                        Action::TurnLeft => pose.heading = pose.heading.left(),
+                        Action::TurnRight => pose.heading = pose.heading.right(),
+                    }
+                }
+                assert_eq!((pose.node, taken), (f.target(), f.optimal_actions(start)), "{start:?}");
+                poses += 1;
+            }
+        }
+        assert!(poses > 400, "{poses} poses");
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(48))]
 

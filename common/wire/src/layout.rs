@@ -5,6 +5,10 @@ use iceoryx2::prelude::ZeroCopySend;
 /// First field of every header: "MASTAVN1" in ASCII.
 pub const MAGIC: u64 = u64::from_le_bytes(*b"MASTAVN1");
 
+/// Actions an agent chooses from (STOP, forward, left, right): every action and teacher
+/// label of a rollout is one of `0..ACTIONS`, written as a float.
+pub const ACTIONS: usize = 4;
+
 /// Sizes that fix a rollout's layout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, ZeroCopySend)]
 #[repr(C)]
@@ -71,6 +75,8 @@ pub struct RolloutLayout {
     pub state: usize,
     /// Actions (as floats), `T·E·N`.
     pub actions: usize,
+    /// The teacher's actions (as floats), `T·E·N`.
+    pub teacher: usize,
     /// Behaviour log-probabilities, `T·E·N`.
     pub log_probs: usize,
     /// Behaviour values, `T·E·N`.
@@ -104,6 +110,7 @@ impl RolloutLayout {
         let audio = take(steps * dims.audio_len as usize);
         let state = take(e * n * dims.state_len as usize);
         let actions = take(steps);
+        let teacher = take(steps);
         let log_probs = take(steps);
         let values = take(steps);
         let rewards = take(steps);
@@ -117,6 +124,7 @@ impl RolloutLayout {
             audio,
             state,
             actions,
+            teacher,
             log_probs,
             values,
             rewards,
@@ -147,6 +155,8 @@ pub enum Reject {
     Length,
     /// A NaN or infinity in the payload.
     NonFinite,
+    /// An action or teacher label that is not one of `0..ACTIONS`.
+    Action,
     /// Weights whose version is not newer than the one already held.
     StaleVersion,
 }
@@ -188,7 +198,16 @@ pub fn validate_on(
     if !all_finite_on(payload, threads) {
         return Err(Reject::NonFinite);
     }
+    let steps = layout.teacher - layout.actions;
+    if !payload[layout.actions..layout.teacher + steps].iter().all(|&a| is_action(a)) {
+        return Err(Reject::Action);
+    }
     Ok(())
+}
+
+/// Whether `a` is an action index written as a float: a whole number in `0..ACTIONS`.
+fn is_action(a: f32) -> bool {
+    (0.0..ACTIONS as f32).contains(&a) && a.fract() == 0.0
 }
 
 /// Below this many floats a payload is scanned on the calling thread alone.
@@ -235,6 +254,8 @@ mod tests {
         assert_eq!(l.audio, steps * 5);
         assert_eq!(l.state, steps * 9);
         assert_eq!(l.actions, steps * 9 + 4 * 3);
+        assert_eq!(l.teacher, l.actions + steps);
+        assert_eq!(l.log_probs, l.teacher + steps);
         assert_eq!(l.dones, l.active + steps);
         assert_eq!(l.len, l.bootstrap_active + 4);
         assert_eq!(l.bytes(), 4 * l.len);
@@ -282,6 +303,15 @@ mod tests {
         let h =
             RolloutHeader { magic: MAGIC, run: 5, dims: d, payload_len: l.len as u64, ..Default::default() };
         let mut p = vec![0.5f32; l.len];
+        let labels = l.actions..l.log_probs;
+        p[labels.clone()].fill(3.0);
+        assert_eq!(validate(&h, &p, 5, &d), Ok(()));
+        for (at, bad) in [(l.actions, 4.0), (l.actions + 5, -1.0), (l.teacher, 0.5), (l.log_probs - 1, 7.0)] {
+            let keep = std::mem::replace(&mut p[at], bad);
+            assert_eq!(validate(&h, &p, 5, &d), Err(Reject::Action), "{bad} at {at}");
+            p[at] = keep;
+        }
+        p[labels].fill(0.0);
         assert_eq!(validate(&h, &p, 5, &d), Ok(()));
         assert_eq!(validate(&h, &p, 6, &d), Err(Reject::ForeignRun));
         assert_eq!(validate(&RolloutHeader { magic: 1, ..h }, &p, 5, &d), Err(Reject::Magic));

@@ -22,7 +22,7 @@ pub mod layout;
 pub mod transport;
 pub mod weights;
 
-pub use layout::{validate, validate_on, Reject, RolloutDims, RolloutHeader, RolloutLayout, MAGIC};
+pub use layout::{validate, validate_on, Reject, RolloutDims, RolloutHeader, RolloutLayout, ACTIONS, MAGIC};
 pub use transport::{
     now_ns, ReceivedRollout, RolloutLoan, RolloutReceiver, RolloutSender, SegmentStats, TransportError,
 };

@@ -90,8 +90,17 @@ fn rollouts(a: &BenchIpcArgs) -> Result<()> {
             // send up while the receiver has not attached to this sender's
             // connection yet and its queue is full) is sent again.
             let mut resent = 0u64;
+            let labels = {
+                let l = RolloutLayout::new(dims);
+                l.actions..l.log_probs
+            };
+            // Every float `v` but the action and teacher label (the receiver refuses non-actions).
+            let fill = |p: &mut [f32], v: f32| {
+                p.fill(v);
+                p[labels.clone()].fill(0.0);
+            };
             let mut send = |tx: &mut RolloutSender, version: u64, v: f32| -> Result<()> {
-                while tx.send(version, SegmentStats::default(), |p| p.fill(v))?.is_none() {
+                while tx.send(version, SegmentStats::default(), |p| fill(p, v))?.is_none() {
                     resent += 1;
                 }
                 Ok(())

@@ -1,0 +1,78 @@
+//! A learning test of DAgger on the whole training stack (the simulator, the
+//! acoustics, MAST, the collector and the imitation update), small enough for
+//! CI: a team of two imitating the oracle on two fixed episodes of one scene.
+//! It can fail: playing the episodes alone (greedy, no teacher), the
+//! student must come to pick the teacher's action from what it sees and
+//! hears far more often than its initial weights do.
+
+use mastavn_learner::config::TrainConfig;
+use mastavn_learner::eval::{evaluate, NeuralPolicy};
+use mastavn_learner::train::{build_policy, build_world, eval_episodes, obs_spec, train_inline};
+use mastavn_model::Policy;
+use mastavn_sim::{EnvConfig, World};
+
+const TINY_DAGGER: &str = r#"
+seed = 3
+algo = "dagger"
+total_env_steps = 3840
+rollout_steps = 16
+
+[env]
+set = "mp3d-like"
+scenes = 1
+episodes = 2
+agents = 2
+envs = 4
+image_size = 32
+max_steps = 60
+
+[model]
+stop_bias = -3.0
+
+[model.mast]
+d_model = 16
+heads = 2
+mlp_hidden = 16
+depth_patch = 8
+
+[dagger]
+beta_start = 1.0
+beta_end = 0.5
+beta_env_steps = 0
+
+[ppo]
+lr = 0.002
+epochs = 4
+minibatches = 2
+entropy_coef = 0.0
+value_coef = 0.05
+
+[eval]
+episodes = 2
+training_episodes = true
+"#;
+
+/// The greedy student playing the training episodes alone: (SR %, its
+/// agreement with the teacher %).
+fn play(cfg: &TrainConfig, world: &std::sync::Arc<World>, policy: &dyn Policy) -> (f64, f64) {
+    let eps = eval_episodes(cfg, world).unwrap();
+    let env = EnvConfig { agents: cfg.env.agents, max_steps: cfg.env.max_steps, reward: cfg.env.reward };
+    let r = evaluate(world, &eps, &mut NeuralPolicy::new(policy), env).unwrap();
+    (r.summary.sr.mean, r.teacher_agreement)
+}
+
+#[test]
+fn dagger_moves_the_students_agreement_with_the_teacher_up() {
+    let cfg = TrainConfig::parse(TINY_DAGGER, "tiny dagger").unwrap();
+    let world = build_world(&cfg, &[]).unwrap();
+    let init = build_policy(&cfg, obs_spec(&world)).unwrap();
+    let (sr0, agree0) = play(&cfg, &world, init.as_ref());
+    let (trained, report) = train_inline(&cfg, None, None, |_| {}).unwrap();
+    let (sr, agree) = play(&cfg, &world, trained.as_ref());
+    eprintln!("playing alone: SR {sr0:.0} → {sr:.0}, agreement with the teacher {agree0:.1} → {agree:.1}");
+    let log = &report.log;
+    assert_eq!(log.len(), 60, "3840 env steps / (16 steps × 4 envs)");
+    let beta: Vec<f64> = [0, 30, 59].iter().map(|&u| log[u].beta).collect();
+    assert!(beta[0] == 1.0 && (beta[1] - 0.75).abs() < 1e-12 && beta[2] > 0.5, "β {beta:?}");
+    assert!(agree > agree0 + 15.0, "agreement {agree0:.1} → {agree:.1}");
+}
