@@ -81,7 +81,10 @@ pub struct UpdateLog {
     /// in single-process training and in sync mode).
     #[serde(default)]
     pub max_policy_lag: u64,
-    /// DAgger's teacher share β of this update's rollouts (0 for PPO).
+    /// DAgger's teacher share β of this update's rollouts (0 for PPO); in
+    /// async mode, of those acted with the newest weights (older versions'
+    /// rollouts had the β of their version, up to `max_policy_lag` updates
+    /// earlier in the schedule).
     #[serde(default)]
     pub beta: f64,
     /// PPO statistics of this update.
