@@ -168,7 +168,7 @@ pub struct TrainArgs {
     /// under systemd (deploy/systemd/).
     #[arg(long, conflicts_with = "inline")]
     pub write_spec: Option<PathBuf>,
-    /// A preset (smoke, replica, mp3d, ablation-no-encoder,
+    /// A preset (smoke, replica-dagger, replica, mp3d, ablation-no-encoder,
     /// ablation-no-decoder, avnav) or a TOML file.
     #[arg(long, default_value = "smoke")]
     pub config: String,

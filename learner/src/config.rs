@@ -409,8 +409,9 @@ pub enum ConfigError {
 }
 
 /// The built-in presets, by name.
-pub const PRESETS: [(&str, &str); 6] = [
+pub const PRESETS: [(&str, &str); 7] = [
     ("smoke", include_str!("../../deploy/configs/smoke.toml")),
+    ("replica-dagger", include_str!("../../deploy/configs/replica-dagger.toml")),
     ("replica", include_str!("../../deploy/configs/replica.toml")),
     ("mp3d", include_str!("../../deploy/configs/mp3d.toml")),
     ("ablation-no-encoder", include_str!("../../deploy/configs/ablation-no-encoder.toml")),
@@ -589,6 +590,20 @@ impl TrainConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_preset_parses_and_the_dagger_preset_imitates_on_the_whole_split() {
+        for (name, _) in PRESETS {
+            TrainConfig::load(name).unwrap_or_else(|e| panic!("preset {name}: {e}"));
+        }
+        let d = TrainConfig::load("replica-dagger").unwrap();
+        assert_eq!(
+            (d.algo, d.env.scenes, d.env.episodes, d.env.set),
+            (Algo::Dagger, 0, 0, SceneSet::ReplicaLike)
+        );
+        assert_eq!((d.eval.split, d.validate.split), (Split::Test, Split::Val));
+        assert_eq!(d.teacher_share(0, 1), 1.0);
+    }
 
     #[test]
     fn the_teacher_share_falls_linearly_then_holds_and_is_zero_for_ppo() {

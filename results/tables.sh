@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Regenerates the results tables from the shipped checkpoints: every row is
+# `mastavn eval … --json` on the replica-like test split (500 episodes, seed 0,
+# heard and unheard sounds), its JSON kept in results/eval/, the table printed
+# as Markdown.
+#   results/tables.sh            # every row
+#   EPISODES=100 results/tables.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+EPISODES=${EPISODES:-500}
+BIN=${MASTAVN:-target/release/mastavn}
+[ -x "$BIN" ] || cargo build --release -p mastavn
+mkdir -p results/eval
+
+# name | policy | agents | how it was trained
+ROWS=(
+  "random-walk-1|random-walk|1|—"
+  "random-walk-2|random-walk|2|—"
+  "mast-replica|results/checkpoints/mast-replica.safetensors|2|DAgger (results/runs/mast-dagger-replica)"
+  "oracle-2|oracle|2|— (privileged: the map and the target)"
+)
+
+echo "| policy | agents | trained by | heard SR | heard SPL | heard SNA | unheard SR | unheard SPL | unheard SNA |"
+echo "|---|---|---|---|---|---|---|---|---|"
+for row in "${ROWS[@]}"; do
+  IFS='|' read -r name policy agents how <<<"$row"
+  cells=""
+  for sounds in heard unheard; do
+    out="results/eval/${name}-test-${sounds}.json"
+    "$BIN" eval --policy "$policy" --set replica-like --split test --sounds "$sounds" \
+      --agents "$agents" --episodes "$EPISODES" --seed 0 --json >"$out"
+    cells+=$(jq -r '"| \(.sr*10|round/10) ± \(.sr_ci95*10|round/10) | \(.spl*10|round/10) ± \(.spl_ci95*10|round/10) | \(.sna*10|round/10) ± \(.sna_ci95*10|round/10) "' "$out")
+  done
+  echo "| $name | $agents | $how ${cells}|"
+done
