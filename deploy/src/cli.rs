@@ -168,9 +168,10 @@ pub struct TrainArgs {
     /// under systemd (deploy/systemd/).
     #[arg(long, conflicts_with = "inline")]
     pub write_spec: Option<PathBuf>,
-    /// A preset (smoke, replica-dagger, replica, mp3d, ablation-no-encoder,
-    /// ablation-no-decoder, avnav) or a TOML file.
-    #[arg(long, default_value = "smoke")]
+    /// A preset (replica-dagger, the default: DAgger on the whole replica-like
+    /// train split, ~17 min on 2 cores; smoke: the 2-episode set; replica,
+    /// mp3d, ablation-no-encoder, ablation-no-decoder, avnav) or a TOML file.
+    #[arg(long, default_value = "replica-dagger")]
     pub config: String,
     /// Directory for metrics.jsonl and the report.
     #[arg(long, default_value = "runs/latest")]
@@ -299,7 +300,8 @@ pub struct BenchE2eArgs {
     /// Actor processes.
     #[arg(long, default_value_t = 2)]
     pub actors: usize,
-    /// A preset or TOML file (default: the built-in default run).
+    /// A preset or TOML file (default: smoke, the 2-episode set whose
+    /// acoustics caches warm within minutes: the warm-cache bound).
     #[arg(long, default_value = "smoke")]
     pub config: String,
     /// Sync or async.

@@ -156,8 +156,11 @@ pub fn write_curve(path: &Path, log: &[UpdateLog]) -> Result<(), SimError> {
         c.line((px - 3.0, py), (px + 3.0, py), val_colour, 6);
     }
     if !vals.is_empty() {
-        c.text(LEFT + 215, 8, "VAL SR", 2);
-        c.line(((LEFT + 300) as f64, 15.0), ((LEFT + 330) as f64, 15.0), val_colour, 3);
+        // After "(%)", which ends at LEFT + 185 + 3 glyphs.
+        let at = LEFT + 185 + Canvas::text_width("(%)", 2) + 16;
+        c.text(at, 8, "VAL SR", 2);
+        let end = (at + Canvas::text_width("VAL SR", 2) + 8) as f64;
+        c.line((end, 15.0), (end + 30.0, 15.0), val_colour, 3);
     }
     c.text(LEFT + 10, 8, "SR", 2);
     c.line(((LEFT + 40) as f64, 15.0), ((LEFT + 70) as f64, 15.0), sr_colour, 3);

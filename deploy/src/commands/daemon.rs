@@ -55,7 +55,8 @@ pub fn learner(a: LearnerArgs) -> Result<()> {
         // One core per PPO thread.
         pin(0, spec.config.ppo.threads);
     }
-    let progress = super::train::Progress::new(spec.config.updates_for(spec.config.runtime.actors));
+    let progress =
+        super::train::Progress::new(&spec.config, spec.config.updates_for(spec.config.runtime.actors));
     let report = run_learner(&spec, &stop, |line| progress.update(line))?;
     progress.finish();
     tracing::info!(

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use serde_json::json;
 
 use mastavn_learner::checkpoint::{init_policy, obs_spec_for};
-use mastavn_learner::config::{Mode, TrainConfig};
+use mastavn_learner::config::{Algo, Mode, TrainConfig};
 use mastavn_learner::train::{build_policy, train_inline, UpdateLog};
 use mastavn_nn::optim::Adam;
 use mastavn_runtime::launcher::{launch, LaunchOptions};
@@ -43,11 +43,13 @@ fn configure(a: &TrainArgs) -> Result<TrainConfig> {
 /// lines otherwise.
 pub struct Progress {
     bar: Option<indicatif::ProgressBar>,
+    /// DAgger: log the imitation statistics.
+    imitation: bool,
 }
 
 impl Progress {
-    /// For a run of `updates` updates.
-    pub fn new(updates: u64) -> Progress {
+    /// For a run of `cfg` making `updates` updates.
+    pub fn new(cfg: &TrainConfig, updates: u64) -> Progress {
         use std::io::IsTerminal;
         let bar = std::io::stderr().is_terminal().then(|| {
             let bar = indicatif::ProgressBar::new(updates);
@@ -59,7 +61,7 @@ impl Progress {
             );
             bar
         });
-        Progress { bar }
+        Progress { bar, imitation: cfg.algo == Algo::Dagger }
     }
 
     /// One update done.
@@ -67,12 +69,17 @@ impl Progress {
         match &self.bar {
             Some(bar) => {
                 bar.set_position(line.update);
+                let tail = if self.imitation {
+                    format!("β {:.2}  agreement {:.2}", line.beta, line.ppo.teacher_agreement)
+                } else {
+                    format!("lag {}  entropy {:.2}", line.max_policy_lag, line.ppo.entropy)
+                };
                 bar.set_message(format!(
-                    "{:.0} env steps/s  SR {:.1}%  SPL {:.1}%  lag {}  entropy {:.2}",
-                    line.env_steps_per_s, line.sr, line.spl, line.max_policy_lag, line.ppo.entropy
+                    "{:.0} env steps/s  SR {:.1}%  SPL {:.1}%  {tail}",
+                    line.env_steps_per_s, line.sr, line.spl
                 ));
             }
-            None => log_update(line),
+            None => log_update(line, self.imitation),
         }
     }
 
@@ -84,8 +91,25 @@ impl Progress {
     }
 }
 
-/// Logs one update.
-pub fn log_update(line: &UpdateLog) {
+/// Logs one update: PPO's statistics, or for an imitation update (β > 0 or
+/// a cross-entropy run) its β, cross-entropy and agreement with the teacher.
+pub fn log_update(line: &UpdateLog, imitation: bool) {
+    if imitation {
+        tracing::info!(
+            update = line.update,
+            env_steps = line.env_steps,
+            steps_per_s = format!("{:.0}", line.env_steps_per_s),
+            sr = format!("{:.1}", line.sr),
+            spl = format!("{:.1}", line.spl),
+            beta = format!("{:.3}", line.beta),
+            cross_entropy = format!("{:.3}", line.ppo.policy_loss),
+            agreement = format!("{:.3}", line.ppo.teacher_agreement),
+            entropy = format!("{:.3}", line.ppo.entropy),
+            value_loss = format!("{:.4}", line.ppo.value_loss),
+            "update"
+        );
+        return;
+    }
     tracing::info!(
         update = line.update,
         env_steps = line.env_steps,
@@ -270,7 +294,7 @@ fn run_inline(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
     );
     let mut write_err = None;
     let checkpoint = a.out.join("checkpoint.safetensors");
-    let progress = Progress::new(cfg.updates_for(1));
+    let progress = Progress::new(&cfg, cfg.updates_for(1));
     let (policy, report) = train_inline(&cfg, Some(&checkpoint), a.init.as_deref(), |line| {
         progress.update(line);
         if let Err(e) = serde_json::to_writer(&mut metrics, line)
