@@ -140,6 +140,19 @@ impl Drop for Run {
     }
 }
 
+/// `mastavn train --inline --config CFG --out OUT --json ARGS…`, which must
+/// succeed; its report.
+fn train_inline(cfg: &Path, out: &Path, args: &[&str]) -> Value {
+    let run = Command::new(env!("CARGO_BIN_EXE_mastavn"))
+        .args(["train", "--inline", "--config", cfg.to_str().unwrap()])
+        .args(["--out", out.to_str().unwrap(), "--json"])
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    serde_json::from_slice(&run.stdout).unwrap()
+}
+
 fn json_file(path: &Path) -> Value {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap()
@@ -250,13 +263,7 @@ fn one_sync_actor_trains_exactly_like_inline() {
     assert!(dir.path("dist").join("best.safetensors").exists());
     let cfg = dir.path("inline.toml");
     std::fs::write(&cfg, threads(1)).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_mastavn"))
-        .args(["train", "--inline", "--config", cfg.to_str().unwrap()])
-        .args(["--out", dir.path("inline").to_str().unwrap(), "--json"])
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let inline: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let inline = train_inline(&cfg, &dir.path("inline"), &[]);
     assert_eq!(dist["learner"]["updates"].as_u64(), Some(6));
     assert_eq!(inline["env_steps"], dist["env_steps"]);
     assert_eq!(inline["weights_hash"], dist["learner"]["weights_hash"]);
@@ -266,13 +273,7 @@ fn one_sync_actor_trains_exactly_like_inline() {
     let init = dir.path("dist").join("checkpoint.safetensors");
     let init = init.to_str().unwrap();
     let again = succeeded(Run::start(&dir, "dist-init", &threads(2), &["--actors", "1", "--init", init]));
-    let out = Command::new(env!("CARGO_BIN_EXE_mastavn"))
-        .args(["train", "--inline", "--config", cfg.to_str().unwrap(), "--init", init])
-        .args(["--out", dir.path("inline-init").to_str().unwrap(), "--json"])
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let inline_again: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let inline_again = train_inline(&cfg, &dir.path("inline-init"), &["--init", init]);
     assert_eq!(again["learner"]["updates"].as_u64(), Some(6), "fresh counters");
     assert_eq!(inline_again["weights_hash"], again["learner"]["weights_hash"]);
     assert_ne!(inline_again["weights_hash"], inline["weights_hash"]);
@@ -294,13 +295,7 @@ fn dagger_trains_alike_distributed_and_inline() {
     let dist = succeeded(Run::start(&dir, "dist", &dagger(""), &["--actors", "1"]));
     let cfg = dir.path("inline.toml");
     std::fs::write(&cfg, dagger("")).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_mastavn"))
-        .args(["train", "--inline", "--config", cfg.to_str().unwrap()])
-        .args(["--out", dir.path("inline").to_str().unwrap(), "--json"])
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let inline: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let inline = train_inline(&cfg, &dir.path("inline"), &[]);
     assert_eq!(dist["learner"]["updates"].as_u64(), Some(12));
     assert_eq!(inline["weights_hash"], dist["learner"]["weights_hash"]);
     let metrics = std::fs::read_to_string(dir.path("dist").join("metrics.jsonl")).unwrap();

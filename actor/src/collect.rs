@@ -452,27 +452,34 @@ mod tests {
         }
     }
 
-    fn collector() -> Collector {
+    /// 3 replica-like environments of 2 agents with `max_steps`-step
+    /// episodes from the stream of `seed`, stepped on `threads` threads, in
+    /// `steps`-step segments.
+    fn collector_of(max_steps: u32, seed: u64, threads: usize, steps: usize) -> Collector {
         let camera = Camera { width: 8, height: 8, ..Camera::default() };
         let world = World::new(SceneSet::ReplicaLike, camera).unwrap();
         let cfg = ShardConfig {
             envs: 3,
             first_env: 0,
             total_envs: 3,
-            env: EnvConfig { agents: 2, max_steps: 7, ..EnvConfig::default() },
+            env: EnvConfig { agents: 2, max_steps, ..EnvConfig::default() },
             episodes: EpisodeSpec {
                 set: SceneSet::ReplicaLike,
                 split: Split::Train,
                 sounds: Sounds::Heard,
-                seed: 3,
+                seed,
                 agents: 2,
             },
             rgb: false,
             scene_limit: 0,
             episode_limit: 0,
-            threads: 1,
+            threads,
         };
-        Collector::new(Shards::new(world, cfg).unwrap(), 5, 1, 11)
+        Collector::new(Shards::new(world, cfg).unwrap(), steps, 1, 11)
+    }
+
+    fn collector() -> Collector {
+        collector_of(7, 3, 1, 5)
     }
 
     /// Collecting straight into a payload writes every float of it, and the
@@ -506,26 +513,7 @@ mod tests {
     #[test]
     fn the_teacher_acting_alone_finds_every_target_on_a_shortest_path() {
         let p = Probe { store: ParamStore::new() };
-        let camera = Camera { width: 8, height: 8, ..Camera::default() };
-        let world = World::new(SceneSet::ReplicaLike, camera).unwrap();
-        let cfg = ShardConfig {
-            envs: 3,
-            first_env: 0,
-            total_envs: 3,
-            env: EnvConfig { agents: 2, max_steps: 500, ..EnvConfig::default() },
-            episodes: EpisodeSpec {
-                set: SceneSet::ReplicaLike,
-                split: Split::Train,
-                sounds: Sounds::Heard,
-                seed: 5,
-                agents: 2,
-            },
-            rgb: false,
-            scene_limit: 0,
-            episode_limit: 0,
-            threads: 2,
-        };
-        let mut c = Collector::new(Shards::new(world, cfg).unwrap(), 16, 1, 11);
+        let mut c = collector_of(500, 5, 2, 16);
         c.set_teacher_share(1.0);
         let mut finished = Vec::new();
         for _ in 0..8 {
