@@ -16,7 +16,8 @@ mkdir -p results/eval
 ROWS=(
   "random-walk-1|random-walk|1|—"
   "random-walk-2|random-walk|2|—"
-  "mast-replica|results/checkpoints/mast-replica.safetensors|2|DAgger (results/runs/mast-dagger-replica)"
+  "mast-replica-dagger|results/checkpoints/mast-replica-dagger.safetensors|2|DAgger, 1.0M env steps (results/runs/mast-dagger-replica)"
+  "mast-replica|results/checkpoints/mast-replica.safetensors|2|DAgger 1.0M, then PPO 300k env steps (results/runs/mast-dagger-ppo-replica)"
   "oracle-2|oracle|2|— (privileged: the map and the target)"
 )
 
