@@ -169,7 +169,7 @@ pub struct TrainArgs {
     #[arg(long, conflicts_with = "inline")]
     pub write_spec: Option<PathBuf>,
     /// A preset (replica-dagger, the default: DAgger on the whole replica-like
-    /// train split, ~17 min on 2 cores; smoke: the 2-episode set; replica,
+    /// train split, ~16 min on 2 cores; smoke: the 2-episode set; replica,
     /// mp3d, ablation-no-encoder, ablation-no-decoder, avnav) or a TOML file.
     #[arg(long, default_value = "replica-dagger")]
     pub config: String,
