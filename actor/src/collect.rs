@@ -13,11 +13,11 @@ use mastavn_sim::{Action, SimError};
 use mastavn_wire::{RolloutDims, RolloutLayout};
 
 use crate::segment::Segment;
+pub use crate::segment::SeqBuffers;
+use crate::shards::{Group, Shards};
 
 // The wire's label check and the policy's head agree on the action count.
 const _: () = assert!(ACTIONS == mastavn_wire::ACTIONS);
-pub use crate::segment::SeqBuffers;
-use crate::shards::{Group, Shards};
 
 /// Errors of the actor loop.
 #[derive(Debug, thiserror::Error)]

@@ -53,7 +53,7 @@ pub struct LossStats {
     pub clip_fraction: f32,
     /// Explained variance of the returns by the current values (NaN if undefined).
     pub explained_variance: f32,
-    /// Fraction of rows whose largest logit is the teacher's action.
+    /// Fraction of active rows whose largest logit is the teacher's action.
     pub teacher_agreement: f32,
     /// Number of active rows the means are over.
     pub active: usize,
