@@ -624,6 +624,6 @@ mod tests {
         let err = TrainConfig::parse("[dagger]\nbeta_start = 1.5\n", "test").unwrap_err().to_string();
         assert!(err.contains("dagger.beta_start") && err.contains("1.5"), "{err}");
         let err = TrainConfig::parse("algo = \"bc\"\n", "test").unwrap_err().to_string();
-        assert!(err.contains("algo") || err.contains("bc"), "{err}");
+        assert!(err.contains("`bc`") && err.contains("dagger"), "{err}");
     }
 }
