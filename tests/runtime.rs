@@ -451,15 +451,18 @@ fn sigkilled_run_resumes_and_its_stale_resources_are_cleaned() {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     let numbers: Vec<u64> = lines.iter().map(|l| l["update"].as_u64().unwrap()).collect();
-    let (before, after) = numbers.split_at(trained as usize);
-    assert_eq!(before, (1..=trained).collect::<Vec<_>>(), "{numbers:?}");
     // The resumed run starts after its checkpoint (written after every
-    // update, so at most the last update before the kill is redone) and
-    // runs on to the budget with the same counters.
-    assert!(after[0] + 1 >= trained && after[0] <= trained + 1, "{numbers:?}");
-    assert_eq!(after, (after[0]..=10).collect::<Vec<_>>());
+    // update, so at most the last update before the kill is redone, its old
+    // line dropped) and runs on to the budget with the same counters: every
+    // update is in the log once.
+    assert!(trained >= 3, "{numbers:?}");
+    let resumed = r["resumed_env_steps"].as_u64().unwrap();
+    assert!(resumed == trained * 32 || resumed + 32 == trained * 32, "{resumed} after {trained} updates");
+    assert_eq!(numbers, (1..=10).collect::<Vec<_>>());
     // 8 steps × 2 envs × 2 actors per update.
-    assert_eq!(lines[trained as usize]["env_steps"].as_u64(), Some(after[0] * 32));
+    for l in &lines {
+        assert_eq!(l["env_steps"].as_u64(), Some(l["update"].as_u64().unwrap() * 32), "{l}");
+    }
 }
 
 /// Malformed rollouts injected by a test publisher into a live run (NaN,

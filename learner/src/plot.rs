@@ -185,6 +185,49 @@ pub fn read_metrics(path: &Path) -> Result<Vec<UpdateLog>, SimError> {
         .collect()
 }
 
+/// Cuts a `metrics.jsonl` back to the updates a checkpoint holds (`update ≤
+/// last_update`), for `--resume`: the lines a stopped run wrote after its last
+/// checkpoint are of updates the resumed run trains again, and would otherwise
+/// be in the log twice. A torn last line (the run killed mid-write, no final
+/// newline) goes too; any other line that is not a log line is an error and
+/// the file is left as it was. Returns the lines kept; a missing file keeps 0.
+pub fn keep_metrics_through(path: &Path, last_update: u64) -> Result<usize, SimError> {
+    #[derive(serde::Deserialize)]
+    struct Line {
+        update: u64,
+    }
+    let read = |cause| SimError::Read { path: path.to_path_buf(), cause };
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(read(e)),
+    };
+    let torn = !text.is_empty() && !text.ends_with('\n');
+    let lines: Vec<&str> = text.lines().collect();
+    let mut kept = String::with_capacity(text.len());
+    let mut count = 0;
+    for (i, l) in lines.iter().enumerate() {
+        if l.trim().is_empty() {
+            continue;
+        }
+        let update = match serde_json::from_str::<Line>(l) {
+            Ok(line) => line.update,
+            Err(_) if torn && i + 1 == lines.len() => break,
+            Err(e) => return Err(read(std::io::Error::other(format!("line {}: {e}", i + 1)))),
+        };
+        if update <= last_update {
+            kept.push_str(l);
+            kept.push('\n');
+            count += 1;
+        }
+    }
+    let tmp = path.with_extension("jsonl.tmp");
+    let write = |p: &Path, cause| SimError::Write { path: p.to_path_buf(), cause };
+    std::fs::write(&tmp, kept).map_err(|e| write(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| write(path, e))?;
+    Ok(count)
+}
+
 /// 1, 2 or 5 × 10ⁿ at or above `raw`.
 fn nice_step(raw: f64) -> f64 {
     let p = 10f64.powf(raw.max(1.0).log10().floor());
@@ -194,6 +237,27 @@ fn nice_step(raw: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn resume_keeps_the_metrics_through_the_checkpoint() {
+        let dir = std::env::temp_dir().join(format!("mastavn-keep-metrics-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("metrics.jsonl");
+        let line = |u: u64| format!("{{\"update\":{u},\"env_steps\":{}}}\n", u * 10);
+        let lines: String = (1..=5).map(line).collect();
+        // A torn last line (killed mid-write) goes with the updates after 3.
+        std::fs::write(&path, format!("{lines}{{\"update\":6,\"env_")).unwrap();
+        assert_eq!(keep_metrics_through(&path, 3).unwrap(), 3);
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), (1..=3).map(line).collect::<String>());
+        // A line that is no log line in the middle: an error, the file untouched.
+        let bad = format!("{}not json\n{}", line(1), line(2));
+        std::fs::write(&path, &bad).unwrap();
+        let err = keep_metrics_through(&path, 1).unwrap_err().to_string();
+        assert!(err.contains("line 2"), "{err}");
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), bad);
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(keep_metrics_through(&path, 1).unwrap(), 0, "a missing log keeps nothing");
+    }
 
     #[test]
     fn steps_are_round() {

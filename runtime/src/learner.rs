@@ -53,6 +53,10 @@ pub struct LearnerReport {
     pub updates: u64,
     /// Environment steps trained on (including those before a resume).
     pub env_steps: u64,
+    /// Of which the checkpoint a `--resume` started from held (0 for a
+    /// fresh run): `env_steps - resumed_env_steps` were trained in this run's
+    /// `seconds`.
+    pub resumed_env_steps: u64,
     /// The last weight version published (1 + updates).
     pub weight_version: u64,
     /// Rollouts trained on, per actor.
@@ -166,6 +170,11 @@ pub fn run_learner(
     let params = flat_len(policy.params());
     let mut weights = WeightsPublisher::create(&spec.run_id, params, subscribers)?;
     let metrics_path = spec.out.join("metrics.jsonl");
+    if spec.resume {
+        // The updates after the checkpoint are trained again: their old lines go.
+        mastavn_learner::plot::keep_metrics_through(&metrics_path, done_updates)
+            .map_err(mastavn_learner::train::TrainError::from)?;
+    }
     let mut metrics = std::fs::OpenOptions::new()
         .create(true)
         .append(spec.resume)
@@ -186,6 +195,7 @@ pub fn run_learner(
         actors: k,
         consumed: vec![0; k],
         consumed_seqs: vec![Vec::new(); k],
+        resumed_env_steps: env_steps,
         ..LearnerReport::default()
     };
     let mut last_seq: Vec<Option<u64>> = vec![None; k];

@@ -12,8 +12,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::layers::{Gru, Linear};
 use crate::{
-    act_once, check_len, unroll, ActOut, ModelError, ObsSpec, Policy, Result, SeqObs, StepObs, WorkspacePool,
-    ACTIONS,
+    act_once, check_len, reset_ended, unroll, ActOut, ModelError, ObsSpec, Policy, Result, SeqObs, StepObs,
+    WorkspacePool, ACTIONS,
 };
 
 /// AV-Nav hyper-parameters.
@@ -115,6 +115,21 @@ impl Cnn {
         infer::relu(out);
         (ws.ping, ws.pong) = (cur, next);
     }
+
+    /// Floating-point operations of one forward of one input (2 per
+    /// multiply-add of the convolutions and the linear layer).
+    fn flops(&self, store: &ParamStore) -> f64 {
+        let [mut c, mut h, mut w] = self.input;
+        let mut total = 0.0;
+        for conv in &self.convs {
+            let dims = store.value(conv.w).shape().dims().to_vec();
+            let (o, k) = (dims[0], dims[2]);
+            (h, w) = ((h - k) / conv.stride + 1, (w - k) / conv.stride + 1);
+            total += 2.0 * (o * c * k * k * h * w) as f64;
+            c = o;
+        }
+        total + 2.0 * (c * h * w * self.fc.output(store)) as f64
+    }
 }
 
 /// Buffers of one CNN's inference.
@@ -211,6 +226,30 @@ impl AvNav {
         })
     }
 
+    /// The encoders' features `[rows, 2·hidden]` (visual then audio) of
+    /// `rows` observations, whatever steps and environments they come from.
+    fn encode<'a>(
+        &self,
+        t: &mut Tape<'a>,
+        s: &'a ParamStore,
+        rows: usize,
+        depth: &[f32],
+        audio: &[f32],
+    ) -> Result<Var> {
+        check_len("depth", rows * self.spec.depth_len(), depth.len())?;
+        check_len("audio", rows * self.spec.audio_len(), audio.len())?;
+        let [c, r, w] = self.visual.input;
+        let x = t.constant(Tensor::from_vec(&[rows, c, r, w], depth.to_vec())?);
+        // Spectrograms are [freq][frames][ch]; the CNN wants [ch][freq][frames].
+        let [ach, freq, frames] = self.audio.input;
+        let mut planar = vec![0.0; audio.len()];
+        planar_audio(audio, self.audio.input, &mut planar);
+        let a = t.constant(Tensor::from_vec(&[rows, ach, freq, frames], planar)?);
+        let v = self.visual.forward(t, s, x)?;
+        let a = self.audio.forward(t, s, a)?;
+        Ok(t.concat(&[v, a], 1)?)
+    }
+
     fn step<'a>(
         &self,
         t: &mut Tape<'a>,
@@ -218,24 +257,36 @@ impl AvNav {
         obs: &StepObs<'_>,
         state: Var,
     ) -> Result<(Var, Var, Var)> {
-        let (depth, audio) = (obs.depth, obs.audio);
-        let bn = obs.envs * self.agents;
-        check_len("depth", bn * self.spec.depth_len(), depth.len())?;
-        check_len("audio", bn * self.spec.audio_len(), audio.len())?;
-        let [c, r, w] = self.visual.input;
-        let x = t.constant(Tensor::from_vec(&[bn, c, r, w], depth.to_vec())?);
-        // Spectrograms are [freq][frames][ch]; the CNN wants [ch][freq][frames].
-        let [ach, freq, frames] = self.audio.input;
-        let mut planar = vec![0.0; audio.len()];
-        planar_audio(audio, self.audio.input, &mut planar);
-        let a = t.constant(Tensor::from_vec(&[bn, ach, freq, frames], planar)?);
-        let v = self.visual.forward(t, s, x)?;
-        let a = self.audio.forward(t, s, a)?;
-        let feat = t.concat(&[v, a], 1)?;
+        let feat = self.encode(t, s, obs.envs * self.agents, obs.depth, obs.audio)?;
         let new_state = self.gru.forward(t, s, feat, state)?;
         let logits = self.actor.forward(t, s, new_state)?;
         let values = self.critic.forward(t, s, new_state)?;
         Ok((logits, values, new_state))
+    }
+
+    /// Floating-point operations of one forward step for `envs`
+    /// environments, counting 2 per multiply-add of every matrix product
+    /// (convolutions, encoder and GRU projections, heads); elementwise work is
+    /// left out.
+    pub fn flops_per_step(&self, envs: usize) -> f64 {
+        let h = self.cfg.hidden as f64;
+        let per_agent = self.visual.flops(&self.store)
+            + self.audio.flops(&self.store)
+            + 2.0 * (2.0 * h * 3.0 * h + h * 3.0 * h)
+            + 2.0 * h * (ACTIONS as f64 + 1.0);
+        (envs * self.agents) as f64 * per_agent
+    }
+
+    /// [`Policy::evaluate`] one step at a time (encoders and heads per step,
+    /// as `act` runs them): the reference the batched `evaluate` is tested
+    /// against.
+    pub fn evaluate_stepwise<'a>(
+        &self,
+        t: &mut Tape<'a>,
+        store: &'a ParamStore,
+        seq: &SeqObs<'_>,
+    ) -> Result<(Var, Var)> {
+        unroll(t, seq, self.agents, self.cfg.hidden, self.spec, |t, obs, h| self.step(t, store, obs, h))
     }
 
     /// The configuration.
@@ -312,8 +363,27 @@ impl Policy for AvNav {
         self.workspaces.with(|ws| self.infer_step(ws, obs, state, out))
     }
 
+    /// The encoders run once over every observation of the sequence and the
+    /// heads once over every state; only the GRU goes step by step. The
+    /// same function as [`AvNav::evaluate_stepwise`], in fewer, larger
+    /// products.
     fn evaluate<'a>(&self, t: &mut Tape<'a>, store: &'a ParamStore, seq: &SeqObs<'_>) -> Result<(Var, Var)> {
-        unroll(t, seq, self.agents, self.cfg.hidden, self.spec, |t, obs, h| self.step(t, store, obs, h))
+        let (h, bn) = (self.cfg.hidden, seq.envs * self.agents);
+        check_len("state", bn * h, seq.state.len())?;
+        check_len("dones", seq.steps * seq.envs, seq.dones.len())?;
+        let feat = self.encode(t, store, seq.steps * bn, seq.depth, seq.audio)?; // [steps·bn, 2h]
+        let mut state = t.constant(Tensor::from_vec(&[bn, h], seq.state.to_vec())?);
+        let mut states = Vec::with_capacity(seq.steps);
+        for k in 0..seq.steps {
+            let x = t.narrow(feat, 0, k * bn, bn)?;
+            let s = self.gru.forward(t, store, x, state)?;
+            states.push(s);
+            state = reset_ended(t, s, &seq.dones[k * seq.envs..(k + 1) * seq.envs], self.agents)?;
+        }
+        let states = t.concat(&states, 0)?; // [steps·bn, h]
+        let logits = self.actor.forward(t, store, states)?;
+        let values = self.critic.forward(t, store, states)?;
+        Ok((logits, t.reshape(values, &[seq.steps * bn])?))
     }
 }
 

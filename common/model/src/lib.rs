@@ -242,19 +242,25 @@ pub(crate) fn unroll<'a>(
         let (lg, v, s) = step(t, &obs, state)?;
         logits.push(lg);
         values.push(v);
-        let dones = &seq.dones[k * seq.envs..(k + 1) * seq.envs];
-        state = if dones.iter().any(|&x| x != 0) {
-            // Zero the state of environments whose episode just ended.
-            let per_env = agents * state_len;
-            let keep: Vec<f32> =
-                (0..bn * state_len).map(|i| if dones[i / per_env] != 0 { 0.0 } else { 1.0 }).collect();
-            let keep = t.constant(Tensor::from_vec(&[bn, state_len], keep)?);
-            t.mul(s, keep)?
-        } else {
-            s
-        };
+        state = reset_ended(t, s, &seq.dones[k * seq.envs..(k + 1) * seq.envs], agents)?;
     }
     let logits = t.concat(&logits, 0)?;
     let values = t.concat(&values, 0)?;
     Ok((logits, t.reshape(values, &[seq.steps * bn])?))
+}
+
+/// The recurrent state `[envs·agents, state_len]` after one step, with the
+/// rows of the environments whose episode just ended (`dones[env] != 0`)
+/// zeroed; `state` itself when none ended.
+pub(crate) fn reset_ended<'a>(t: &mut Tape<'a>, state: Var, dones: &[u8], agents: usize) -> Result<Var> {
+    if dones.iter().all(|&x| x == 0) {
+        return Ok(state);
+    }
+    let dims = t.shape(state).to_vec();
+    let (bn, state_len) = (dims[0], dims[1]);
+    let per_env = agents * state_len;
+    let keep: Vec<f32> =
+        (0..bn * state_len).map(|i| if dones[i / per_env] != 0 { 0.0 } else { 1.0 }).collect();
+    let keep = t.constant(Tensor::from_vec(&[bn, state_len], keep)?);
+    Ok(t.mul(state, keep)?)
 }

@@ -33,8 +33,8 @@ use infer::Workspace;
 use crate::layers::{Attention, EncoderBlock, Gru, LayerNorm, Linear, Mlp};
 use crate::patches::{audio_grid, cut_audio, cut_depth, depth_grid, PatchGrid, PatchSink, SliceSink};
 use crate::{
-    act_once, check_len, unroll, ActOut, ModelError, ObsSpec, Policy, Result, SegmentInputs, SeqObs, StepObs,
-    WorkspacePool, ACTIONS,
+    act_once, check_len, reset_ended, unroll, ActOut, ModelError, ObsSpec, Policy, Result, SegmentInputs,
+    SeqObs, StepObs, WorkspacePool, ACTIONS,
 };
 
 /// One environment's depth and audio patch values over a segment, being cut.
@@ -441,16 +441,7 @@ impl Mast {
             let ctx_k = ctx.narrow(t, k, envs, n)?;
             let (s, _) = self.recur(t, store, &ctx_k, envs, state, false)?;
             states.push(s);
-            let dones = &dones[k * envs..(k + 1) * envs];
-            state = if dones.iter().any(|&x| x != 0) {
-                // Zero the state of environments whose episode just ended.
-                let keep: Vec<f32> =
-                    (0..bn * d).map(|i| if dones[i / (n * d)] != 0 { 0.0 } else { 1.0 }).collect();
-                let keep = t.constant(Tensor::from_vec(&[bn, d], keep)?);
-                t.mul(s, keep)?
-            } else {
-                s
-            };
+            state = reset_ended(t, s, &dones[k * envs..(k + 1) * envs], n)?;
         }
         let states = t.concat(&states, 0)?; // [steps·bn, d]
         let logits = self.actor.forward(t, store, states)?;

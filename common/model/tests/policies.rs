@@ -216,9 +216,41 @@ fn bad_configs_are_rejected() {
     assert!(Mast::new(MastConfig::default(), spec, 8).is_ok());
 }
 
+/// `evaluate` of `p` matches its one-step-at-a-time reference `stepwise` in
+/// outputs and gradients, across episode ends (env 0 after step 0, env 1
+/// after step 2).
+fn assert_batched_matches_stepwise(
+    name: &str,
+    p: &dyn Policy,
+    stepwise: impl for<'a> Fn(&mut Tape<'a>, &'a ParamStore, &SeqObs<'_>) -> mastavn_model::Result<(Var, Var)>,
+) {
+    let mut s = seq(p, 4, 3, 13);
+    s.dones[2 * s.envs + 1] = 1;
+    let rows = s.steps * s.envs * p.agents();
+    let mut rng = Rng::new(17);
+    let w = random(rows * ACTIONS, &mut rng);
+    let u = random(rows, &mut rng);
+    let (lg_b, v_b, g_b) = outputs_and_gradients(p, &w, &u, |t, store| p.evaluate(t, store, &view(&s)));
+    let (lg_s, v_s, g_s) = outputs_and_gradients(p, &w, &u, |t, store| stepwise(t, store, &view(&s)));
+    let close = |a: &[f32], b: &[f32], what: &str| {
+        assert_eq!(a.len(), b.len(), "{name} {what}");
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!((x - y).abs() <= 1e-5 + 1e-4 * y.abs(), "{name} {what}[{i}]: {x} vs {y}");
+        }
+    };
+    assert_eq!(lg_b.dims(), lg_s.dims());
+    assert_eq!(v_b.dims(), v_s.dims());
+    close(lg_b.data(), lg_s.data(), "logits");
+    close(v_b.data(), v_s.data(), "values");
+    for (k, (a, b)) in g_b.iter().zip(&g_s).enumerate() {
+        close(a.data(), b.data(), &format!("grad of {}", p.params().name(p.params().ids().nth(k).unwrap())));
+    }
+    assert!(g_b.iter().any(|g| g.data().iter().any(|&x| x != 0.0)), "{name}: gradients must flow");
+}
+
 /// MAST's `evaluate` batches everything that does not depend on the state
 /// over all steps; it must compute the same outputs and gradients as
-/// running the whole model one step at a time, across episode ends.
+/// running the whole model one step at a time.
 #[test]
 fn batched_mast_evaluate_matches_the_stepwise_unroll() {
     let variants = [
@@ -229,36 +261,21 @@ fn batched_mast_evaluate_matches_the_stepwise_unroll() {
     ];
     for (variant, full) in variants {
         let p = tiny(variant, full);
-        let mut s = seq(&p, 4, 3, 13);
-        s.dones[2 * s.envs + 1] = 1; // env 1 ends after step 2 as well
-        let rows = s.steps * s.envs * p.agents();
-        let mut rng = Rng::new(17);
-        let w = random(rows * ACTIONS, &mut rng);
-        let u = random(rows, &mut rng);
-        let (lg_b, v_b, g_b) = outputs_and_gradients(&p, &w, &u, |t, store| p.evaluate(t, store, &view(&s)));
-        let (lg_s, v_s, g_s) =
-            outputs_and_gradients(&p, &w, &u, |t, store| p.evaluate_stepwise(t, store, &view(&s)));
-        let close = |a: &[f32], b: &[f32], what: &str| {
-            assert_eq!(a.len(), b.len(), "{variant:?} {what}");
-            for (i, (x, y)) in a.iter().zip(b).enumerate() {
-                assert!(
-                    (x - y).abs() <= 1e-5 + 1e-4 * y.abs(),
-                    "{variant:?} full={full} {what}[{i}]: {x} vs {y}"
-                );
-            }
-        };
-        assert_eq!(lg_b.dims(), lg_s.dims());
-        assert_eq!(v_b.dims(), v_s.dims());
-        close(lg_b.data(), lg_s.data(), "logits");
-        close(v_b.data(), v_s.data(), "values");
-        for (k, (a, b)) in g_b.iter().zip(&g_s).enumerate() {
-            close(
-                a.data(),
-                b.data(),
-                &format!("grad of {}", p.params().name(p.params().ids().nth(k).unwrap())),
-            );
-        }
-        assert!(g_b.iter().any(|g| g.data().iter().any(|&x| x != 0.0)), "{variant:?}: gradients must flow");
+        assert_batched_matches_stepwise(&format!("{variant:?} full={full}"), &p, |t, store, s| {
+            p.evaluate_stepwise(t, store, s)
+        });
+    }
+}
+
+/// AV-Nav's `evaluate` runs the encoders and heads once over the whole
+/// sequence; it must compute what the step-by-step unroll does.
+#[test]
+fn batched_avnav_evaluate_matches_the_stepwise_unroll() {
+    for agents in [1, 2] {
+        let p = AvNav::new(AvNavConfig { hidden: 6, seed: 2 }, AVNAV_SPEC, agents).unwrap();
+        assert_batched_matches_stepwise(&format!("av-nav, {agents} agents"), &p, |t, store, s| {
+            p.evaluate_stepwise(t, store, s)
+        });
     }
 }
 

@@ -87,7 +87,7 @@ pub fn relu(x: &mut [f32]) {
 }
 
 /// Convolution of `x` [b, c, h, w] (`dims`) with `w` [o, c, kh, kw] and bias [o] into `out`
-/// [b, o, ho, wo], with `cols` for one image's im2col matrix: [`crate::Tape::conv2d`]. Returns
+/// [b, o, ho, wo], with `cols` for a group's im2col matrix and product: [`crate::Tape::conv2d`]. Returns
 /// the output dimensions.
 pub fn conv2d(
     x: &[f32],
@@ -105,7 +105,7 @@ pub fn conv2d(
         assert_eq!(b.dims(), [g.o], "bias");
     }
     let out = out.take(g.b * g.o * g.p());
-    conv2d_forward(g, x, w.data(), bias.map(Tensor::data), cols.take(g.k() * g.p()), out);
+    conv2d_forward(g, x, w.data(), bias.map(Tensor::data), cols.take(g.scratch_len()), out);
     [g.b, g.o, g.ho, g.wo]
 }
 

@@ -2,10 +2,11 @@
 //!
 //! - **peak**: faer f32 GEMM 1024×256×256 through the nn crate's wrapper,
 //!   measured in the same run.
-//! - **act**: MAST as `--config` builds it (the built-in default: d 64, 4
-//!   heads, 1 encoder and 1 decoder block, 64×64 depth in 16×16 patches, the
-//!   replica-like set's 44.1 kHz spectrogram 65×69×2 in 13×13 patches), one
-//!   batched step for `envs` × 2 agents.
+//! - **act**: the model of `--config` (MAST, its ablations or AV-Nav) as it
+//!   builds it (smoke: MAST d 64, 4 heads, 1 encoder and 1 decoder block,
+//!   64×64 depth in 16×16 patches, the replica-like set's 44.1 kHz
+//!   spectrogram 65×69×2 in 13×13 patches), one batched step for `envs` × 2
+//!   agents.
 //! - **train**: forward over a BPTT sequence (8 steps × 16 envs × 2 agents),
 //!   backward, gradient clipping and an Adam step; samples are agent-steps.
 //!   FLOPs count forward ×3 (backward ≈ 2 forward).
@@ -15,7 +16,8 @@ use std::time::Instant;
 use anyhow::Result;
 use serde_json::json;
 
-use mastavn_learner::config::TrainConfig;
+use mastavn_learner::config::{ModelKind, TrainConfig};
+use mastavn_model::avnav::AvNav;
 use mastavn_model::mast::Mast;
 use mastavn_model::{ActOut, ObsSpec, Policy, SeqObs, StepObs, ACTIONS};
 use mastavn_nn::bench::gemm_peak_gflops;
@@ -34,7 +36,46 @@ pub fn run(a: BenchModelArgs) -> Result<()> {
     let side = cfg.env.image_size as usize;
     let audio_shape = mastavn_acoustics::spectrogram::shape(cfg.sample_rate() as usize, 2);
     let spec = ObsSpec { depth_rows: side, depth_cols: side, audio: audio_shape };
-    let mut policy = Mast::new(cfg.model.mast_config(), spec, 2)?;
+    let sizes = format!("depth {side}x{side}, spectrogram {audio_shape:?}");
+    let report = match cfg.model.kind {
+        ModelKind::AvNav => {
+            let policy = AvNav::new(cfg.model.avnav, spec, 2)?;
+            let model = format!("av-nav hidden {}, {sizes}", cfg.model.avnav.hidden);
+            measure(&a, peak, policy, AvNav::flops_per_step, model)?
+        }
+        _ => {
+            let policy = Mast::new(cfg.model.mast_config(), spec, 2)?;
+            let m = &cfg.model.mast;
+            let model = format!(
+                "mast d {} heads {} blocks {}+{}, {sizes}, {} tokens per agent",
+                m.d_model,
+                m.heads,
+                m.encoder_layers,
+                m.decoder_layers,
+                policy.tokens_per_agent(),
+            );
+            measure(&a, peak, policy, Mast::flops_per_step, model)?
+        }
+    };
+    if a.json {
+        println!("{report}");
+    } else {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    }
+    Ok(())
+}
+
+/// Times `policy`'s batched `act` and one training step (forward over a
+/// BPTT sequence, backward, clipping, Adam), `flops(policy, envs)` being
+/// the FLOPs of one forward step of `envs` environments.
+fn measure<P: Policy>(
+    a: &BenchModelArgs,
+    peak: f64,
+    mut policy: P,
+    flops: impl Fn(&P, usize) -> f64,
+    model: String,
+) -> Result<serde_json::Value> {
+    let spec = policy.obs_spec();
     let mut rng = Rng::new(0);
 
     // act
@@ -53,7 +94,7 @@ pub fn run(a: BenchModelArgs) -> Result<()> {
     }
     let act_s = start.elapsed().as_secs_f64();
     let act_rate = calls as f64 * bn as f64 / act_s;
-    let act_gflops = calls as f64 * policy.flops_per_step(a.envs) / act_s / 1e9;
+    let act_gflops = calls as f64 * flops(&policy, a.envs) / act_s / 1e9;
 
     // train
     let (steps, envs) = (8usize, 16usize);
@@ -64,7 +105,7 @@ pub fn run(a: BenchModelArgs) -> Result<()> {
     let dones = vec![0u8; steps * envs];
     let weights = Tensor::from_vec(&[tbn, ACTIONS], random(tbn * ACTIONS, &mut rng))?;
     let mut adam = Adam::new(AdamConfig::default(), policy.params());
-    let mut train_step = |policy: &mut Mast| -> Result<()> {
+    let mut train_step = |policy: &mut P| -> Result<()> {
         let seq = SeqObs { steps, envs, depth: &sdepth, audio: &saudio, state: &sstate, dones: &dones };
         let mut store = std::mem::take(policy.params_mut());
         store.zero_grad();
@@ -93,19 +134,12 @@ pub fn run(a: BenchModelArgs) -> Result<()> {
     }
     let train_s = start.elapsed().as_secs_f64();
     let train_rate = iters as f64 * tbn as f64 / train_s;
-    let train_gflops = iters as f64 * 3.0 * steps as f64 * policy.flops_per_step(envs) / train_s / 1e9;
+    let train_gflops = iters as f64 * 3.0 * steps as f64 * flops(&policy, envs) / train_s / 1e9;
 
-    let report = json!({
+    Ok(json!({
         "bench": "model",
         "config": a.config,
-        "model": format!(
-            "mast d {} heads {} blocks {}+{}, depth {side}x{side}, spectrogram {audio_shape:?}, {} tokens per agent",
-            cfg.model.mast.d_model,
-            cfg.model.mast.heads,
-            cfg.model.mast.encoder_layers,
-            cfg.model.mast.decoder_layers,
-            policy.tokens_per_agent(),
-        ),
+        "model": model,
         "gemm_peak_gflops": peak,
         "act_batch": format!("{} envs x 2 agents", a.envs),
         "act_agent_steps_per_s_per_core": act_rate,
@@ -115,12 +149,6 @@ pub fn run(a: BenchModelArgs) -> Result<()> {
         "train_samples_per_s_per_core": train_rate,
         "train_gflops": train_gflops,
         "train_fraction_of_peak": train_gflops / peak,
-        "flops_per_agent_step": policy.flops_per_step(1) / 2.0,
-    });
-    if a.json {
-        println!("{report}");
-    } else {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    }
-    Ok(())
+        "flops_per_agent_step": flops(&policy, 1) / 2.0,
+    }))
 }

@@ -208,6 +208,9 @@ fn run_distributed(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
         .and_then(|t| serde_json::from_str(&t).ok())
         .with_context(|| format!("the learner wrote no report at {}", learner_path.display()))?;
     let env_steps = learner["env_steps"].as_u64().unwrap_or(0);
+    // A resumed run's rate counts the env steps of this run only.
+    let resumed = learner["resumed_env_steps"].as_u64().unwrap_or(0);
+    let rate = env_steps.saturating_sub(resumed) as f64 / seconds;
     let eval: Option<Summary> = serde_json::from_value(learner["eval"].clone()).ok().flatten();
     let checkpoint = a.out.join("checkpoint.safetensors");
     let out = json!({
@@ -217,7 +220,8 @@ fn run_distributed(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
         "mode": cfg.runtime.mode.to_string(),
         "env_steps": env_steps,
         "seconds": seconds,
-        "env_steps_per_s": env_steps as f64 / seconds,
+        "resumed_env_steps": resumed,
+        "env_steps_per_s": rate,
         "checkpoint": checkpoint,
         "signal": launched.signal,
         "restarts": launched.restarts,
@@ -231,9 +235,9 @@ fn run_distributed(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
         println!("{out}");
         return Ok(());
     }
+    let from = if resumed > 0 { format!(" (resumed at {resumed})") } else { String::new() };
     println!(
-        "trained {env_steps} env steps in {seconds:.1} s ({:.0} env steps/s) with {} actors ({}); metrics in {}, checkpoint {}",
-        env_steps as f64 / seconds,
+        "trained {env_steps} env steps{from} in {seconds:.1} s ({rate:.0} env steps/s) with {} actors ({}); metrics in {}, checkpoint {}",
         cfg.runtime.actors,
         cfg.runtime.mode,
         a.out.join("metrics.jsonl").display(),

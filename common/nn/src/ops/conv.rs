@@ -3,6 +3,11 @@
 //! *im2col* unfolds one image into a [c·kh·kw, ho·wo] matrix whose column p holds the input
 //! patch under output pixel p (zeros in the padding), so that the convolution of image i is
 //! the product weight [o, c·kh·kw] · cols; *col2im* folds such a matrix back, summing overlaps.
+//!
+//! Images go in groups ([`Geometry::group`]): a group's im2col matrices sit side by side in
+//! one [k, G·p] matrix, so that one product W · cols covers G images. The per-image products
+//! of small layers (the AV-Nav encoders' 4×4 and 6×6 outputs) are too thin for the GEMM to
+//! reach its speed; a group's are not.
 
 use crate::error::{NnError, Result};
 use crate::gemm::{gemm, View};
@@ -75,26 +80,57 @@ impl Geometry {
         (oi * self.cfg.stride.0 + ki).checked_sub(self.cfg.padding.0).filter(|&r| r < self.h)
     }
 
-    fn in_col(&self, oj: usize, kj: usize) -> Option<usize> {
-        (oj * self.cfg.stride.1 + kj).checked_sub(self.cfg.padding.1).filter(|&c| c < self.w)
+    /// For kernel column `kj`, the output columns `lo..hi` whose input column
+    /// `oj·stride + kj − pad` lies in the image (the rest read padding).
+    fn valid_cols(&self, kj: usize) -> (usize, usize) {
+        let (s, pad) = (self.cfg.stride.1, self.cfg.padding.1);
+        let lo = pad.saturating_sub(kj).div_ceil(s).min(self.wo);
+        let hi = if self.w + pad > kj { ((self.w + pad - kj - 1) / s + 1).min(self.wo) } else { 0 };
+        (lo, hi.max(lo))
     }
 
-    /// Unfolds one image [c, h, w] into `cols` [k, p].
-    pub fn im2col(&self, img: &[f32], cols: &mut [f32]) {
+    /// Images per product: as many as keep a group's im2col matrix [k, G·p] within
+    /// [`GROUP_COLS`] values, at least one, at most the batch.
+    pub fn group(&self) -> usize {
+        (GROUP_COLS / (self.k() * self.p())).clamp(1, self.b.max(1))
+    }
+
+    /// Values of the scratch [`conv2d_forward`] needs: a group's im2col matrix [k, G·p]
+    /// and its output [o, G·p].
+    pub fn scratch_len(&self) -> usize {
+        (self.k() + self.o) * self.group() * self.p()
+    }
+
+    /// Unfolds one image [c, h, w] into the [k, p] block of `cols` whose rows are `ld`
+    /// apart (`ld ≥ p`: the block is a column slice of a group's matrix).
+    pub fn im2col(&self, img: &[f32], cols: &mut [f32], ld: usize) {
         let p = self.p();
         for c in 0..self.c {
             for ki in 0..self.kh {
                 for kj in 0..self.kw {
-                    let row = &mut cols[((c * self.kh + ki) * self.kw + kj) * p..][..p];
+                    let row = &mut cols[((c * self.kh + ki) * self.kw + kj) * ld..][..p];
+                    let (lo, hi) = self.valid_cols(kj);
+                    let s = self.cfg.stride.1;
                     for oi in 0..self.ho {
                         let dst = &mut row[oi * self.wo..(oi + 1) * self.wo];
                         let Some(r) = self.in_row(oi, ki) else {
                             dst.fill(0.0);
                             continue;
                         };
-                        let src = &img[(c * self.h + r) * self.w..][..self.w];
-                        for (oj, d) in dst.iter_mut().enumerate() {
-                            *d = self.in_col(oj, kj).map_or(0.0, |cc| src[cc]);
+                        dst[..lo].fill(0.0);
+                        dst[hi..].fill(0.0);
+                        if lo == hi {
+                            continue;
+                        }
+                        // Input column of output column lo.
+                        let first = lo * s + kj - self.cfg.padding.1;
+                        let src = &img[(c * self.h + r) * self.w + first..];
+                        if s == 1 {
+                            dst[lo..hi].copy_from_slice(&src[..hi - lo]);
+                        } else {
+                            for (d, &v) in dst[lo..hi].iter_mut().zip(src.iter().step_by(s)) {
+                                *d = v;
+                            }
                         }
                     }
                 }
@@ -102,20 +138,26 @@ impl Geometry {
         }
     }
 
-    /// Folds `cols` [k, p] back onto one image [c, h, w], adding.
-    pub fn col2im_add(&self, cols: &[f32], img: &mut [f32]) {
+    /// Folds the [k, p] block of `cols` (rows `ld` apart) back onto one image [c, h, w],
+    /// adding.
+    pub fn col2im_add(&self, cols: &[f32], ld: usize, img: &mut [f32]) {
         let p = self.p();
         for c in 0..self.c {
             for ki in 0..self.kh {
                 for kj in 0..self.kw {
-                    let row = &cols[((c * self.kh + ki) * self.kw + kj) * p..][..p];
+                    let row = &cols[((c * self.kh + ki) * self.kw + kj) * ld..][..p];
+                    let (lo, hi) = self.valid_cols(kj);
+                    if lo == hi {
+                        continue;
+                    }
+                    let s = self.cfg.stride.1;
+                    let first = lo * s + kj - self.cfg.padding.1;
                     for oi in 0..self.ho {
                         let Some(r) = self.in_row(oi, ki) else { continue };
-                        let dst = &mut img[(c * self.h + r) * self.w..][..self.w];
-                        for (oj, &v) in row[oi * self.wo..(oi + 1) * self.wo].iter().enumerate() {
-                            if let Some(cc) = self.in_col(oj, kj) {
-                                dst[cc] += v;
-                            }
+                        let dst = &mut img[(c * self.h + r) * self.w + first..];
+                        let src = &row[oi * self.wo + lo..oi * self.wo + hi];
+                        for (d, &v) in dst.iter_mut().step_by(s).zip(src) {
+                            *d += v;
                         }
                     }
                 }
@@ -138,40 +180,55 @@ impl Tape<'_> {
             }
         }
         let (xv, wv) = (self.value(x).data(), self.value(w).data());
-        let mut cols = vec![0.0; g.k() * g.p()];
+        let mut scratch = vec![0.0; g.scratch_len()];
         let mut out = vec![0.0; g.b * g.o * g.p()];
-        conv2d_forward(g, xv, wv, b.map(|b| self.value(b).data()), &mut cols, &mut out);
+        conv2d_forward(g, xv, wv, b.map(|b| self.value(b).data()), &mut scratch, &mut out);
         let y = Tensor::from_parts(Shape::new(&[g.b, g.o, g.ho, g.wo])?, out);
         let inputs: Vec<Var> = [x, w].into_iter().chain(b).collect();
         Ok(self.push(y, &inputs, || Op::Conv2d { x, w, b, cfg }))
     }
 }
 
-/// The forward of [`Tape::conv2d`] (and of its inference twin), image by image: im2col into
-/// `cols` [k, p], then out_i = W · cols (+ b per output channel).
+/// Upper bound on the values of one group's im2col matrix (4 MiB): large enough that the
+/// product of a group is wide, small enough to stay in the last-level cache.
+pub(crate) const GROUP_COLS: usize = 1 << 20;
+
+/// The forward of [`Tape::conv2d`] (and of its inference twin) a group of G images at a
+/// time: im2col into cols [k, G·p], Y = W · cols [o, G·p], then each image's [o, p]
+/// block into `out` (+ b per output channel). `scratch` holds
+/// [`Geometry::scratch_len`] values.
 pub(crate) fn conv2d_forward(
     g: Geometry,
     x: &[f32],
     w: &[f32],
     bias: Option<&[f32]>,
-    cols: &mut [f32],
+    scratch: &mut [f32],
     out: &mut [f32],
 ) {
-    let (k, p) = (g.k(), g.p());
-    for i in 0..g.b {
-        g.im2col(&x[i * g.c * g.h * g.w..][..g.c * g.h * g.w], cols);
-        let dst = &mut out[i * g.o * p..][..g.o * p];
-        gemm(dst, p, false, View::new(w, g.o, k), View::new(cols, k, p), 1.0);
-        if let Some(bias) = bias {
-            for (row, &b) in dst.chunks_exact_mut(p).zip(bias) {
-                row.iter_mut().for_each(|v| *v += b);
+    let (k, p, img, group) = (g.k(), g.p(), g.c * g.h * g.w, g.group());
+    let (cols, y) = scratch[..g.scratch_len()].split_at_mut(k * group * p);
+    for first in (0..g.b).step_by(group) {
+        let n = group.min(g.b - first);
+        let ld = n * p;
+        for j in 0..n {
+            g.im2col(&x[(first + j) * img..][..img], &mut cols[j * p..], ld);
+        }
+        gemm(y, ld, false, View::new(w, g.o, k), View::strided(cols, k, ld, ld), 1.0);
+        for j in 0..n {
+            let dst = &mut out[(first + j) * g.o * p..][..g.o * p];
+            for (o, row) in dst.chunks_exact_mut(p).enumerate() {
+                row.copy_from_slice(&y[o * ld + j * p..][..p]);
+                if let Some(bias) = bias {
+                    row.iter_mut().for_each(|v| *v += bias[o]);
+                }
             }
         }
     }
 }
 
-/// Backward of [`Tape::conv2d`] per image i (cols recomputed rather than stored):
-/// dW += dY_i colsᵀ; db += Σ_pixels dY_i; dX_i += col2im(Wᵀ dY_i).
+/// Backward of [`Tape::conv2d`] a group of images at a time (cols recomputed rather than
+/// stored), with dY_G [o, G·p] the group's output gradients side by side:
+/// dW += dY_G colsᵀ; db += Σ_pixels dY; dX_i += col2im(Wᵀ dY_G) of image i's block.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn conv2d_backward(
     g: Geometry,
@@ -182,22 +239,35 @@ pub(crate) fn conv2d_backward(
     mut dw: Option<&mut [f32]>,
     mut db: Option<&mut [f32]>,
 ) {
-    let (k, p, img) = (g.k(), g.p(), g.c * g.h * g.w);
-    let mut cols = vec![0.0; k * p];
-    for i in 0..g.b {
-        let dyi = &dy[i * g.o * p..][..g.o * p];
-        if let Some(dw) = dw.as_deref_mut() {
-            g.im2col(&x[i * img..][..img], &mut cols);
-            gemm(dw, k, true, View::new(dyi, g.o, p), View::new(&cols, k, p).t(), 1.0);
-        }
-        if let Some(db) = db.as_deref_mut() {
-            for (d, row) in db.iter_mut().zip(dyi.chunks_exact(p)) {
-                *d += row.iter().sum::<f32>();
+    let (k, p, img, group) = (g.k(), g.p(), g.c * g.h * g.w, g.group());
+    let mut cols = vec![0.0; k * group * p];
+    let mut dyg = vec![0.0; g.o * group * p];
+    for first in (0..g.b).step_by(group) {
+        let n = group.min(g.b - first);
+        let ld = n * p;
+        for j in 0..n {
+            let dyi = &dy[(first + j) * g.o * p..][..g.o * p];
+            for (o, row) in dyi.chunks_exact(p).enumerate() {
+                dyg[o * ld + j * p..][..p].copy_from_slice(row);
+            }
+            if let Some(db) = db.as_deref_mut() {
+                for (d, row) in db.iter_mut().zip(dyi.chunks_exact(p)) {
+                    *d += row.iter().sum::<f32>();
+                }
             }
         }
+        let dyg = View::strided(&dyg, g.o, ld, ld);
+        if let Some(dw) = dw.as_deref_mut() {
+            for j in 0..n {
+                g.im2col(&x[(first + j) * img..][..img], &mut cols[j * p..], ld);
+            }
+            gemm(dw, k, true, dyg, View::strided(&cols, k, ld, ld).t(), 1.0);
+        }
         if let Some(dx) = dx.as_deref_mut() {
-            gemm(&mut cols, p, false, View::new(w, g.o, k).t(), View::new(dyi, g.o, p), 1.0);
-            g.col2im_add(&cols, &mut dx[i * img..][..img]);
+            gemm(&mut cols, ld, false, View::new(w, g.o, k).t(), dyg, 1.0);
+            for j in 0..n {
+                g.col2im_add(&cols[j * p..], ld, &mut dx[(first + j) * img..][..img]);
+            }
         }
     }
 }
@@ -270,6 +340,48 @@ mod tests {
         let w = t.constant(randn(&[1, 2, 2, 2], 2));
         let stride0 = Conv2dConfig { stride: (0, 1), padding: (0, 0) };
         assert!(matches!(t.conv2d(x, w, None, stride0), Err(NnError::Invalid { .. })));
+    }
+
+    /// A batch that spans several groups (2 + 2 + 1 images here) computes what each image
+    /// convolved alone does, in the output and in every gradient (dW and db summed).
+    #[test]
+    fn grouped_batch_matches_images_one_at_a_time() {
+        let cfg = Conv2dConfig { stride: (1, 1), padding: (1, 0) };
+        let (b, c, h, w) = (5, 2, 148, 160);
+        let (x, wt, bias) = (randn(&[b, c, h, w], 7), randn(&[3, c, 3, 3], 8), randn(&[3], 9));
+        let g = Geometry::new(x.shape(), wt.shape(), cfg).unwrap();
+        assert_eq!(g.group(), 2, "the geometry must split the batch into groups");
+        let dy = randn(&[b, 3, g.ho, g.wo], 10);
+        let run = |x: Tensor, dy: Tensor| {
+            let mut t = Tape::new();
+            let (xv, wv, bv) = (t.leaf(x), t.leaf(wt.clone()), t.leaf(bias.clone()));
+            let y = t.conv2d(xv, wv, Some(bv), cfg).unwrap();
+            let dy = t.constant(dy);
+            let l = t.mul(y, dy).unwrap();
+            let l = t.sum(l);
+            let grads = t.backward(l).unwrap();
+            let d = |v| grads.wrt(v).unwrap().data().to_vec();
+            (t.value(y).data().to_vec(), d(xv), d(wv), d(bv))
+        };
+        let (y, dx, dw, db) = run(x.clone(), dy.clone());
+        let (img, out) = (c * h * w, 3 * g.p());
+        let (mut y1, mut dx1) = (Vec::new(), Vec::new());
+        let (mut dw1, mut db1) = (vec![0.0; dw.len()], vec![0.0; db.len()]);
+        for i in 0..b {
+            let xi = Tensor::from_vec(&[1, c, h, w], x.data()[i * img..(i + 1) * img].to_vec()).unwrap();
+            let dyi =
+                Tensor::from_vec(&[1, 3, g.ho, g.wo], dy.data()[i * out..(i + 1) * out].to_vec()).unwrap();
+            let (yi, dxi, dwi, dbi) = run(xi, dyi);
+            y1.extend(yi);
+            dx1.extend(dxi);
+            dw1.iter_mut().zip(dwi).for_each(|(a, v)| *a += v);
+            db1.iter_mut().zip(dbi).for_each(|(a, v)| *a += v);
+        }
+        for (what, a, e) in [("y", &y, &y1), ("dx", &dx, &dx1), ("dw", &dw, &dw1), ("db", &db, &db1)] {
+            assert_eq!(a.len(), e.len(), "{what}");
+            let worst = a.iter().zip(e).map(|(u, v)| (u - v).abs() / (1.0 + v.abs())).fold(0.0, f32::max);
+            assert!(worst < 1e-4, "{what}: relative difference {worst}");
+        }
     }
 
     proptest! {
