@@ -17,8 +17,7 @@
 use std::time::Instant;
 
 use mastavn_learner::config::TrainConfig;
-use mastavn_learner::train::{actor_collector, build_policy, build_world, learn, obs_spec};
-use mastavn_nn::optim::Adam;
+use mastavn_learner::train::{actor_collector, build_policy, build_world, learn, obs_spec, Optimiser};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
@@ -30,11 +29,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut collector = actor_collector(&cfg, &world, (0, 1), 1, policy.state_len())?;
     collector.collect(policy.as_ref())?;
     let segment = collector.segment();
-    let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
-    learn(&cfg, policy.as_mut(), &mut adam, segment, 0, u64::MAX)?; // warm-up
+    let mut opt = Optimiser::new(&cfg, policy.params());
+    learn(&cfg, policy.as_mut(), &mut opt, segment, 0, u64::MAX)?; // warm-up
     let t = Instant::now();
     for u in 0..updates {
-        learn(&cfg, policy.as_mut(), &mut adam, segment, u + 1, u64::MAX)?;
+        learn(&cfg, policy.as_mut(), &mut opt, segment, u + 1, u64::MAX)?;
     }
     let s = t.elapsed().as_secs_f64();
     let steps = updates as f64 * (cfg.rollout_steps * cfg.env.envs * cfg.env.agents) as f64;

@@ -8,10 +8,10 @@ use std::time::{Duration, Instant};
 use mastavn_acoustics::spectrogram::shape;
 use mastavn_model::{ObsSpec, Policy};
 use mastavn_nn::checkpoint::{self, CheckpointError, Metadata};
-use mastavn_nn::optim::Adam;
+use mastavn_ppo::ValueNorm;
 
 use crate::config::TrainConfig;
-use crate::train::{build_policy, TrainError};
+use crate::train::{build_policy, Optimiser, TrainError};
 
 /// Metadata key holding the training config as TOML.
 pub const CONFIG_KEY: &str = "mastavn.config";
@@ -19,6 +19,9 @@ pub const CONFIG_KEY: &str = "mastavn.config";
 pub const UPDATES_KEY: &str = "mastavn.updates";
 /// Metadata key holding the environment steps taken.
 pub const ENV_STEPS_KEY: &str = "mastavn.env_steps";
+/// Metadata key holding the value normalisation's statistics as JSON (with the
+/// optimiser state only).
+pub const VALUE_NORM_KEY: &str = "mastavn.value_norm";
 
 /// Errors of policy checkpoints.
 #[derive(Debug, thiserror::Error)]
@@ -46,12 +49,13 @@ pub fn obs_spec_for(cfg: &TrainConfig) -> ObsSpec {
     ObsSpec { depth_rows: side, depth_cols: side, audio: shape(cfg.sample_rate() as usize, 2) }
 }
 
-/// Writes `policy` (and `adam`) with `cfg` and the counters, atomically.
+/// Writes `policy` (and the optimiser state `opt`) with `cfg` and the
+/// counters, atomically.
 pub fn save_policy(
     path: &Path,
     cfg: &TrainConfig,
     policy: &dyn Policy,
-    adam: Option<&Adam>,
+    opt: Option<&Optimiser>,
     updates: u64,
     env_steps: u64,
 ) -> Result<(), PolicyCheckpointError> {
@@ -59,15 +63,29 @@ pub fn save_policy(
         path: path.display().to_string(),
         reason: format!("cannot serialise the config: {e}"),
     })?;
-    let meta: Metadata = [
+    let mut meta: Metadata = [
         (CONFIG_KEY.to_string(), toml),
         (UPDATES_KEY.to_string(), updates.to_string()),
         (ENV_STEPS_KEY.to_string(), env_steps.to_string()),
     ]
     .into_iter()
     .collect();
-    checkpoint::save(path, policy.params(), adam, &meta)?;
+    if let Some(o) = opt.filter(|_| cfg.ppo.value_norm) {
+        meta.insert(VALUE_NORM_KEY.to_string(), serde_json::to_string(&o.value_norm).expect("plain numbers"));
+    }
+    checkpoint::save(path, policy.params(), opt.map(|o| &o.adam), &meta)?;
     Ok(())
+}
+
+/// The value normalisation a checkpoint's metadata holds (fresh statistics
+/// when it holds none: a run without `ppo.value_norm`).
+pub fn value_norm_of(path: &Path, meta: &Metadata) -> Result<ValueNorm, PolicyCheckpointError> {
+    meta.get(VALUE_NORM_KEY).map_or(Ok(ValueNorm::default()), |text| {
+        serde_json::from_str(text).map_err(|e| PolicyCheckpointError::Config {
+            path: path.display().to_string(),
+            reason: format!("bad `{VALUE_NORM_KEY}` in its metadata: {e}"),
+        })
+    })
 }
 
 /// Loads the weights stored at `path` into `policy`, a fresh policy of the
@@ -157,6 +175,31 @@ mod tests {
     fn tiny() -> TrainConfig {
         let text = "[env]\nset = \"mp3d-like\"\nimage_size = 32\n[model.mast]\nd_model = 16\nheads = 2\nmlp_hidden = 16\ndepth_patch = 8\n";
         TrainConfig::parse(text, "test").unwrap()
+    }
+
+    #[test]
+    fn the_value_normalisation_travels_with_the_optimiser_state() {
+        let dir = std::env::temp_dir().join(format!("mastavn-value-norm-ckpt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("policy.safetensors");
+        let mut cfg = tiny();
+        cfg.ppo.value_norm = true;
+        let policy = build_policy(&cfg, obs_spec_for(&cfg)).unwrap();
+        let mut opt = Optimiser::new(&cfg, policy.params());
+        opt.value_norm.update(&[1.0, 2.5, -4.0], &[true; 3], 0.9);
+        save_policy(&path, &cfg, policy.as_ref(), Some(&opt), 3, 30).unwrap();
+        let meta = checkpoint::read_info(&path).unwrap().metadata;
+        assert_eq!(value_norm_of(&path, &meta).unwrap(), opt.value_norm);
+        // Without the optimiser (a best-policy file), or a run without it: none stored.
+        save_policy(&path, &cfg, policy.as_ref(), None, 3, 30).unwrap();
+        let meta = checkpoint::read_info(&path).unwrap().metadata;
+        assert!(!meta.contains_key(VALUE_NORM_KEY));
+        assert_eq!(value_norm_of(&path, &meta).unwrap(), ValueNorm::default());
+        let mut bad = meta.clone();
+        bad.insert(VALUE_NORM_KEY.into(), "{\"mean\": \"x\"}".into());
+        let err = value_norm_of(&path, &bad).unwrap_err().to_string();
+        assert!(err.contains(VALUE_NORM_KEY), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -24,8 +24,8 @@ use mastavn_model::avnav::AvNav;
 use mastavn_model::mast::Mast;
 use mastavn_model::{ModelError, ObsSpec, Policy, SegmentInputs};
 use mastavn_nn::optim::Adam;
-use mastavn_nn::NnError;
-use mastavn_ppo::{update_with, PpoError, Rollout, UpdateStats};
+use mastavn_nn::{NnError, ParamStore};
+use mastavn_ppo::{update_with, PpoConfig, PpoError, Rollout, UpdateStats, ValueNorm};
 use mastavn_sim::episode::EpisodeStream;
 use mastavn_sim::metrics::{EpisodeMetrics, Summary};
 use mastavn_sim::set::SceneStore;
@@ -231,18 +231,36 @@ pub fn actor_collector(
     Ok(Collector::new(shards, cfg.rollout_steps, state_len, actor_seed(cfg.seed, index)))
 }
 
+/// What a learner carries from one update to the next besides the weights:
+/// Adam's moments and the value normalisation's running statistics (used
+/// when `ppo.value_norm`). A checkpoint keeps both.
+#[derive(Clone, Debug)]
+pub struct Optimiser {
+    /// Adam's state; its learning rate is set per update.
+    pub adam: Adam,
+    /// The returns' running mean and variance.
+    pub value_norm: ValueNorm,
+}
+
+impl Optimiser {
+    /// Fresh state for the parameters in `params`.
+    pub fn new(cfg: &TrainConfig, params: &ParamStore) -> Self {
+        Optimiser { adam: Adam::new(cfg.ppo.adam_config(), params), value_norm: ValueNorm::default() }
+    }
+}
+
 /// One update `u` of `updates` on `segment` (a batch of any number of
-/// environments), with the learning rate of that update: PPO, or imitation
-/// of the segment's teacher labels when `algo = "dagger"`.
+/// environments), with the learning rate and surrogate clip of that update:
+/// PPO, or imitation of the segment's teacher labels when `algo = "dagger"`.
 pub fn learn(
     cfg: &TrainConfig,
     policy: &mut dyn Policy,
-    adam: &mut Adam,
+    opt: &mut Optimiser,
     segment: &Segment,
     u: u64,
     updates: u64,
 ) -> Result<UpdateStats, TrainError> {
-    learn_on(cfg, policy, adam, &segment.rollout, &segment.inputs(), u, updates)
+    learn_on(cfg, policy, opt, &segment.rollout, &segment.inputs(), u, updates)
 }
 
 /// [`learn`] on a segment given as its PPO buffers and its inputs (which may
@@ -251,13 +269,14 @@ pub fn learn(
 pub fn learn_on(
     cfg: &TrainConfig,
     policy: &mut dyn Policy,
-    adam: &mut Adam,
+    opt: &mut Optimiser,
     rollout: &Rollout,
     inputs: &SegmentInputs<'_>,
     u: u64,
     updates: u64,
 ) -> Result<UpdateStats, TrainError> {
-    adam.config.lr = cfg.ppo.lr_at(u, updates);
+    opt.adam.config.lr = cfg.ppo.lr_at(u, updates);
+    let ppo = PpoConfig { clip: cfg.ppo.clip_at(u, updates), ..cfg.ppo.clone() };
     let mut store = std::mem::take(policy.params_mut());
     let result = {
         let p: &dyn Policy = policy;
@@ -270,7 +289,8 @@ pub fn learn_on(
         // faults (`/usr/bin/time` on `mastavn bench e2e --standalone`).
         p.prepare(inputs, cfg.ppo.threads)?;
         let seed = cfg.seed ^ u.wrapping_mul(0x9E37_79B9);
-        update_with(cfg.objective(), &cfg.ppo, &mut store, adam, rollout, seed, |t, s, envs| {
+        let Optimiser { adam, value_norm } = opt;
+        update_with(cfg.objective(), &ppo, &mut store, adam, Some(value_norm), rollout, seed, |t, s, envs| {
             p.evaluate_envs(t, s, inputs, envs).map_err(as_nn)
         })
     };
@@ -393,7 +413,7 @@ pub fn train_inline(
     }
     let mut schedule = Schedule::checkpoints(cfg);
     let mut collector = actor_collector(cfg, &world, (0, 1), cfg.env_threads(None), policy.state_len())?;
-    let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
+    let mut opt = Optimiser::new(cfg, policy.params());
     let updates = cfg.updates_for(1);
     let start = Instant::now();
     let mut recent = RecentEpisodes::default();
@@ -403,7 +423,7 @@ pub fn train_inline(
         collector.set_teacher_share(cfg.teacher_share(u, 1));
         collector.collect(policy.as_ref())?;
         env_steps += (cfg.rollout_steps * cfg.env.envs) as u64;
-        let stats = learn(cfg, policy.as_mut(), &mut adam, collector.segment(), u, updates)?;
+        let stats = learn(cfg, policy.as_mut(), &mut opt, collector.segment(), u, updates)?;
         recent.extend(collector.finished());
         let (sr, spl) = recent.rates();
         let mut line = UpdateLog {
@@ -427,7 +447,7 @@ pub fn train_inline(
         let last = u + 1 == updates;
         if let Some(path) = checkpoint {
             if schedule.due(u + 1) || last {
-                save_policy(path, cfg, policy.as_ref(), Some(&adam), u + 1, env_steps)?;
+                save_policy(path, cfg, policy.as_ref(), Some(&opt), u + 1, env_steps)?;
             }
         }
     }

@@ -29,10 +29,9 @@ use mastavn_learner::checkpoint::{init_policy, obs_spec_for, save_policy, Schedu
 use mastavn_learner::config::Mode;
 use mastavn_learner::train::best_path;
 use mastavn_learner::train::{
-    build_policy, build_world, final_eval, learn, learn_on, RecentEpisodes, UpdateLog,
+    build_policy, build_world, final_eval, learn, learn_on, Optimiser, RecentEpisodes, UpdateLog,
 };
 use mastavn_learner::validate::Validator;
-use mastavn_nn::optim::Adam;
 use mastavn_sim::metrics::Summary;
 use mastavn_wire::weights::{WeightsCounters, WeightsPublisher};
 use mastavn_wire::{RolloutDims, RolloutLayout, RolloutReceiver};
@@ -139,17 +138,19 @@ pub fn run_learner(
     let e = cfg.env.envs;
     std::fs::create_dir_all(&spec.out).map_err(write_err(&spec.out))?;
     let mut policy = build_policy(cfg, obs_spec_for(cfg))?;
-    let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
+    let mut opt = Optimiser::new(cfg, policy.params());
     let ckpt = spec.checkpoint();
     let (mut done_updates, mut env_steps) = (0u64, 0u64);
     if spec.resume {
         let info =
-            mastavn_nn::checkpoint::load(&ckpt, policy.params_mut(), Some(&mut adam)).map_err(|e| {
+            mastavn_nn::checkpoint::load(&ckpt, policy.params_mut(), Some(&mut opt.adam)).map_err(|e| {
                 RuntimeError::Train(mastavn_learner::checkpoint::PolicyCheckpointError::from(e).into())
             })?;
         let counter = |key: &str| info.metadata.get(key).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
         done_updates = counter(mastavn_learner::checkpoint::UPDATES_KEY);
         env_steps = counter(mastavn_learner::checkpoint::ENV_STEPS_KEY);
+        opt.value_norm = mastavn_learner::checkpoint::value_norm_of(&ckpt, &info.metadata)
+            .map_err(mastavn_learner::train::TrainError::from)?;
         tracing::info!(updates = done_updates, env_steps, "resumed from {}", ckpt.display());
     } else if let Some(init) = &spec.init {
         init_policy(init, cfg, policy.as_mut()).map_err(mastavn_learner::train::TrainError::from)?;
@@ -271,9 +272,9 @@ pub fn run_learner(
                     (&p[layout.depth..][..batch.depth.len()], &p[layout.audio..][..batch.audio.len()]);
                 let inputs =
                     batch.inputs_over(depth, audio).map_err(mastavn_learner::train::TrainError::from)?;
-                learn_on(cfg, policy.as_mut(), &mut adam, &batch.rollout, &inputs, u, updates)?
+                learn_on(cfg, policy.as_mut(), &mut opt, &batch.rollout, &inputs, u, updates)?
             }
-            None => learn(cfg, policy.as_mut(), &mut adam, &batch, u, updates)?,
+            None => learn(cfg, policy.as_mut(), &mut opt, &batch, u, updates)?,
         };
         report.train_seconds += t.elapsed().as_secs_f64();
         env_steps += steps_per_update;
@@ -304,7 +305,7 @@ pub fn run_learner(
         metrics.write_all(text.as_bytes()).map_err(write_err(&metrics_path))?;
         on_update(&line);
         if schedule.due(u + 1) {
-            save_policy(&ckpt, cfg, policy.as_ref(), Some(&adam), u + 1, env_steps)
+            save_policy(&ckpt, cfg, policy.as_ref(), Some(&opt), u + 1, env_steps)
                 .map_err(mastavn_learner::train::TrainError::from)?;
         }
         if let Some(limit) = spec.loop_seconds {
@@ -322,7 +323,7 @@ pub fn run_learner(
     report.weight_version = version;
     report.weights_hash = weights_hash(policy.params());
     report.rejected = receiver.rejected().iter().map(|(why, n)| (format!("{why:?}"), *n)).collect();
-    save_policy(&ckpt, cfg, policy.as_ref(), Some(&adam), report.updates, env_steps)
+    save_policy(&ckpt, cfg, policy.as_ref(), Some(&opt), report.updates, env_steps)
         .map_err(mastavn_learner::train::TrainError::from)?;
     if !report.interrupted && !report.timed_out {
         let world = build_world(cfg, &[(cfg.eval.split, cfg.eval.sounds)])?;

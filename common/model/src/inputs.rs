@@ -8,9 +8,8 @@
 //! it per environment, computed once ([`crate::Policy::prepare`], or on first use) and then
 //! shared by the epochs (and threads) without a copy. Fill the cache on the thread that
 //! owns the `SegmentInputs` where that can be done: buffers that live for a whole update
-//! but were made on short-lived minibatch threads pushed glibc's per-thread arenas past
-//! their 64 MiB heaps, which glibc unmaps and maps again (BENCHMARKS.md, "End to end",
-//! eighth session).
+//! but are made on short-lived minibatch threads push glibc's per-thread arenas past
+//! their 64 MiB heaps, which glibc unmaps and maps again (page faults on every update).
 
 use std::sync::{Arc, OnceLock};
 

@@ -5,28 +5,10 @@
 //! opt-level 3, this crate at 1; `--release` for the numbers that matter).
 //! GFLOP/s counts 2·m·k·n per product.
 //!
-//! Recorded (release, 2-core dev VM shared with a concurrent build, load ≈ 3, so ±40%):
-//!   matmul fwd 1024x256x256      52–78 GFLOP/s (reference peak; NOTES.md says ≈100 idle)
-//!   matmul fwd+bwd               ≈ 100% of that peak
-//!   attention fused [64,64,128] h4: fwd ≈ 10, fwd+bwd ≈ 12–19 GFLOP/s (≈ 2x naive)
-//!     after the vectorised exp and AVX2 softmax rows (same machine, load ≈ 3, best of 3):
-//!     fwd 16.8 → 22.5, fwd+bwd 20.1 → 23.4 GFLOP/s
-//!   conv stack fwd+bwd           27–41 GFLOP/s
-//! Attention at head width 32 is bound by softmax and per-head GEMM overhead, not flops.
-//!   MAST's encoder shapes, before / after the softmax rows' flat passes (ninth session,
-//!   three interleaved runs of each build, release):
-//!     [64,15,64] h4: fwd 5.8–9.4 → 17.3–18.8, fwd+bwd 9.4–15.0 → 18.1–20.7 GFLOP/s
-//!     [64,16,64] h4: fwd 8.9–15.5 → 18.5–18.8, fwd+bwd 12.7–20.7 → 20.8–23.4 GFLOP/s
-//!   broadcast add fwd+bwd (position embedding + bias over [64,46,64], idle machine):
-//!     8.2–8.5 ms per 20 passes, ~3.6 GB/s of outputs, the same with AVX2 builds of the
-//!     broadcast and row-sum loops (tried, not kept): allocation and zeroing, not lanes.
-//!   GELU [1024,256], before / after the maps' AVX-512 builds and the one-pass forward
-//!   (tenth session, three interleaved runs of each build, release, with the learner's
-//!   malloc settings `GLIBC_TUNABLES=glibc.malloc.mmap_threshold=33554432:glibc.malloc.
-//!   trim_threshold=2147483647`): fwd 269–273 → 180–193 us, fwd+bwd 692–702 → 556–574 us.
-//!   LayerNorm [1024,64], before / after the forward that writes its output once from the
-//!   input (twelfth session, AMD EPYC Zen 5, three interleaved runs of each build against
-//!   0aa5ce2's, release): fwd 39–48 → 29–37 us, fwd+bwd 164–227 → 142–167 us.
+//! The numbers this prints drift 2–4× between machines and with load: compare builds
+//! only within one run of interleaved invocations. Attention at head width 32 is bound by
+//! softmax and per-head GEMM overhead, not flops; the broadcast add is bound by allocation
+//! and zeroing, not lanes.
 
 use std::time::Instant;
 

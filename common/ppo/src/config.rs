@@ -60,6 +60,18 @@ pub struct PpoConfig {
     /// Normalise advantages to zero mean and unit variance per minibatch, over its active
     /// agent-steps.
     pub normalize_advantages: bool,
+    /// Decay the surrogate clip ε linearly to 0 over the run, as the learning rate
+    /// (SoundSpaces' `use_linear_clip_decay`; see [`PpoConfig::clip_at`]).
+    pub clip_decay: bool,
+    /// Value normalisation (MAPPO's `use_valuenorm`, [`crate::ValueNorm`]): the critic
+    /// regresses returns normalised by their running mean and variance, and its outputs
+    /// are mapped back to returns for GAE.
+    pub value_norm: bool,
+    /// The running statistics' decay per update, in (0, 1) (MAPPO: 0.99999).
+    pub value_norm_beta: f64,
+    /// Huber value loss with this δ in place of the squared error (MAPPO: 10, with
+    /// `use_huber_loss`); 0 keeps ½ e². The value clip applies to either.
+    pub huber_delta: f32,
 }
 
 impl Default for PpoConfig {
@@ -79,6 +91,10 @@ impl Default for PpoConfig {
             adam_eps: 1e-5,
             lr_decay: false,
             normalize_advantages: true,
+            clip_decay: false,
+            value_norm: false,
+            value_norm_beta: 0.99999,
+            huber_delta: 0.0,
         }
     }
 }
@@ -125,12 +141,33 @@ impl PpoConfig {
         real("max_grad_norm", self.max_grad_norm, positive, "must be positive")?;
         real("lr", self.lr, positive, "must be positive")?;
         real("adam_eps", self.adam_eps, positive, "must be positive")?;
+        if !(self.value_norm_beta > 0.0 && self.value_norm_beta < 1.0) {
+            return Err(bad("value_norm_beta", self.value_norm_beta, "must lie in (0, 1)"));
+        }
+        real(
+            "huber_delta",
+            self.huber_delta,
+            non_negative,
+            "must be finite and non-negative (0: squared error)",
+        )?;
         Ok(())
     }
 
     /// Adam settings for this config (β₁ 0.9, β₂ 0.999, as PyTorch's defaults).
     pub fn adam_config(&self) -> AdamConfig {
         AdamConfig { lr: self.lr, eps: self.adam_eps, ..AdamConfig::default() }
+    }
+
+    /// The surrogate clip ε for iteration `iteration` (0-based) of `num_iterations`:
+    /// [`linear_lr`]'s schedule of `clip` when `clip_decay` is on, else `clip`. (At the
+    /// last iteration ε is `clip / num_iterations`; past the end it stays at a millionth
+    /// of `clip`, never 0.)
+    pub fn clip_at(&self, iteration: u64, num_iterations: u64) -> f32 {
+        if self.clip_decay {
+            linear_lr(self.clip, iteration, num_iterations).max(self.clip * 1e-6)
+        } else {
+            self.clip
+        }
     }
 
     /// Learning rate for iteration `iteration` (0-based) of `num_iterations`:
@@ -191,6 +228,9 @@ mod tests {
         assert_eq!(key_of(PpoConfig { entropy_coef: f32::INFINITY, ..d() }), "entropy_coef");
         assert_eq!(key_of(PpoConfig { max_grad_norm: 0.0, ..d() }), "max_grad_norm");
         assert_eq!(key_of(PpoConfig { adam_eps: 0.0, ..d() }), "adam_eps");
+        assert_eq!(key_of(PpoConfig { value_norm_beta: 1.0, ..d() }), "value_norm_beta");
+        assert_eq!(key_of(PpoConfig { value_norm_beta: f64::NAN, ..d() }), "value_norm_beta");
+        assert_eq!(key_of(PpoConfig { huber_delta: -1.0, ..d() }), "huber_delta");
         // Edges that are valid.
         PpoConfig { gamma: 1.0, gae_lambda: 0.0, entropy_coef: 0.0, ..d() }.validate().unwrap();
         let msg = PpoConfig { lr: -1.0, ..d() }.validate().unwrap_err().to_string();
@@ -219,6 +259,10 @@ mod tests {
         assert_eq!(c.lr_at(5, 10), 2e-4);
         let c = PpoConfig { lr_decay: true, ..c };
         assert!((c.lr_at(5, 10) - 1e-4).abs() < 1e-9);
+        assert_eq!(c.clip_at(5, 10), 0.1, "the clip stays unless clip_decay");
+        let c = PpoConfig { clip_decay: true, ..c };
+        assert!((c.clip_at(5, 10) - 0.05).abs() < 1e-7);
+        assert!((c.clip_at(9, 10) - 0.01).abs() < 1e-7);
         assert_eq!(c.adam_config().eps, 1e-5);
     }
 }

@@ -33,6 +33,13 @@ pub struct Advantages {
 impl Advantages {
     /// GAE(γ = `gamma`, λ = `lambda`) of `rollout`, bootstrapped from its final values.
     pub fn compute(rollout: &Rollout, gamma: f32, lambda: f32) -> Self {
+        Self::compute_mapped(rollout, gamma, lambda, |v| v)
+    }
+
+    /// [`Advantages::compute`] with every recorded value (and bootstrap value) read
+    /// through `value`: a critic that predicts normalised returns
+    /// ([`crate::ValueNorm::denormalize`]) meets the rewards in their own units.
+    pub fn compute_mapped(rollout: &Rollout, gamma: f32, lambda: f32, value: impl Fn(f32) -> f32) -> Self {
         let (steps, envs, agents) = (rollout.steps(), rollout.envs(), rollout.agents());
         let mut advantages = vec![0.0; rollout.len()];
         let mut returns = vec![0.0; rollout.len()];
@@ -41,21 +48,22 @@ impl Advantages {
             for n in 0..agents {
                 let b = rollout.agent_idx(e, n);
                 let (mut next_value, mut next_active) =
-                    (rollout.bootstrap_values()[b], rollout.bootstrap_active()[b]);
+                    (value(rollout.bootstrap_values()[b]), rollout.bootstrap_active()[b]);
                 // A_{t+1}; its value is irrelevant whenever step t is terminal.
                 let mut next_adv = 0.0f32;
                 for t in (0..steps).rev() {
                     let i = rollout.idx(t, e, n);
+                    let v = value(values[i]);
                     if active[i] {
                         let continues = if rollout.done(t, e) || !next_active { 0.0 } else { 1.0 };
-                        let delta = rewards[i] + gamma * next_value * continues - values[i];
+                        let delta = rewards[i] + gamma * next_value * continues - v;
                         next_adv = delta + gamma * lambda * continues * next_adv;
                         advantages[i] = next_adv;
-                        returns[i] = next_adv + values[i];
+                        returns[i] = next_adv + v;
                     } else {
                         next_adv = 0.0;
                     }
-                    (next_value, next_active) = (values[i], active[i]);
+                    (next_value, next_active) = (v, active[i]);
                 }
             }
         }

@@ -79,6 +79,7 @@ pub mod loss;
 pub mod minibatch;
 pub mod rollout;
 pub mod update;
+pub mod value_norm;
 
 pub use config::{linear_lr, Objective, PpoConfig};
 pub use error::PpoError;
@@ -87,6 +88,7 @@ pub use loss::{greedy, imitation_loss, ppo_loss, LossStats, PpoLoss};
 pub use minibatch::{minibatch_envs, Batch};
 pub use rollout::{AgentStep, Rollout};
 pub use update::{update, update_with, UpdateStats};
+pub use value_norm::ValueNorm;
 
 /// Proptest settings for this crate's tests: a fixed seed so that CI runs the same cases
 /// every time, and no regression files written into the source tree.

@@ -4,7 +4,7 @@
 //! r_i      = exp(log π_θ(a_i|s_i) − log π_behaviour(a_i|s_i))
 //! L_actor  = −min(r_i A_i, clip(r_i, 1 − ε, 1 + ε) A_i)
 //! v_clip   = v_old + clip(v_i − v_old, −ε_v, ε_v)
-//! L_critic = ½ max((v_i − R_i)², (v_clip − R_i)²)
+//! L_critic = ½ max((v_i − R_i)², (v_clip − R_i)²)       (Huber's ρ_δ for ½ e² if huber_delta > 0)
 //! ℓ_i      = L_actor + c_v L_critic − c_e H(π_θ(·|s_i))
 //! loss     = Σ_i m_i ℓ_i / max(1, Σ_i m_i)            (m_i = 1 for active rows, else 0)
 //! ```
@@ -181,16 +181,21 @@ pub fn loss_part(
         }
     };
 
-    // Clipped value loss.
+    // Clipped value loss: max(ρ(v − R), ρ(v_clip − R)), ρ(e) = ½ e² or Huber's.
     let dv = tape.sub(values, old_v)?;
     let dv = tape.clamp(dv, -cfg.value_clip, cfg.value_clip);
     let v_clipped = tape.add(dv, old_v)?;
     let err = tape.sub(values, ret)?;
-    let sq = tape.mul(err, err)?;
     let err_clipped = tape.sub(v_clipped, ret)?;
-    let sq_clipped = tape.mul(err_clipped, err_clipped)?;
-    let sq_max = tape.maximum(sq, sq_clipped)?;
-    let value_loss = tape.scale(sq_max, 0.5);
+    let value_loss = if cfg.huber_delta > 0.0 {
+        let (a, b) = (huber(tape, err, cfg.huber_delta)?, huber(tape, err_clipped, cfg.huber_delta)?);
+        tape.maximum(a, b)?
+    } else {
+        let sq = tape.mul(err, err)?;
+        let sq_clipped = tape.mul(err_clipped, err_clipped)?;
+        let sq_max = tape.maximum(sq, sq_clipped)?;
+        tape.scale(sq_max, 0.5)
+    };
 
     let entropy = tape.categorical_entropy(logits)?;
 
@@ -206,6 +211,15 @@ pub fn loss_part(
     let rows = Rows { loss, logits, logp, values, policy_loss, value_loss, entropy };
     let stats = stats(tape, &rows, batch, cfg.clip);
     Ok(PpoLoss { loss, stats })
+}
+
+/// Huber's loss of `e` with threshold δ, written as c · (e − c/2) with c = clamp(e, −δ, δ):
+/// ½ e² for |e| ≤ δ, δ (|e| − δ/2) beyond, its gradient e or ±δ.
+fn huber(tape: &mut Tape<'_>, e: Var, delta: f32) -> Result<Var, PpoError> {
+    let c = tape.clamp(e, -delta, delta);
+    let half_c = tape.scale(c, 0.5);
+    let rest = tape.sub(e, half_c)?;
+    Ok(tape.mul(c, rest)?)
 }
 
 /// The nodes the statistics read.

@@ -116,6 +116,91 @@ fn value_loss_is_the_larger_of_clipped_and_unclipped() {
     }
 }
 
+#[test]
+fn huber_value_loss_is_quadratic_inside_delta_and_linear_beyond() {
+    // δ = 1, v_old = v (no clip in play: ε_v large), v = 0.
+    let cfg = PpoConfig {
+        huber_delta: 1.0,
+        value_clip: 100.0,
+        value_coef: 1.0,
+        entropy_coef: 0.0,
+        ..PpoConfig::default()
+    };
+    let logits = Tensor::zeros(&[1, 4]).unwrap();
+    let lp = current_log_probs(&logits, &[0])[0];
+    for (ret, want, grad) in [
+        // |e| = 0.5 ≤ δ: ½ e² = 0.125, d/dv = e = −0.5.
+        (0.5, 0.125, -0.5),
+        // e = −3: δ (|e| − δ/2) = 2.5, d/dv = −δ = −1.
+        (3.0, 2.5, -1.0),
+        // e = 4: 3.5, d/dv = δ = 1.
+        (-4.0, 3.5, 1.0),
+    ] {
+        let b = batch(Rows {
+            actions: vec![0],
+            old_lp: vec![lp],
+            adv: vec![0.0],
+            ret: vec![ret],
+            old_v: vec![0.0],
+            active: vec![true],
+        });
+        let (stats, _, gv) = loss_and_grads(&logits, &Tensor::zeros(&[1]).unwrap(), &b, &cfg);
+        assert!((stats.value_loss - want).abs() < 1e-5, "R {ret}: {stats:?}");
+        assert!((gv.data()[0] - grad).abs() < 1e-5, "R {ret}: dL/dv {gv:?}");
+    }
+    // A huge δ is the squared loss.
+    let b = batch(Rows {
+        actions: vec![0],
+        old_lp: vec![lp],
+        adv: vec![0.0],
+        ret: vec![3.0],
+        old_v: vec![0.0],
+        active: vec![true],
+    });
+    let (huge, _, _) = loss_and_grads(
+        &logits,
+        &Tensor::zeros(&[1]).unwrap(),
+        &b,
+        &PpoConfig { huber_delta: 1e6, ..cfg.clone() },
+    );
+    let (squared, _, _) =
+        loss_and_grads(&logits, &Tensor::zeros(&[1]).unwrap(), &b, &PpoConfig { huber_delta: 0.0, ..cfg });
+    assert!((huge.value_loss - squared.value_loss).abs() < 1e-4 && (squared.value_loss - 4.5).abs() < 1e-5);
+}
+
+#[test]
+fn huber_value_loss_passes_a_finite_difference_check() {
+    // Errors kept ≥ 0.1 away from ±δ and the clip's kinks.
+    let cfg = PpoConfig {
+        huber_delta: 0.5,
+        value_clip: 0.3,
+        value_coef: 1.0,
+        entropy_coef: 0.0,
+        ..PpoConfig::default()
+    };
+    let logits = randn(&[6, 4], 5);
+    let actions = vec![0, 1, 2, 3, 1, 0];
+    let lp = current_log_probs(&logits, &actions);
+    let old_v = vec![0.0, 0.5, -0.5, 1.0, 0.2, -1.0];
+    let dv = [0.1, -0.1, 0.15, -0.5, 0.6, 0.0];
+    let values = Tensor::from_vec(&[6], old_v.iter().zip(dv).map(|(o, d)| o + d).collect()).unwrap();
+    let b = batch(Rows {
+        actions,
+        old_lp: lp,
+        adv: vec![0.0; 6],
+        ret: vec![0.3, 2.0, -0.5, -1.0, 0.0, 1.5],
+        old_v,
+        active: vec![true; 6],
+    });
+    let report = check_gradients(&[logits, values], &GradCheckConfig::default(), |t, v| {
+        ppo_loss(t, v[0], v[1], &b, &cfg)
+            .map(|l| l.loss)
+            .map_err(|e| NnError::Invalid { op: "ppo_loss", msg: e.to_string() })
+    })
+    .unwrap();
+    assert!(report.passed(), "{report}");
+}
+
 fn garbage_batch_and_subset() -> (Tensor, Tensor, Batch, Tensor, Tensor, Batch) {
     let logits = randn(&[6, 4], 11);
     let values = randn(&[6, 1], 12);

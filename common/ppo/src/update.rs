@@ -34,6 +34,7 @@ use crate::gae::{explained_variance, Advantages};
 use crate::loss::{loss_part, LossStats};
 use crate::minibatch::{minibatch_envs, Batch};
 use crate::rollout::Rollout;
+use crate::value_norm::ValueNorm;
 
 /// What one update did, for the progress line. Loss statistics are means over the
 /// optimiser steps taken (each a mean over its minibatch's active rows).
@@ -90,17 +91,22 @@ pub fn update<F>(
 where
     F: for<'a> Fn(&mut Tape<'a>, &'a ParamStore, &[usize]) -> mastavn_nn::Result<(Var, Var)> + Sync,
 {
-    update_with(Objective::Ppo, cfg, store, adam, rollout, seed, model)
+    update_with(Objective::Ppo, cfg, store, adam, None, rollout, seed, model)
 }
 
 /// [`update`] minimising `objective`: with [`Objective::Imitation`] each minibatch's loss is
 /// [`crate::imitation_loss`]'s (the rollout's teacher labels; the advantages go unused,
-/// the returns still train the critic); everything else is the same.
+/// the returns still train the critic); everything else is the same. With
+/// `cfg.value_norm` the rollout's values are normalised ones: `value_norm` (the learner's
+/// running statistics, required then) maps them to returns for GAE, is updated with the
+/// rollout's returns, and normalises them as the critic's targets.
+#[allow(clippy::too_many_arguments)]
 pub fn update_with<F>(
     objective: Objective,
     cfg: &PpoConfig,
     store: &mut ParamStore,
     adam: &mut Adam,
+    value_norm: Option<&mut ValueNorm>,
     rollout: &Rollout,
     seed: u64,
     model: F,
@@ -114,7 +120,25 @@ where
     }
 
     // Bootstrap + GAE, and how well the behaviour critic predicted the returns.
-    let adv = Advantages::compute(rollout, cfg.gamma, cfg.gae_lambda);
+    let adv = match (cfg.value_norm, value_norm) {
+        (false, _) => Advantages::compute(rollout, cfg.gamma, cfg.gae_lambda),
+        (true, None) => {
+            return Err(PpoError::Config {
+                key: "value_norm",
+                value: "true".into(),
+                reason: "needs the learner's running statistics (a ValueNorm)",
+            })
+        }
+        (true, Some(norm)) => {
+            let mut adv =
+                Advantages::compute_mapped(rollout, cfg.gamma, cfg.gae_lambda, |v| norm.denormalize(v));
+            norm.update(&adv.returns, rollout.active(), cfg.value_norm_beta);
+            for (r, &a) in adv.returns.iter_mut().zip(rollout.active()) {
+                *r = if a { norm.normalize(*r) } else { 0.0 };
+            }
+            adv
+        }
+    };
     let mut stats = UpdateStats {
         explained_variance: explained_variance(rollout.values(), &adv.returns, rollout.active()),
         lr: adam.config.lr,
@@ -305,14 +329,48 @@ mod tests {
         let mut store = ParamStore::new();
         let model = shared_model(&mut store);
         let mut adam = Adam::new(cfg.adam_config(), &store);
-        let first = update_with(Objective::Imitation, &cfg, &mut store, &mut adam, &r, 5, &model).unwrap();
+        let first =
+            update_with(Objective::Imitation, &cfg, &mut store, &mut adam, None, &r, 5, &model).unwrap();
         // Its first optimiser step saw uniform logits, whose tie goes to action 0.
         assert!(first.teacher_agreement < 1.0, "{first:?}");
-        let stats = update_with(Objective::Imitation, &cfg, &mut store, &mut adam, &r, 6, &model).unwrap();
+        let stats =
+            update_with(Objective::Imitation, &cfg, &mut store, &mut adam, None, &r, 6, &model).unwrap();
         let w = store.value(store.id("logits").unwrap()).data().to_vec();
         assert_eq!(crate::greedy(&w), 1, "{w:?}");
         assert_eq!(stats.teacher_agreement, 1.0, "{stats:?}");
         assert!(stats.policy_loss < first.policy_loss && stats.policy_loss < 4f32.ln(), "{stats:?}");
+    }
+
+    #[test]
+    fn value_norm_fits_the_returns_and_trains_the_critic_in_unit_scale() {
+        let cfg = PpoConfig { value_norm: true, lr: 1e-2, ..PpoConfig::default() };
+        let mut big = rollout(4);
+        big.rewards_mut().iter_mut().for_each(|r| *r *= 1000.0);
+        let mut store = ParamStore::new();
+        let model = shared_model(&mut store);
+        let mut adam = Adam::new(cfg.adam_config(), &store);
+        let err = update(&cfg, &mut store, &mut adam, &big, 5, &model).unwrap_err();
+        assert!(err.to_string().contains("value_norm"), "{err}");
+        let mut norm = ValueNorm::default();
+        let s = update_with(Objective::Ppo, &cfg, &mut store, &mut adam, Some(&mut norm), &big, 5, &model)
+            .unwrap();
+        // Unfitted before, so the first update's returns are those of the raw values.
+        let want = Advantages::compute(&big, cfg.gamma, cfg.gae_lambda).returns;
+        let n = want.len() as f64;
+        let mean = want.iter().map(|&r| r as f64).sum::<f64>() / n;
+        let var = want.iter().map(|&r| (r as f64 - mean).powi(2)).sum::<f64>() / n;
+        let (m, sd) = norm.mean_std();
+        assert!((m - mean).abs() < 1e-3 * mean.abs() && (sd - var.sqrt()).abs() < 1e-3 * sd, "{m} {sd}");
+        assert!(sd > 100.0, "the rewards' scale: {sd}");
+        // The critic regresses normalised targets: a loss of order 1, where the raw
+        // returns' squared error would be of order sd².
+        assert!(s.value_loss > 0.1 && s.value_loss < 10.0, "{s:?}");
+        let mut raw = ParamStore::new();
+        let model_raw = shared_model(&mut raw);
+        let mut adam_raw = Adam::new(cfg.adam_config(), &raw);
+        let off = PpoConfig { value_norm: false, ..cfg };
+        let r = update(&off, &mut raw, &mut adam_raw, &big, 5, &model_raw).unwrap();
+        assert!(r.value_loss > 1e4, "{r:?}");
     }
 
     #[test]

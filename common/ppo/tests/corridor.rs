@@ -14,7 +14,7 @@
 use mastavn_nn::init::orthogonal;
 use mastavn_nn::optim::Adam;
 use mastavn_nn::{argmax_rows, sample_categorical, ParamId, ParamStore, Rng, Tape, Tensor, Var};
-use mastavn_ppo::{update, AgentStep, PpoConfig, Rollout};
+use mastavn_ppo::{update_with, AgentStep, Objective, PpoConfig, Rollout, ValueNorm};
 
 const CELLS: usize = 5;
 const GOAL: usize = CELLS - 1;
@@ -150,9 +150,34 @@ const OPTIMAL: [usize; CELLS] = [RIGHT, RIGHT, RIGHT, RIGHT, STOP];
 
 #[test]
 fn ppo_learns_the_optimal_corridor_policy() {
-    let (steps, envs, agents) = (16, 8, 2);
     let cfg = PpoConfig { clip: 0.2, value_clip: 0.2, lr: 3e-3, minibatches: 2, ..PpoConfig::default() };
+    learns_the_corridor(cfg, 1.0);
+}
+
+/// MAPPO's value normalisation with its Huber loss (δ 10) and SoundSpaces' linear clip
+/// decay, on rewards 100 times larger: the critic regresses unit-scale targets and PPO
+/// still solves the corridor.
+#[test]
+fn ppo_with_value_normalisation_learns_the_corridor_at_any_reward_scale() {
+    let cfg = PpoConfig {
+        clip: 0.2,
+        value_clip: 0.2,
+        lr: 3e-3,
+        minibatches: 2,
+        value_norm: true,
+        huber_delta: 10.0,
+        clip_decay: true,
+        ..PpoConfig::default()
+    };
+    learns_the_corridor(cfg, 100.0);
+}
+
+/// Trains the MLP on the corridors (rewards × `reward_scale`) until it is optimal for 5
+/// updates in a row; panics if that takes more than 150.
+fn learns_the_corridor(cfg: PpoConfig, reward_scale: f32) {
+    let (steps, envs, agents) = (16, 8, 2);
     cfg.validate().unwrap();
+    let mut value_norm = ValueNorm::default();
     let mut store = ParamStore::new();
     let mlp = Mlp::new(&mut store, 1);
     let mut adam = Adam::new(cfg.adam_config(), &store);
@@ -168,6 +193,7 @@ fn ppo_learns_the_optimal_corridor_policy() {
     let mut solved_at = None;
     for it in 0..max_updates {
         adam.config.lr = cfg.lr_at(it, max_updates);
+        let cfg = PpoConfig { clip: cfg.clip_at(it, max_updates), ..cfg.clone() };
         // Rollout into the preallocated buffers.
         for t in 0..steps {
             let now = world.pos.clone();
@@ -187,7 +213,7 @@ fn ppo_learns_the_optimal_corridor_policy() {
                         teacher: 0,
                         log_prob: logp[i],
                         value: values[i],
-                        reward: rewards[n],
+                        reward: rewards[n] * reward_scale,
                         active: active[n],
                     };
                     rollout.record(t, e, n, s);
@@ -206,15 +232,27 @@ fn ppo_learns_the_optimal_corridor_policy() {
         }
         drop(tape);
 
-        let stats = update(&cfg, &mut store, &mut adam, &rollout, 100 + it, |tape, store, env_ids| {
-            let rows: Vec<usize> = (0..steps)
-                .flat_map(|t| {
-                    env_ids.iter().flat_map(move |&e| (0..agents).map(move |n| (t * envs + e) * agents + n))
-                })
-                .map(|i| cells[i])
-                .collect();
-            mlp.forward(tape, store, &rows)
-        })
+        let norm = cfg.value_norm.then_some(&mut value_norm);
+        let stats = update_with(
+            Objective::Ppo,
+            &cfg,
+            &mut store,
+            &mut adam,
+            norm,
+            &rollout,
+            100 + it,
+            |tape, store, env_ids| {
+                let rows: Vec<usize> = (0..steps)
+                    .flat_map(|t| {
+                        env_ids
+                            .iter()
+                            .flat_map(move |&e| (0..agents).map(move |n| (t * envs + e) * agents + n))
+                    })
+                    .map(|i| cells[i])
+                    .collect();
+                mlp.forward(tape, store, &rows)
+            },
+        )
         .unwrap();
         assert!(stats.loss.is_finite() && stats.approx_kl.is_finite(), "update {it}: {stats:?}");
 

@@ -29,9 +29,8 @@ use serde_json::json;
 
 use mastavn_actor::segment::Segment;
 use mastavn_learner::config::{Mode, TrainConfig};
-use mastavn_learner::train::{actor_collector, build_policy, build_world, learn, obs_spec};
+use mastavn_learner::train::{actor_collector, build_policy, build_world, learn, obs_spec, Optimiser};
 use mastavn_nn::bench::gemm_peak_gflops;
-use mastavn_nn::optim::Adam;
 use mastavn_runtime::launcher::{launch, LaunchOptions};
 use mastavn_runtime::RunSpec;
 use mastavn_wire::{RolloutDims, RolloutLayout};
@@ -85,7 +84,7 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
     for i in 0..k {
         batch.read_payload(&layout, &payload, i * cfg.env.envs);
     }
-    let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
+    let mut opt = Optimiser::new(&cfg, policy.params());
     drop((collector, world));
     let mut learner = LearnerPhase::default();
     let peak_before = gemm_peak_gflops(1024, 256, 256, GEMM_PROBE_SECONDS);
@@ -93,7 +92,7 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
     // speed drifts during the run weighs on both sides of the ratio.
     let halves = if a.standalone { 1 } else { 2 };
     let half = part / halves;
-    learner.measure(&cfg, policy.as_mut(), &mut adam, &batch, half)?;
+    learner.measure(&cfg, policy.as_mut(), &mut opt, &batch, half)?;
     let before = learner.clone();
     if a.standalone {
         let report = json!({
@@ -137,7 +136,7 @@ pub fn run(a: BenchE2eArgs) -> Result<()> {
     };
     let peak_after = gemm_peak_gflops(1024, 256, 256, GEMM_PROBE_SECONDS);
     let mut after = LearnerPhase::default();
-    after.measure(&cfg, policy.as_mut(), &mut adam, &batch, half)?;
+    after.measure(&cfg, policy.as_mut(), &mut opt, &batch, half)?;
     learner.add(&after);
     let learner_rate = learner.rate(per_segment * k as f64);
     let (learner_skipped, active) = (learner.skipped_fraction(), learner.active);
@@ -258,14 +257,14 @@ impl LearnerPhase {
         &mut self,
         cfg: &TrainConfig,
         policy: &mut dyn mastavn_model::Policy,
-        adam: &mut Adam,
+        opt: &mut Optimiser,
         batch: &Segment,
         spell: Duration,
     ) -> Result<()> {
         let t = Instant::now();
         let mut updates = 0u64;
         while t.elapsed() < spell || updates == 0 {
-            let s = learn(cfg, policy, adam, batch, self.updates + updates, u64::MAX)?;
+            let s = learn(cfg, policy, opt, batch, self.updates + updates, u64::MAX)?;
             self.skipped += s.skipped_minibatches;
             self.minibatches += s.optimizer_steps + s.skipped_minibatches;
             self.active = s.active_agent_steps as f64 / s.agent_steps.max(1) as f64;

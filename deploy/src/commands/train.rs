@@ -5,10 +5,9 @@ use std::io::Write;
 use anyhow::{Context, Result};
 use serde_json::json;
 
-use mastavn_learner::checkpoint::{init_policy, obs_spec_for};
+use mastavn_learner::checkpoint::{init_policy, obs_spec_for, value_norm_of};
 use mastavn_learner::config::{Algo, Mode, TrainConfig};
-use mastavn_learner::train::{build_policy, train_inline, UpdateLog};
-use mastavn_nn::optim::Adam;
+use mastavn_learner::train::{build_policy, train_inline, Optimiser, UpdateLog};
 use mastavn_runtime::launcher::{launch, LaunchOptions};
 use mastavn_runtime::spec::new_run_id;
 use mastavn_runtime::RunSpec;
@@ -142,9 +141,10 @@ pub fn run(a: TrainArgs) -> Result<()> {
 /// before any process starts and before the run's `config.toml` is rewritten.
 fn check_resumable(cfg: &TrainConfig, ckpt: &std::path::Path) -> Result<()> {
     let mut policy = build_policy(cfg, obs_spec_for(cfg))?;
-    let mut adam = Adam::new(cfg.ppo.adam_config(), policy.params());
-    mastavn_nn::checkpoint::load(ckpt, policy.params_mut(), Some(&mut adam))
+    let mut opt = Optimiser::new(cfg, policy.params());
+    let info = mastavn_nn::checkpoint::load(ckpt, policy.params_mut(), Some(&mut opt.adam))
         .context("--resume: cannot continue")?;
+    value_norm_of(ckpt, &info.metadata).context("--resume: cannot continue")?;
     Ok(())
 }
 
