@@ -19,6 +19,7 @@ ROWS=(
   "mast-replica-dagger|results/checkpoints/mast-replica-dagger.safetensors|2|DAgger, 1.0M env steps (results/runs/mast-dagger-replica)"
   "mast-replica|results/checkpoints/mast-replica.safetensors|2|DAgger 1.0M, then PPO 300k env steps (results/runs/mast-dagger-ppo-replica)"
   "mast-no-encoder-replica|results/checkpoints/mast-no-encoder-replica.safetensors|2|w/o EN, DAgger, 1.0M env steps (results/runs/mast-no-encoder-dagger-replica)"
+  "mast-no-decoder-replica|results/checkpoints/mast-no-decoder-replica.safetensors|2|w/o DE, DAgger, 1.0M env steps (results/runs/mast-no-decoder-dagger-replica)"
   "oracle-2|oracle|2|— (privileged: the map and the target)"
 )
 
