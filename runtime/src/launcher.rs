@@ -40,21 +40,32 @@ pub struct LaunchOptions {
     pub exe: PathBuf,
     /// Restarts allowed per actor before the run is given up.
     pub max_restarts: u32,
-    /// Time children get between SIGTERM and SIGKILL.
+    /// Time actors get between SIGTERM and SIGKILL.
     pub grace: Duration,
+    /// Time the learner gets between SIGTERM and SIGKILL: it stops between updates,
+    /// so it may first finish the update (and validation) under way, then checkpoints.
+    pub learner_grace: Duration,
     /// Stop the run (as on SIGTERM) after this long (benchmarks).
     pub deadline: Option<Duration>,
 }
 
 impl LaunchOptions {
-    /// This binary, 10 restarts, 4 s grace (so that everything is gone
-    /// within 5 s of a signal).
+    /// This binary, 10 restarts, 4 s grace for actors and 60 s for the
+    /// learner (an update of a 150-step, 4-epoch recipe with its validation
+    /// takes several seconds on 2 cores; a learner killed in it loses the
+    /// checkpoint SIGTERM asks for).
     pub fn current() -> Result<LaunchOptions, RuntimeError> {
         let exe = std::env::current_exe().map_err(|cause| RuntimeError::Process {
             what: "cannot find the mastavn binary".into(),
             cause,
         })?;
-        Ok(LaunchOptions { exe, max_restarts: 10, grace: Duration::from_secs(4), deadline: None })
+        Ok(LaunchOptions {
+            exe,
+            max_restarts: 10,
+            grace: Duration::from_secs(4),
+            learner_grace: Duration::from_secs(60),
+            deadline: None,
+        })
     }
 }
 
@@ -293,10 +304,10 @@ pub async fn launch(spec: &RunSpec, opts: &LaunchOptions) -> Result<LaunchReport
         Some(s) => Some(s),
         None => {
             send_signal(learner_pid, libc::SIGTERM);
-            match tokio::time::timeout(opts.grace, learner.wait()).await {
+            match tokio::time::timeout(opts.learner_grace, learner.wait()).await {
                 Ok(s) => Some(s),
                 Err(_) => {
-                    tracing::warn!("learner did not stop within {:?}; killing it", opts.grace);
+                    tracing::warn!("learner did not stop within {:?}; killing it", opts.learner_grace);
                     send_signal(learner_pid, libc::SIGKILL);
                     Some(learner.wait().await)
                 }
