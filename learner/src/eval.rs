@@ -1,5 +1,5 @@
 //! Evaluation: run a policy over every episode of a set and summarise the
-//! metrics of the first agent to finish (SPEC §3). Deterministic for a given
+//! metrics of the first agent to finish. Deterministic for a given
 //! policy, episode set and seed.
 
 use std::sync::Arc;

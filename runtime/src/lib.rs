@@ -1,4 +1,4 @@
-//! The distributed runtime (SPEC §6): the same actor loop and PPO step as
+//! The distributed runtime: the same actor loop and PPO step as
 //! `train --inline`, in separate processes that meet over iceoryx2.
 //!
 //! - **learner** ([`learner::run_learner`]): receives rollout samples from

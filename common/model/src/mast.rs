@@ -1,4 +1,4 @@
-//! MAST, the multi-agent scalable transformer (SPEC §4, paper §3.1–3.2),
+//! MAST, the multi-agent scalable transformer (paper §3.1–3.2),
 //! and its ablations.
 //!
 //! Per step, for each agent j:

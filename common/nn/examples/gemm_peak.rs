@@ -1,5 +1,5 @@
 //! Single-thread f32 GEMM peak through the crate's faer wrapper
-//! ([`mastavn_nn::bench::gemm_peak_gflops`]), for the shapes NOTES.md quotes, then the
+//! ([`mastavn_nn::bench::gemm_peak_gflops`]), for 1024×256×256 (the bench's reference) and three narrow products, then the
 //! weight gradients Xᵀ G of the default model's patch embeddings (audio 598 wide, visual
 //! 256) and of a 64-wide layer on operands not in cache
 //! ([`mastavn_nn::bench::weight_gradient_gflops`]): faer on the product as written

@@ -1,7 +1,7 @@
 //! PPO hyper-parameters: one serde struct (unknown keys refused, missing keys take the
 //! defaults below), its validation, and the linear learning-rate schedule.
 //!
-//! Defaults follow the paper and SoundSpaces' AV-Nav PPO (see `shared/NOTES.md`), except the
+//! Defaults follow the paper and SoundSpaces' AV-Nav PPO (facebookresearch/sound-spaces, `ss_baselines/av_nav/config/default.py`), except the
 //! entropy coefficient, for which we start from cleanrl's 0.01.
 
 use mastavn_nn::optim::AdamConfig;

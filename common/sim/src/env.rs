@@ -1,4 +1,4 @@
-//! The multi-agent navigation environment (SPEC §2).
+//! The multi-agent navigation environment.
 //!
 //! N agents share a scene and a target. Each step every agent that is not
 //! **frozen** acts; an agent that calls STOP away from the target is frozen

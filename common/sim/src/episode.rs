@@ -6,7 +6,7 @@
 //! first `k` episodes of a longer set are the `k` episodes of a shorter one.
 //! Scenes of the split are used in turn (episode `i` in scene `i mod n`).
 //!
-//! Start rules (SPEC §2): every start is at geodesic distance ≥ 4 grid steps
+//! Start rules: every start is at geodesic distance ≥ 4 grid steps
 //! from the target, starts are distinct nodes, and for at least one agent the
 //! geodesic/euclidean ratio is ≥ 1.1, so no episode is a straight walk.
 

@@ -1,4 +1,4 @@
-//! Episode metrics and their summary (SPEC §3, paper §4.1.3).
+//! Episode metrics and their summary (paper §4.1.3).
 //!
 //! Metrics are taken on the **first agent to finish**: in a successful
 //! episode the agent that stopped on the target (the lowest index on a tie);
