@@ -28,6 +28,19 @@ fn batch(r: Rows) -> Batch {
     }
 }
 
+/// One active row of action 0 with behaviour log-prob `lp`, no advantage, return `ret` and
+/// old value 0: a batch for the value terms alone.
+fn value_row(lp: f32, ret: f32) -> Batch {
+    batch(Rows {
+        actions: vec![0],
+        old_lp: vec![lp],
+        adv: vec![0.0],
+        ret: vec![ret],
+        old_v: vec![0.0],
+        active: vec![true],
+    })
+}
+
 /// log softmax(logits)[row][action] per row, computed on a throw-away tape.
 fn current_log_probs(logits: &Tensor, actions: &[usize]) -> Vec<f32> {
     let mut t = Tape::no_grad();
@@ -102,14 +115,7 @@ fn value_loss_is_the_larger_of_clipped_and_unclipped() {
         // R = 2: ½ max(1², 1.9²) = 1.805, clipped term: no gradient to v.
         (2.0, 1.805, 0.0),
     ] {
-        let b = batch(Rows {
-            actions: vec![0],
-            old_lp: vec![lp],
-            adv: vec![0.0],
-            ret: vec![ret],
-            old_v: vec![0.0],
-            active: vec![true],
-        });
+        let b = value_row(lp, ret);
         let (stats, _, gv) = loss_and_grads(&logits, &Tensor::from_vec(&[1], vec![1.0]).unwrap(), &b, &cfg);
         assert!((stats.value_loss - want).abs() < 1e-5 && (stats.loss - want).abs() < 1e-5, "{stats:?}");
         assert!((gv.data()[0] - grad).abs() < 1e-5, "R {ret}: dL/dv {gv:?}");
@@ -136,27 +142,13 @@ fn huber_value_loss_is_quadratic_inside_delta_and_linear_beyond() {
         // e = 4: 3.5, d/dv = δ = 1.
         (-4.0, 3.5, 1.0),
     ] {
-        let b = batch(Rows {
-            actions: vec![0],
-            old_lp: vec![lp],
-            adv: vec![0.0],
-            ret: vec![ret],
-            old_v: vec![0.0],
-            active: vec![true],
-        });
+        let b = value_row(lp, ret);
         let (stats, _, gv) = loss_and_grads(&logits, &Tensor::zeros(&[1]).unwrap(), &b, &cfg);
         assert!((stats.value_loss - want).abs() < 1e-5, "R {ret}: {stats:?}");
         assert!((gv.data()[0] - grad).abs() < 1e-5, "R {ret}: dL/dv {gv:?}");
     }
     // A huge δ is the squared loss.
-    let b = batch(Rows {
-        actions: vec![0],
-        old_lp: vec![lp],
-        adv: vec![0.0],
-        ret: vec![3.0],
-        old_v: vec![0.0],
-        active: vec![true],
-    });
+    let b = value_row(lp, 3.0);
     let (huge, _, _) = loss_and_grads(
         &logits,
         &Tensor::zeros(&[1]).unwrap(),
