@@ -281,6 +281,8 @@ mod tests {
                 spl: i as f64 * 2.0,
                 max_policy_lag: 0,
                 beta: 0.0,
+                rollout_s: 0.0,
+                learn_s: 0.0,
                 ppo: Default::default(),
                 val: (i % 5 == 4).then_some(crate::validate::ValStats {
                     episodes: 2,

@@ -87,6 +87,16 @@ pub struct UpdateLog {
     /// earlier in the schedule).
     #[serde(default)]
     pub beta: f64,
+    /// Wall seconds this update waited for its rollouts: collecting them in
+    /// single-process training; in the distributed runtime, from the end of
+    /// the previous update's validation and checkpoint until the last rollout
+    /// arrived (in sync mode the rest of the actors' collection, which starts
+    /// when the weights are published, before that validation).
+    #[serde(default)]
+    pub rollout_s: f64,
+    /// Wall seconds of the update itself (PPO or imitation, every epoch).
+    #[serde(default)]
+    pub learn_s: f64,
     /// PPO statistics of this update.
     pub ppo: UpdateStats,
     /// The validation run after this update, if one was.
@@ -421,9 +431,13 @@ pub fn train_inline(
     let mut env_steps = 0u64;
     for u in 0..updates {
         collector.set_teacher_share(cfg.teacher_share(u, 1));
+        let t = Instant::now();
         collector.collect(policy.as_ref())?;
+        let rollout_s = t.elapsed().as_secs_f64();
         env_steps += (cfg.rollout_steps * cfg.env.envs) as u64;
+        let t = Instant::now();
         let stats = learn(cfg, policy.as_mut(), &mut opt, collector.segment(), u, updates)?;
+        let learn_s = t.elapsed().as_secs_f64();
         recent.extend(collector.finished());
         let (sr, spl) = recent.rates();
         let mut line = UpdateLog {
@@ -435,6 +449,8 @@ pub fn train_inline(
             spl,
             max_policy_lag: 0,
             beta: cfg.teacher_share(u, 1),
+            rollout_s,
+            learn_s,
             ppo: stats,
             val: None,
         };

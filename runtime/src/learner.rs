@@ -204,6 +204,7 @@ pub fn run_learner(
     let start = Instant::now();
     let steps_per_update = (cfg.rollout_steps * e * k) as u64;
     'updates: for u in done_updates..updates {
+        let waiting = Instant::now();
         // Gather K rollouts.
         let mut filled = vec![false; k];
         // One sync actor's rollout is the whole batch in the batch's layout: it is
@@ -264,6 +265,7 @@ pub fn run_learner(
             successes += h.successes;
             spl_sum += f64::from(h.spl_sum);
         }
+        let rollout_s = waiting.elapsed().as_secs_f64();
         let t = Instant::now();
         let stats = match held.take() {
             Some(got) => {
@@ -276,7 +278,8 @@ pub fn run_learner(
             }
             None => learn(cfg, policy.as_mut(), &mut opt, &batch, u, updates)?,
         };
-        report.train_seconds += t.elapsed().as_secs_f64();
+        let learn_s = t.elapsed().as_secs_f64();
+        report.train_seconds += learn_s;
         env_steps += steps_per_update;
         report.updates = u + 1;
         version = u + 2;
@@ -293,6 +296,8 @@ pub fn run_learner(
             spl,
             max_policy_lag: lag,
             beta: cfg.teacher_share(u, k),
+            rollout_s,
+            learn_s,
             ppo: stats,
             val: None,
         };

@@ -1,9 +1,17 @@
 //! AV-Nav (Chen et al., SoundSpaces), the single-agent baseline: per agent a
-//! CNN visual encoder (8×8/4 → 4×4/2 → 3×3/1, 32-64-64 channels, FC) and a
-//! CNN audio encoder (5×5/2 → 3×3/2 → 3×3/1, FC), their features
-//! concatenated into a GRU, linear actor and critic heads. With N agents the
-//! weights are shared and the agents do not interact: each row of the batch
-//! is one agent on its own.
+//! CNN visual encoder and a CNN audio encoder (three convolutions of 32, 64
+//! and 64 channels, ReLU after the first two only, then a linear layer and
+//! ReLU), their features concatenated into a GRU, linear actor and critic
+//! heads. With N agents the weights are shared and the agents do not
+//! interact: each row of the batch is one agent on its own.
+//!
+//! The layers are SoundSpaces' (facebookresearch/sound-spaces,
+//! `ss_baselines/av_nav/models/visual_cnn.py` and `audio_cnn.py`): the
+//! visual CNN is 8×8/4 → 4×4/2 → 3×3/2; the audio CNN is 8×8/4 → 4×4/2 →
+//! 3×3/1, or 5×5/2 → 3×3/2 → 3×3/1 when either side of the spectrogram is
+//! under 30 (so 65×69 spectrograms at 44.1 kHz take the large kernels and
+//! 65×26 ones at 16 kHz the small); neither applies a ReLU after its third
+//! convolution.
 
 use mastavn_nn::infer::{self, Buffer};
 use mastavn_nn::init::orthogonal;
@@ -39,13 +47,24 @@ struct Conv {
     stride: usize,
 }
 
-/// A CNN: three convolutions with ReLU, flattened, then a linear layer.
+/// A CNN: three convolutions, ReLU after all but the last, flattened, then a
+/// linear layer and ReLU.
 #[derive(Clone, Debug)]
 struct Cnn {
     convs: Vec<Conv>,
     fc: Linear,
     /// Input channels, rows, cols.
     input: [usize; 3],
+}
+
+/// SoundSpaces' audio CNN layers (out channels, kernel, stride) for a
+/// `freq × frames` spectrogram: small kernels when either side is under 30.
+fn audio_layers(freq: usize, frames: usize) -> [(usize, usize, usize); 3] {
+    if freq < 30 || frames < 30 {
+        [(32, 5, 2), (64, 3, 2), (64, 3, 1)]
+    } else {
+        [(32, 8, 4), (64, 4, 2), (64, 3, 1)]
+    }
 }
 
 fn out_dim(n: usize, k: usize, s: usize) -> Option<usize> {
@@ -84,11 +103,14 @@ impl Cnn {
 
     fn forward<'a>(&self, t: &mut Tape<'a>, store: &'a ParamStore, x: Var) -> Result<Var> {
         let mut x = x;
-        for c in &self.convs {
+        let last = self.convs.len() - 1;
+        for (l, c) in self.convs.iter().enumerate() {
             let (w, b) = (t.param(store, c.w), t.param(store, c.b));
             let cfg = Conv2dConfig { stride: (c.stride, c.stride), padding: (0, 0) };
             x = t.conv2d(x, w, Some(b), cfg)?;
-            x = t.relu(x);
+            if l < last {
+                x = t.relu(x);
+            }
         }
         let dims = t.shape(x).to_vec();
         let flat = t.reshape(x, &[dims[0], dims[1..].iter().product()])?;
@@ -108,7 +130,9 @@ impl Cnn {
             let (wt, b) = (store.value(conv.w), Some(store.value(conv.b)));
             let src: &[f32] = if l == 0 { x } else { cur.take(numel(dims)) };
             dims = infer::conv2d(src, dims, wt, b, cfg, &mut ws.cols, &mut next);
-            infer::relu(next.take(numel(dims)));
+            if l + 1 < self.convs.len() {
+                infer::relu(next.take(numel(dims)));
+            }
             std::mem::swap(&mut cur, &mut next);
         }
         self.fc.infer(store, cur.take(numel(dims)), out);
@@ -202,13 +226,12 @@ impl AvNav {
             s,
             "visual",
             [1, spec.depth_rows, spec.depth_cols],
-            [(32, 8, 4), (64, 4, 2), (64, 3, 1)],
+            [(32, 8, 4), (64, 4, 2), (64, 3, 2)],
             h,
             &mut rng,
         )?;
         let [freq, frames, ch] = spec.audio;
-        let audio =
-            Cnn::new(s, "audio", [ch, freq, frames], [(32, 5, 2), (64, 3, 2), (64, 3, 1)], h, &mut rng)?;
+        let audio = Cnn::new(s, "audio", [ch, freq, frames], audio_layers(freq, frames), h, &mut rng)?;
         let gru = Gru::new(s, "temporal.gru", 2 * h, h, &mut rng)?;
         let actor = Linear::new(s, "head.actor", h, ACTIONS, 0.01, &mut rng)?;
         let critic = Linear::new(s, "head.critic", h, 1, 1.0, &mut rng)?;
@@ -394,22 +417,48 @@ mod tests {
     use super::{AvNav, AvNavConfig};
     use crate::{ActOut, ObsSpec, Policy, StepObs};
 
-    /// Smallest images the CNN stacks accept, plus one pixel of slack.
+    /// Smallest images the CNN stacks accept, plus one pixel of slack: the
+    /// audio CNN with its small kernels (a side under 30).
     const SPEC: ObsSpec = ObsSpec { depth_rows: 37, depth_cols: 36, audio: [34, 19, 2] };
+    /// The audio CNN with its large kernels (both sides 30 or more).
+    const LARGE_AUDIO: ObsSpec = ObsSpec { depth_rows: 36, depth_cols: 36, audio: [36, 37, 2] };
+
+    /// The width of the flattened features each encoder's linear layer reads.
+    fn fc_inputs(spec: ObsSpec) -> (usize, usize) {
+        let p = AvNav::new(AvNavConfig { hidden: 8, seed: 0 }, spec, 1).unwrap();
+        let s = p.params();
+        let rows = |name: &str| s.value(s.id(name).unwrap()).shape().dims()[0];
+        (rows("visual.fc.w"), rows("audio.fc.w"))
+    }
+
+    /// SoundSpaces' sizes: 64×64 depth through 8×8/4, 4×4/2, 3×3/2 leaves
+    /// 2×2×64; a 65×69 spectrogram (44.1 kHz) through 8×8/4, 4×4/2, 3×3/1
+    /// leaves 4×5×64, a 65×26 one (16 kHz) through 5×5/2, 3×3/2, 3×3/1
+    /// leaves 13×3×64.
+    #[test]
+    fn encoders_flatten_to_soundspaces_sizes() {
+        let spec = |audio| ObsSpec { depth_rows: 64, depth_cols: 64, audio };
+        assert_eq!(fc_inputs(spec([65, 69, 2])), (256, 1280));
+        assert_eq!(fc_inputs(spec([65, 26, 2])), (256, 2496));
+        let err = AvNav::new(AvNavConfig::default(), ObsSpec { audio: [65, 32, 2], ..spec([65, 26, 2]) }, 1)
+            .err()
+            .expect("a 65x32 spectrogram is too small for the large kernels");
+        assert!(err.to_string().contains("too small for a 3x3 convolution"), "{err}");
+    }
 
     #[test]
     fn act_equals_the_tape_forward() {
         let mut rng = Rng::new(3);
         let mut random = |n: usize| (0..n).map(|_| rng.normal() as f32).collect::<Vec<f32>>();
-        for agents in [1, 2, 3] {
-            let p = AvNav::new(AvNavConfig { hidden: 12, seed: 1 }, SPEC, agents).unwrap();
+        for (agents, spec) in [(1, SPEC), (2, SPEC), (3, SPEC), (2, LARGE_AUDIO)] {
+            let p = AvNav::new(AvNavConfig { hidden: 12, seed: 1 }, spec, agents).unwrap();
             for envs in [1, 3] {
                 let bn = envs * agents;
                 let mut state = random(bn * p.state_len());
                 let mut reference = state.clone();
                 let (mut out, mut want) = (ActOut::default(), ActOut::default());
                 for step in 0..2 {
-                    let (depth, audio) = (random(bn * SPEC.depth_len()), random(bn * SPEC.audio_len()));
+                    let (depth, audio) = (random(bn * spec.depth_len()), random(bn * spec.audio_len()));
                     let obs = StepObs { envs, depth: &depth, audio: &audio };
                     p.act(&obs, &mut state, &mut out).unwrap();
                     p.act_on_tape(&obs, &mut reference, &mut want).unwrap();
@@ -420,7 +469,7 @@ mod tests {
                         for (x, y) in a.iter().zip(b.iter()) {
                             assert!(
                                 (x - y).abs() <= 1e-5 * (1.0 + y.abs()),
-                                "{agents} agents, {envs} envs, step {step}: {x} vs {y}"
+                                "{spec:?}, {agents} agents, {envs} envs, step {step}: {x} vs {y}"
                             );
                         }
                     }

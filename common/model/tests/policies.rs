@@ -6,7 +6,8 @@ use mastavn_model::{ActOut, ObsSpec, Policy, SegmentInputs, SeqObs, StepObs, ACT
 use mastavn_nn::{ParamStore, Rng, Tape, Tensor, Var};
 
 const SPEC: ObsSpec = ObsSpec { depth_rows: 8, depth_cols: 8, audio: [5, 4, 2] };
-/// Smallest images the AV-Nav CNN stacks accept (8×8/4, 4×4/2, 3×3/1).
+/// Smallest images the AV-Nav CNN stacks accept (depth 8×8/4, 4×4/2, 3×3/2; audio with a
+/// side under 30: 5×5/2, 3×3/2, 3×3/1).
 const AVNAV_SPEC: ObsSpec = ObsSpec { depth_rows: 36, depth_cols: 36, audio: [33, 19, 2] };
 
 fn tiny(variant: Variant, full: bool) -> Mast {

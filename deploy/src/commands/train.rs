@@ -105,6 +105,8 @@ pub fn log_update(line: &UpdateLog, imitation: bool) {
             agreement = format!("{:.3}", line.ppo.teacher_agreement),
             entropy = format!("{:.3}", line.ppo.entropy),
             value_loss = format!("{:.4}", line.ppo.value_loss),
+            rollout_s = format!("{:.2}", line.rollout_s),
+            learn_s = format!("{:.2}", line.learn_s),
             "update"
         );
         return;
@@ -120,6 +122,8 @@ pub fn log_update(line: &UpdateLog, imitation: bool) {
         approx_kl = format!("{:.4}", line.ppo.approx_kl),
         clip_frac = format!("{:.3}", line.ppo.clip_fraction),
         explained_var = format!("{:.3}", line.ppo.explained_variance),
+        rollout_s = format!("{:.2}", line.rollout_s),
+        learn_s = format!("{:.2}", line.learn_s),
         "update"
     );
 }
