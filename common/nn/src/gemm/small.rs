@@ -191,23 +191,63 @@ struct Shape {
 mod lanes {
     use super::{Shape, FIXED_DEPTH};
 
-    /// A vector of `L` f32 lanes and its operations, as intrinsics of one instruction set
-    /// (callers hold its features).
+    /// A vector of `L` f32 lanes and its operations, as intrinsics of one instruction set.
+    ///
+    /// # Safety
+    ///
+    /// Every method requires the CPU features of the vector's instruction set (AVX2 and FMA
+    /// for `__m256`, AVX-512F for `__m512`): the callers check them (`Isa::best` or
+    /// `Isa::available`) before entering a function compiled for them. [`Lanes::load`] and
+    /// [`Lanes::store`] also require `p` to be valid for reads (writes) of every lane the
+    /// mask selects (all `L` lanes without a mask).
     pub(super) trait Lanes: Copy {
         /// Lanes of a vector.
         const L: usize;
         /// Which lanes a partial vector's loads and stores touch.
         type Mask: Copy;
         /// Lanes `0..tail`, for `tail` in `1..L`.
+        ///
+        /// # Safety
+        ///
+        /// The instruction set's features are present.
         unsafe fn tail_mask(tail: usize) -> Self::Mask;
+        /// All lanes 0.
+        ///
+        /// # Safety
+        ///
+        /// The instruction set's features are present.
         unsafe fn zero() -> Self;
+        /// Every lane `x`.
+        ///
+        /// # Safety
+        ///
+        /// The instruction set's features are present.
         unsafe fn splat(x: f32) -> Self;
         /// A vector from `p`, masked lanes read as 0 and touching no memory.
+        ///
+        /// # Safety
+        ///
+        /// The instruction set's features are present, and `p` is valid for reads of the
+        /// lanes the mask selects (all `L` without one).
         unsafe fn load(p: *const f32, mask: Option<Self::Mask>) -> Self;
         /// `v` to `p`, masked lanes left as they are.
+        ///
+        /// # Safety
+        ///
+        /// The instruction set's features are present, and `p` is valid for writes of the
+        /// lanes the mask selects (all `L` without one).
         unsafe fn store(p: *mut f32, v: Self, mask: Option<Self::Mask>);
+        /// Lanewise `a·b`.
+        ///
+        /// # Safety
+        ///
+        /// The instruction set's features are present.
         unsafe fn mul(a: Self, b: Self) -> Self;
         /// `a·b + c`, one rounding.
+        ///
+        /// # Safety
+        ///
+        /// The instruction set's features are present.
         unsafe fn fma(a: Self, b: Self, c: Self) -> Self;
     }
 
@@ -223,36 +263,41 @@ mod lanes {
         alpha: f32,
         add: bool,
     ) {
-        let vectors = s.n.div_ceil(V::L);
-        let tail = s.n % V::L;
-        let mask = (tail != 0).then(|| V::tail_mask(tail));
-        let mut v = 0;
-        while v < vectors {
-            let pair = v + 1 < vectors;
-            let width = 1 + usize::from(pair);
-            let last = if v + width == vectors { mask } else { None };
-            let tile_rows = if pair { 4 } else { 8 };
-            let mut i = 0;
-            while i < s.m {
-                let rows = (s.m - i).min(tile_rows);
-                let (d, ap, bp) = (dst.add(i * s.ds + v * V::L), a.add(i * s.ars), b.add(v * V::L));
-                match (rows, pair) {
-                    (4, true) => tile::<V, 4, 2>(s, d, ap, bp, alpha, add, last),
-                    (3, true) => tile::<V, 3, 2>(s, d, ap, bp, alpha, add, last),
-                    (2, true) => tile::<V, 2, 2>(s, d, ap, bp, alpha, add, last),
-                    (_, true) => tile::<V, 1, 2>(s, d, ap, bp, alpha, add, last),
-                    (8, false) => tile::<V, 8, 1>(s, d, ap, bp, alpha, add, last),
-                    (7, false) => tile::<V, 7, 1>(s, d, ap, bp, alpha, add, last),
-                    (6, false) => tile::<V, 6, 1>(s, d, ap, bp, alpha, add, last),
-                    (5, false) => tile::<V, 5, 1>(s, d, ap, bp, alpha, add, last),
-                    (4, false) => tile::<V, 4, 1>(s, d, ap, bp, alpha, add, last),
-                    (3, false) => tile::<V, 3, 1>(s, d, ap, bp, alpha, add, last),
-                    (2, false) => tile::<V, 2, 1>(s, d, ap, bp, alpha, add, last),
-                    (_, false) => tile::<V, 1, 1>(s, d, ap, bp, alpha, add, last),
+        // SAFETY: the caller holds `V`'s features, and `dst`, `a` and `b` are valid for the
+        // m × n, m × k and k × n views `s` describes (the caller checked them); each tile below
+        // reads and writes inside them, its last vector masked past n.
+        unsafe {
+            let vectors = s.n.div_ceil(V::L);
+            let tail = s.n % V::L;
+            let mask = (tail != 0).then(|| V::tail_mask(tail));
+            let mut v = 0;
+            while v < vectors {
+                let pair = v + 1 < vectors;
+                let width = 1 + usize::from(pair);
+                let last = if v + width == vectors { mask } else { None };
+                let tile_rows = if pair { 4 } else { 8 };
+                let mut i = 0;
+                while i < s.m {
+                    let rows = (s.m - i).min(tile_rows);
+                    let (d, ap, bp) = (dst.add(i * s.ds + v * V::L), a.add(i * s.ars), b.add(v * V::L));
+                    match (rows, pair) {
+                        (4, true) => tile::<V, 4, 2>(s, d, ap, bp, alpha, add, last),
+                        (3, true) => tile::<V, 3, 2>(s, d, ap, bp, alpha, add, last),
+                        (2, true) => tile::<V, 2, 2>(s, d, ap, bp, alpha, add, last),
+                        (_, true) => tile::<V, 1, 2>(s, d, ap, bp, alpha, add, last),
+                        (8, false) => tile::<V, 8, 1>(s, d, ap, bp, alpha, add, last),
+                        (7, false) => tile::<V, 7, 1>(s, d, ap, bp, alpha, add, last),
+                        (6, false) => tile::<V, 6, 1>(s, d, ap, bp, alpha, add, last),
+                        (5, false) => tile::<V, 5, 1>(s, d, ap, bp, alpha, add, last),
+                        (4, false) => tile::<V, 4, 1>(s, d, ap, bp, alpha, add, last),
+                        (3, false) => tile::<V, 3, 1>(s, d, ap, bp, alpha, add, last),
+                        (2, false) => tile::<V, 2, 1>(s, d, ap, bp, alpha, add, last),
+                        (_, false) => tile::<V, 1, 1>(s, d, ap, bp, alpha, add, last),
+                    }
+                    i += rows;
                 }
-                i += rows;
+                v += width;
             }
-            v += width;
         }
     }
 
@@ -268,36 +313,40 @@ mod lanes {
         add: bool,
         last: Option<V::Mask>,
     ) {
-        let masks: [Option<V::Mask>; C] = std::array::from_fn(|c| if c + 1 == C { last } else { None });
-        let mut acc = [[V::zero(); C]; RR];
-        let mut kk = 0;
-        if s.k <= FIXED_DEPTH {
-            let bv: [V; C] = std::array::from_fn(|c| V::load(b.add(c * V::L), masks[c]));
-            for (r, acc) in acc.iter_mut().enumerate() {
-                let av = V::splat(*a.add(r * s.ars));
-                for c in 0..C {
-                    acc[c] = V::mul(bv[c], av);
+        // SAFETY: `product`'s contract: the RR rows at `a` and `dst` and the k rows of the C
+        // vectors at `b` lie inside the views, the last vector's lanes past n masked.
+        unsafe {
+            let masks: [Option<V::Mask>; C] = std::array::from_fn(|c| if c + 1 == C { last } else { None });
+            let mut acc = [[V::zero(); C]; RR];
+            let mut kk = 0;
+            if s.k <= FIXED_DEPTH {
+                let bv: [V; C] = std::array::from_fn(|c| V::load(b.add(c * V::L), masks[c]));
+                for (r, acc) in acc.iter_mut().enumerate() {
+                    let av = V::splat(*a.add(r * s.ars));
+                    for c in 0..C {
+                        acc[c] = V::mul(bv[c], av);
+                    }
                 }
+                kk = 1;
             }
-            kk = 1;
-        }
-        while kk < s.k {
-            let row = b.add(kk * s.bs);
-            let bv: [V; C] = std::array::from_fn(|c| V::load(row.add(c * V::L), masks[c]));
-            for (r, acc) in acc.iter_mut().enumerate() {
-                let av = V::splat(*a.add(r * s.ars + kk * s.acs));
-                for c in 0..C {
-                    acc[c] = V::fma(bv[c], av, acc[c]);
+            while kk < s.k {
+                let row = b.add(kk * s.bs);
+                let bv: [V; C] = std::array::from_fn(|c| V::load(row.add(c * V::L), masks[c]));
+                for (r, acc) in acc.iter_mut().enumerate() {
+                    let av = V::splat(*a.add(r * s.ars + kk * s.acs));
+                    for c in 0..C {
+                        acc[c] = V::fma(bv[c], av, acc[c]);
+                    }
                 }
+                kk += 1;
             }
-            kk += 1;
-        }
-        let al = V::splat(alpha);
-        for (r, acc) in acc.iter().enumerate() {
-            for c in 0..C {
-                let p = dst.add(r * s.ds + c * V::L);
-                let v = if add { V::fma(al, acc[c], V::load(p, masks[c])) } else { V::mul(al, acc[c]) };
-                V::store(p, v, masks[c]);
+            let al = V::splat(alpha);
+            for (r, acc) in acc.iter().enumerate() {
+                for c in 0..C {
+                    let p = dst.add(r * s.ds + c * V::L);
+                    let v = if add { V::fma(al, acc[c], V::load(p, masks[c])) } else { V::mul(al, acc[c]) };
+                    V::store(p, v, masks[c]);
+                }
             }
         }
     }
@@ -320,44 +369,59 @@ mod avx2 {
 
         #[inline(always)]
         unsafe fn tail_mask(tail: usize) -> __m256i {
-            let idx = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-            _mm256_cmpgt_epi32(_mm256_set1_epi32(tail as i32), idx)
+            // SAFETY: the caller holds the instruction set's features (the trait's contract).
+            unsafe {
+                let idx = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+                _mm256_cmpgt_epi32(_mm256_set1_epi32(tail as i32), idx)
+            }
         }
 
         #[inline(always)]
         unsafe fn zero() -> Self {
-            _mm256_setzero_ps()
+            // SAFETY: the caller holds the instruction set's features (the trait's contract).
+            unsafe { _mm256_setzero_ps() }
         }
 
         #[inline(always)]
         unsafe fn splat(x: f32) -> Self {
-            _mm256_set1_ps(x)
+            // SAFETY: the caller holds the instruction set's features (the trait's contract).
+            unsafe { _mm256_set1_ps(x) }
         }
 
         #[inline(always)]
         unsafe fn load(p: *const f32, mask: Option<__m256i>) -> Self {
-            match mask {
-                Some(m) => _mm256_maskload_ps(p, m),
-                None => _mm256_loadu_ps(p),
+            // SAFETY: the caller holds the instruction set's features and `p` is valid for the
+            // lanes the mask selects (the trait's contract).
+            unsafe {
+                match mask {
+                    Some(m) => _mm256_maskload_ps(p, m),
+                    None => _mm256_loadu_ps(p),
+                }
             }
         }
 
         #[inline(always)]
         unsafe fn store(p: *mut f32, v: Self, mask: Option<__m256i>) {
-            match mask {
-                Some(m) => _mm256_maskstore_ps(p, m, v),
-                None => _mm256_storeu_ps(p, v),
+            // SAFETY: the caller holds the instruction set's features and `p` is valid for the
+            // lanes the mask selects (the trait's contract).
+            unsafe {
+                match mask {
+                    Some(m) => _mm256_maskstore_ps(p, m, v),
+                    None => _mm256_storeu_ps(p, v),
+                }
             }
         }
 
         #[inline(always)]
         unsafe fn mul(a: Self, b: Self) -> Self {
-            _mm256_mul_ps(a, b)
+            // SAFETY: the caller holds the instruction set's features (the trait's contract).
+            unsafe { _mm256_mul_ps(a, b) }
         }
 
         #[inline(always)]
         unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
-            _mm256_fmadd_ps(a, b, c)
+            // SAFETY: the caller holds the instruction set's features (the trait's contract).
+            unsafe { _mm256_fmadd_ps(a, b, c) }
         }
     }
 
@@ -371,7 +435,8 @@ mod avx2 {
         alpha: f32,
         add: bool,
     ) {
-        lanes::product::<__m256>(s, dst, a, b, alpha, add)
+        // SAFETY: this function's features are `__m256`'s, and the views are the caller's contract.
+        unsafe { lanes::product::<__m256>(s, dst, a, b, alpha, add) }
     }
 
     /// `dst[kk·padded + j] = src[j·stride + kk]` for kk < k, j < n (a transposed copy, 8 × 8
@@ -386,58 +451,67 @@ mod avx2 {
         dst: *mut f32,
         padded: usize,
     ) {
-        let mut j = 0;
-        while j < n {
-            let rows = (n - j).min(L);
-            let mut kk = 0;
-            while kk < k {
-                let cols = (k - kk).min(L);
-                let part = (cols < L).then(|| __m256::tail_mask(cols));
-                // Rows past n are zeros, not reads.
-                let mut r: [__m256; L] = std::array::from_fn(|q| {
-                    if q < rows {
-                        __m256::load(src.add((j + q) * stride + kk), part)
-                    } else {
-                        _mm256_setzero_ps()
+        // SAFETY: AVX2 is present (the caller's contract), `src` is valid for the n rows of k
+        // values at `stride` and `dst` for k rows of `padded`; the loads of a partial block are
+        // masked to its k − kk columns, rows past n are not read, and only its rows below k are
+        // stored.
+        unsafe {
+            let mut j = 0;
+            while j < n {
+                let rows = (n - j).min(L);
+                let mut kk = 0;
+                while kk < k {
+                    let cols = (k - kk).min(L);
+                    let part = (cols < L).then(|| __m256::tail_mask(cols));
+                    // Rows past n are zeros, not reads.
+                    let mut r: [__m256; L] = std::array::from_fn(|q| {
+                        if q < rows {
+                            __m256::load(src.add((j + q) * stride + kk), part)
+                        } else {
+                            _mm256_setzero_ps()
+                        }
+                    });
+                    transpose8(&mut r);
+                    for (q, v) in r.iter().enumerate().take(cols) {
+                        _mm256_storeu_ps(dst.add((kk + q) * padded + j), *v);
                     }
-                });
-                transpose8(&mut r);
-                for (q, v) in r.iter().enumerate().take(cols) {
-                    _mm256_storeu_ps(dst.add((kk + q) * padded + j), *v);
+                    kk += L;
                 }
-                kk += L;
+                j += L;
             }
-            j += L;
         }
     }
 
     /// Transposes the 8 × 8 block whose rows are `r`.
     #[inline(always)]
     unsafe fn transpose8(r: &mut [__m256; L]) {
-        let t0 = _mm256_unpacklo_ps(r[0], r[1]);
-        let t1 = _mm256_unpackhi_ps(r[0], r[1]);
-        let t2 = _mm256_unpacklo_ps(r[2], r[3]);
-        let t3 = _mm256_unpackhi_ps(r[2], r[3]);
-        let t4 = _mm256_unpacklo_ps(r[4], r[5]);
-        let t5 = _mm256_unpackhi_ps(r[4], r[5]);
-        let t6 = _mm256_unpacklo_ps(r[6], r[7]);
-        let t7 = _mm256_unpackhi_ps(r[6], r[7]);
-        let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
-        let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
-        let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
-        let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
-        let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
-        let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
-        let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
-        let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
-        r[0] = _mm256_permute2f128_ps::<0x20>(u0, u4);
-        r[1] = _mm256_permute2f128_ps::<0x20>(u1, u5);
-        r[2] = _mm256_permute2f128_ps::<0x20>(u2, u6);
-        r[3] = _mm256_permute2f128_ps::<0x20>(u3, u7);
-        r[4] = _mm256_permute2f128_ps::<0x31>(u0, u4);
-        r[5] = _mm256_permute2f128_ps::<0x31>(u1, u5);
-        r[6] = _mm256_permute2f128_ps::<0x31>(u2, u6);
-        r[7] = _mm256_permute2f128_ps::<0x31>(u3, u7);
+        // SAFETY: register shuffles only; its callers run with AVX2.
+        unsafe {
+            let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+            let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+            let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+            let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+            let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+            let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+            let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+            let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+            let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+            let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+            let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+            let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+            let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+            let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+            let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+            let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+            r[0] = _mm256_permute2f128_ps::<0x20>(u0, u4);
+            r[1] = _mm256_permute2f128_ps::<0x20>(u1, u5);
+            r[2] = _mm256_permute2f128_ps::<0x20>(u2, u6);
+            r[3] = _mm256_permute2f128_ps::<0x20>(u3, u7);
+            r[4] = _mm256_permute2f128_ps::<0x31>(u0, u4);
+            r[5] = _mm256_permute2f128_ps::<0x31>(u1, u5);
+            r[6] = _mm256_permute2f128_ps::<0x31>(u2, u6);
+            r[7] = _mm256_permute2f128_ps::<0x31>(u3, u7);
+        }
     }
 }
 
@@ -460,38 +534,50 @@ mod avx512 {
 
         #[inline(always)]
         unsafe fn zero() -> Self {
-            _mm512_setzero_ps()
+            // SAFETY: the caller holds the instruction set's features (the trait's contract).
+            unsafe { _mm512_setzero_ps() }
         }
 
         #[inline(always)]
         unsafe fn splat(x: f32) -> Self {
-            _mm512_set1_ps(x)
+            // SAFETY: the caller holds the instruction set's features (the trait's contract).
+            unsafe { _mm512_set1_ps(x) }
         }
 
         #[inline(always)]
         unsafe fn load(p: *const f32, mask: Option<__mmask16>) -> Self {
-            match mask {
-                Some(m) => _mm512_maskz_loadu_ps(m, p),
-                None => _mm512_loadu_ps(p),
+            // SAFETY: the caller holds the instruction set's features and `p` is valid for the
+            // lanes the mask selects (the trait's contract).
+            unsafe {
+                match mask {
+                    Some(m) => _mm512_maskz_loadu_ps(m, p),
+                    None => _mm512_loadu_ps(p),
+                }
             }
         }
 
         #[inline(always)]
         unsafe fn store(p: *mut f32, v: Self, mask: Option<__mmask16>) {
-            match mask {
-                Some(m) => _mm512_mask_storeu_ps(p, m, v),
-                None => _mm512_storeu_ps(p, v),
+            // SAFETY: the caller holds the instruction set's features and `p` is valid for the
+            // lanes the mask selects (the trait's contract).
+            unsafe {
+                match mask {
+                    Some(m) => _mm512_mask_storeu_ps(p, m, v),
+                    None => _mm512_storeu_ps(p, v),
+                }
             }
         }
 
         #[inline(always)]
         unsafe fn mul(a: Self, b: Self) -> Self {
-            _mm512_mul_ps(a, b)
+            // SAFETY: the caller holds the instruction set's features (the trait's contract).
+            unsafe { _mm512_mul_ps(a, b) }
         }
 
         #[inline(always)]
         unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
-            _mm512_fmadd_ps(a, b, c)
+            // SAFETY: the caller holds the instruction set's features (the trait's contract).
+            unsafe { _mm512_fmadd_ps(a, b, c) }
         }
     }
 
@@ -505,7 +591,8 @@ mod avx512 {
         alpha: f32,
         add: bool,
     ) {
-        lanes::product::<__m512>(s, dst, a, b, alpha, add)
+        // SAFETY: this function's features are `__m512`'s, and the views are the caller's contract.
+        unsafe { lanes::product::<__m512>(s, dst, a, b, alpha, add) }
     }
 }
 
