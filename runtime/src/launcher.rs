@@ -15,7 +15,7 @@
 
 use std::path::PathBuf;
 use std::process::{ExitStatus, Stdio};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Duration;
 
 use serde::Serialize;
@@ -88,11 +88,7 @@ pub struct LaunchReport {
     pub leftover_services: Vec<String>,
 }
 
-fn spawn_daemon(
-    opts: &LaunchOptions,
-    args: &[String],
-    spec_bytes: &[u8],
-) -> Result<(Child, u32), RuntimeError> {
+fn spawn_daemon(opts: &LaunchOptions, args: &[String], spec_bytes: &[u8]) -> Result<Child, RuntimeError> {
     let mut cmd = Command::new(&opts.exe);
     cmd.args(args).stdin(Stdio::piped()).kill_on_drop(true);
     // SAFETY: prctl is async-signal-safe; it only sets this child's parent
@@ -107,7 +103,6 @@ fn spawn_daemon(
     }
     let what = format!("cannot start `{} {}`", opts.exe.display(), args.join(" "));
     let mut child = cmd.spawn().map_err(|cause| RuntimeError::Process { what: what.clone(), cause })?;
-    let pid = child.id().unwrap_or(0);
     let mut stdin = child.stdin.take().expect("stdin is piped");
     let bytes = spec_bytes.to_vec();
     tokio::spawn(async move {
@@ -115,48 +110,74 @@ fn spawn_daemon(
         let _ = stdin.write_all(&bytes).await;
         let _ = stdin.shutdown().await;
     });
-    Ok((child, pid))
+    Ok(child)
 }
 
-fn send_signal(pid: u32, sig: libc::c_int) {
-    if pid > 0 {
-        // SAFETY: kill(2) on a pid this launcher started and has not reaped
-        // (reaping happens in the task that owns the child, after which the
-        // pid slot is cleared).
+/// Sends `sig` to `child` unless it has been reaped. The caller owns the
+/// child and has not seen its `wait` complete, so its pid is still this
+/// child's: tokio reaps a child only inside the `wait` that reports its
+/// exit, after which `id()` is `None`.
+fn signal_child(child: &Child, sig: libc::c_int) {
+    if let Some(pid) = child.id() {
+        // SAFETY: kill(2) on the pid of a child this process owns and has
+        // not reaped (see above); it touches no memory.
         unsafe {
             libc::kill(pid as libc::pid_t, sig);
         }
     }
 }
 
-/// Live child pids: learner first, then actors (0 = none running).
-type Pids = Arc<Mutex<Vec<u32>>>;
+/// Waits for `child` to exit, forwarding every signal the launcher asks
+/// for on `signals` (0: none yet) to it meanwhile, one already asked for
+/// first.
+async fn wait_forwarding(
+    child: &mut Child,
+    signals: &mut watch::Receiver<libc::c_int>,
+) -> std::io::Result<ExitStatus> {
+    let asked = *signals.borrow_and_update();
+    if asked != 0 {
+        signal_child(child, asked);
+    }
+    loop {
+        tokio::select! {
+            status = child.wait() => return status,
+            changed = signals.changed() => match changed {
+                Ok(()) => {
+                    let sig = *signals.borrow_and_update();
+                    signal_child(child, sig);
+                }
+                // The launcher is gone: nothing more to forward.
+                Err(_) => return child.wait().await,
+            },
+        }
+    }
+}
 
 /// Supervises actor `i`: runs it, restarts it with back-off when it exits
-/// while the run goes on.
+/// while the run goes on. `signals` carries what the launcher sends every
+/// actor at shutdown (SIGTERM, then SIGKILL after the grace period; 0 while
+/// the run goes on): the task that owns an actor's `Child` signals it, so
+/// no signal can reach a pid that was reaped and reused.
 async fn supervise_actor(
     i: usize,
     opts: LaunchOptions,
     spec_bytes: Arc<Vec<u8>>,
-    pids: Pids,
-    mut stopping: watch::Receiver<bool>,
+    mut signals: watch::Receiver<libc::c_int>,
     failed: mpsc::UnboundedSender<String>,
 ) -> u32 {
     let args = vec!["actor".to_string(), "--index".to_string(), i.to_string()];
     let mut restarts = 0u32;
     let mut backoff = Duration::from_millis(250);
     loop {
-        let (mut child, pid) = match spawn_daemon(&opts, &args, &spec_bytes) {
+        let mut child = match spawn_daemon(&opts, &args, &spec_bytes) {
             Ok(c) => c,
             Err(e) => {
                 let _ = failed.send(e.to_string());
                 return restarts;
             }
         };
-        pids.lock().expect("pid table")[1 + i] = pid;
-        let status = child.wait().await;
-        pids.lock().expect("pid table")[1 + i] = 0;
-        if *stopping.borrow() {
+        let status = wait_forwarding(&mut child, &mut signals).await;
+        if *signals.borrow() != 0 {
             return restarts;
         }
         let how = match &status {
@@ -170,7 +191,7 @@ async fn supervise_actor(
         tracing::warn!(actor = i, status = %how, backoff_ms = backoff.as_millis() as u64, "actor exited; restarting");
         tokio::select! {
             _ = tokio::time::sleep(backoff) => {}
-            _ = stopping.changed() => return restarts,
+            _ = signals.changed() => return restarts,
         }
         restarts += 1;
         backoff = (backoff * 2).min(Duration::from_secs(8));
@@ -260,29 +281,27 @@ pub async fn launch(spec: &RunSpec, opts: &LaunchOptions) -> Result<LaunchReport
         );
     }
     let spec_bytes = Arc::new(spec.encode());
-    let pids: Pids = Arc::new(Mutex::new(vec![0; 1 + k]));
     let mut sigint = signal(SignalKind::interrupt())
         .map_err(|cause| RuntimeError::Process { what: "SIGINT handler".into(), cause })?;
     let mut sigterm = signal(SignalKind::terminate())
         .map_err(|cause| RuntimeError::Process { what: "SIGTERM handler".into(), cause })?;
 
-    let (mut learner, learner_pid) = spawn_daemon(opts, &["learner".to_string()], &spec_bytes)?;
-    pids.lock().expect("pid table")[0] = learner_pid;
-    let (stop_tx, stop_rx) = watch::channel(false);
+    let mut learner = spawn_daemon(opts, &["learner".to_string()], &spec_bytes)?;
+    // What every actor's supervisor is to send its actor: 0 while the run goes on.
+    let (actor_signal, actor_signals) = watch::channel(0);
     let (fail_tx, mut fail_rx) = mpsc::unbounded_channel();
-    let actors: Vec<_> = (0..k)
+    let mut actors: Vec<_> = (0..k)
         .map(|i| {
             tokio::spawn(supervise_actor(
                 i,
                 opts.clone(),
                 spec_bytes.clone(),
-                pids.clone(),
-                stop_rx.clone(),
+                actor_signals.clone(),
                 fail_tx.clone(),
             ))
         })
         .collect();
-    drop(fail_tx);
+    drop((fail_tx, actor_signals));
 
     let mut failure = None;
     let deadline = async {
@@ -298,40 +317,43 @@ pub async fn launch(spec: &RunSpec, opts: &LaunchOptions) -> Result<LaunchReport
         _ = sigterm.recv() => { report.signal = Some(libc::SIGTERM); None }
         Some(msg) = fail_rx.recv() => { failure = Some(msg); None }
     };
-    // Shut down: actors stop being restarted; everyone gets SIGTERM.
-    let _ = stop_tx.send(true);
+    // Shut down: the learner (unless it ended) gets SIGTERM and its grace to
+    // write its checkpoint; then the actors get SIGTERM (and are no longer
+    // restarted), and SIGKILL what is left after theirs. `learner` is signalled
+    // only while its `wait` has not completed, so its pid is still its own.
     let learner_status = match learner_status {
         Some(s) => Some(s),
         None => {
-            send_signal(learner_pid, libc::SIGTERM);
+            signal_child(&learner, libc::SIGTERM);
             match tokio::time::timeout(opts.learner_grace, learner.wait()).await {
                 Ok(s) => Some(s),
                 Err(_) => {
                     tracing::warn!("learner did not stop within {:?}; killing it", opts.learner_grace);
-                    send_signal(learner_pid, libc::SIGKILL);
+                    signal_child(&learner, libc::SIGKILL);
                     Some(learner.wait().await)
                 }
             }
         }
     };
-    pids.lock().expect("pid table")[0] = 0;
-    for &pid in &pids.lock().expect("pid table")[1..] {
-        send_signal(pid, libc::SIGTERM);
-    }
+    let _ = actor_signal.send(libc::SIGTERM);
     let deadline = tokio::time::Instant::now() + opts.grace;
-    for handle in actors {
-        let abort = handle.abort_handle();
-        match tokio::time::timeout_at(deadline, handle).await {
-            Ok(Ok(r)) => report.restarts.push(r),
-            _ => {
-                for &pid in &pids.lock().expect("pid table")[1..] {
-                    send_signal(pid, libc::SIGKILL);
-                }
-                abort.abort();
-                report.restarts.push(0);
+    // (restarts, whether its supervisor returned) per actor.
+    let mut ended = vec![(0, false); k];
+    for (handle, end) in actors.iter_mut().zip(&mut ended) {
+        if let Ok(joined) = tokio::time::timeout_at(deadline, &mut *handle).await {
+            *end = (joined.unwrap_or(0), true);
+        }
+    }
+    if ended.iter().any(|&(_, returned)| !returned) {
+        let _ = actor_signal.send(libc::SIGKILL);
+        for (handle, end) in actors.iter_mut().zip(&mut ended).filter(|(_, end)| !end.1) {
+            match tokio::time::timeout(Duration::from_secs(5), &mut *handle).await {
+                Ok(joined) => *end = (joined.unwrap_or(0), true),
+                Err(_) => handle.abort(),
             }
         }
     }
+    report.restarts = ended.iter().map(|&(r, _)| r).collect();
     // Children killed with SIGKILL leave their nodes behind.
     cleanup_dead_nodes()?;
     report.leftover_services = run_services(&spec.run_id)?;
