@@ -11,6 +11,10 @@
 //! cache (as in backward, long after the forward pass made it) faer ran the first form at
 //! ~45–50 GFLOP/s and the second at ~90
 //! (`cargo run --release -p mastavn-nn --example gemm_peak`, the "weight gradient" rows).
+//! Only over [`WIDE_MIN_ROWS`] rows or more: the scratch block is m × n, and a product over
+//! a few rows (a GRU's weight gradient of one step, 8 rows of 1024 × 1536) is cheaper than
+//! copying its output once more. AV-Nav's step-by-step GRU backward spent 38% of its
+//! learner's time in that copy (`perf` on `learner/examples/learn_fixed.rs`).
 
 pub(crate) mod small;
 
@@ -21,6 +25,11 @@ use faer::{Accum, MatMut, MatRef, Par};
 
 /// `Xᵀ G` products whose output has at least this many rows run as `(Gᵀ X)ᵀ`.
 pub(crate) const WIDE_TRANSPOSED: usize = 384;
+
+/// ... when X has at least this many rows (the product's depth): below it the product costs
+/// fewer than 2·64 flops per output element, about what the transposed copy of that element
+/// costs.
+pub(crate) const WIDE_MIN_ROWS: usize = 64;
 
 /// A read-only row-major matrix view, optionally read transposed.
 #[derive(Clone, Copy)]
@@ -88,22 +97,42 @@ pub(crate) fn gemm(
 ) {
     let (m, n) = (a.out_rows(), b.out_cols());
     debug_assert_eq!(a.out_cols(), b.out_rows(), "gemm inner dimensions");
-    if a.trans && !b.trans && m >= WIDE_TRANSPOSED {
+    if a.trans && !b.trans && m >= WIDE_TRANSPOSED && a.out_cols() >= WIDE_MIN_ROWS {
         SCRATCH.with_borrow_mut(|t| {
             t.clear();
             t.resize(n * m, 0.0);
             faer_gemm(t, m, false, b.t(), a.t(), alpha);
-            for i in 0..m {
-                let row = &mut dst[i * dst_stride..i * dst_stride + n];
-                for (j, d) in row.iter_mut().enumerate() {
-                    let v = t[j * m + i];
-                    *d = if accumulate { *d + v } else { v };
-                }
-            }
+            add_transposed(dst, dst_stride, accumulate, t, n, m);
         });
         return;
     }
     faer_gemm(dst, dst_stride, accumulate, a, b, alpha);
+}
+
+/// Side of the square tiles [`add_transposed`] copies: a tile's `TILE` source rows and
+/// `TILE` destination rows stay in L1 while it is copied.
+const TILE: usize = 32;
+
+/// `dst[i, j] = t[j, i]` (or `+=` when `accumulate`) for the `n × m` row-major `t` and
+/// the `m × n` block `dst` at row stride `dst_stride`, tile by tile: read down a column of
+/// a wide `t`, every element is a cache line of its own (the 1280 × 512 weight gradient
+/// of AV-Nav's audio projection took most of its backward pass that way).
+fn add_transposed(dst: &mut [f32], dst_stride: usize, accumulate: bool, t: &[f32], n: usize, m: usize) {
+    for i0 in (0..m).step_by(TILE) {
+        let i1 = (i0 + TILE).min(m);
+        for j0 in (0..n).step_by(TILE) {
+            let j1 = (j0 + TILE).min(n);
+            for i in i0..i1 {
+                let row = &mut dst[i * dst_stride + j0..i * dst_stride + j1];
+                let col = t[j0 * m + i..].iter().step_by(m);
+                if accumulate {
+                    row.iter_mut().zip(col).for_each(|(d, &v)| *d += v);
+                } else {
+                    row.iter_mut().zip(col).for_each(|(d, &v)| *d = v);
+                }
+            }
+        }
+    }
 }
 
 thread_local! {
@@ -192,9 +221,14 @@ mod tests {
     #[test]
     fn wide_weight_gradients_take_the_transposed_form_and_match_loops() {
         // X [rows, m] read transposed times G [rows, n], m at and past the threshold, into a
-        // strided dst whose spare columns must stay untouched; set and accumulate, alpha ≠ 1.
-        let (rows, n) = (7, 3);
-        for m in [WIDE_TRANSPOSED - 1, WIDE_TRANSPOSED, WIDE_TRANSPOSED + 5] {
+        // strided dst whose spare columns must stay untouched; set and accumulate, alpha ≠ 1;
+        // n within one tile and across three (the last partial); rows below and at the
+        // depth the transposed form needs.
+        for (rows, m, n) in [7, WIDE_MIN_ROWS, WIDE_MIN_ROWS + 3].into_iter().flat_map(|rows| {
+            [WIDE_TRANSPOSED - 1, WIDE_TRANSPOSED, WIDE_TRANSPOSED + 5]
+                .into_iter()
+                .flat_map(move |m| [(rows, m, 3), (rows, m, 2 * TILE + 6)])
+        }) {
             let x: Vec<f32> = (0..rows * m).map(|i| ((i * 37 % 101) as f32 - 50.0) * 0.01).collect();
             let g: Vec<f32> = (0..rows * n).map(|i| ((i * 53 % 97) as f32 - 48.0) * 0.1).collect();
             for accumulate in [false, true] {
@@ -208,10 +242,14 @@ mod tests {
                         let got = dst[i * stride + j];
                         assert!(
                             (got - want).abs() < 1e-5 * (1.0 + want.abs()),
-                            "m {m} ({i},{j}): {got} vs {want}"
+                            "rows {rows} m {m} n {n} ({i},{j}): {got} vs {want}"
                         );
                     }
-                    assert_eq!(&dst[i * stride + n..(i + 1) * stride], &[0.5, 0.5], "m {m} row {i}");
+                    assert_eq!(
+                        &dst[i * stride + n..(i + 1) * stride],
+                        &[0.5, 0.5],
+                        "rows {rows} m {m} row {i}"
+                    );
                 }
             }
         }
