@@ -3,7 +3,7 @@
 //! casting, deterministic episode sets, navigation metrics and baseline
 //! policies.
 //!
-//! Layers, bottom up: [`rng`] and [`material`] → [`scene`] and [`nav`] →
+//! Layers, bottom up: [`rng`], [`material`] and [`heading`] → [`scene`] → [`nav`] →
 //! [`generate`] and [`set`] → [`vision`] and [`world`] → [`episode`] →
 //! [`env`] → [`metrics`] and [`baseline`]; [`draw`] writes PNGs.
 
@@ -13,6 +13,7 @@ pub mod env;
 pub mod episode;
 pub mod error;
 pub mod generate;
+pub mod heading;
 pub mod hearing;
 pub mod material;
 pub mod metrics;

@@ -18,8 +18,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::heading::Heading;
 use crate::material::Material;
-use crate::nav::Heading;
 
 /// Marks a cell that belongs to no room (outside the building).
 pub const NO_ROOM: u16 = u16::MAX;
