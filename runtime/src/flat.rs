@@ -34,16 +34,13 @@ pub fn read_flat(store: &mut ParamStore, flat: &[f32]) {
 /// FNV-1a over the parameters' bits: equal for bit-identical weights (what
 /// the reproducibility checks compare).
 pub fn weights_hash(store: &ParamStore) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut h = mastavn_mix::Fnv1a::new();
     for id in store.ids() {
         for v in store.value(id).data() {
-            for b in v.to_bits().to_le_bytes() {
-                h ^= u64::from(b);
-                h = h.wrapping_mul(0x0000_0100_0000_01B3);
-            }
+            h.write(&v.to_bits().to_le_bytes());
         }
     }
-    h
+    h.finish()
 }
 
 #[cfg(test)]

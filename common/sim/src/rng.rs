@@ -12,28 +12,18 @@ pub struct Rng {
     s: [u64; 4],
 }
 
-fn splitmix(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+use mastavn_mix::{splitmix64 as splitmix, Fnv1a};
 
 /// Mixes labelled parts into one 64-bit seed (FNV-1a over the parts, then
 /// SplitMix64 so nearby inputs give unrelated seeds).
 pub fn seed_from(parts: &[&dyn SeedPart]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut h = Fnv1a::new();
     for part in parts {
-        for b in part.bytes() {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0000_0100_0000_01B3);
-        }
+        h.write(&part.bytes());
         // Separator so ("ab","c") and ("a","bc") differ.
-        h ^= 0xff;
-        h = h.wrapping_mul(0x0000_0100_0000_01B3);
+        h.write(&[0xff]);
     }
-    splitmix(&mut h)
+    splitmix(&mut h.finish())
 }
 
 /// Something that can take part in a seed.

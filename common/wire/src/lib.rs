@@ -33,10 +33,5 @@ pub use weights::{
 
 /// A stable 64-bit hash of a run id (FNV-1a), carried in every header.
 pub fn run_hash(run_id: &str) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in run_id.bytes() {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01B3);
-    }
-    h
+    mastavn_mix::fnv1a(run_id.as_bytes())
 }
