@@ -1,8 +1,16 @@
 //! End-to-end tests of the `mastavn` command line, run as a user would run
 //! it: the real binary, real files, exit codes and messages.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
+
+mod common;
+use common::{tiny, TempDir};
+
+/// A scratch directory of this crate's.
+fn temp_dir(tag: &str) -> TempDir {
+    TempDir::new("cli", tag)
+}
 
 fn mastavn(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_mastavn")).args(args).output().expect("mastavn runs")
@@ -19,25 +27,6 @@ fn fails(args: &[&str]) -> String {
     let out = mastavn(args);
     assert!(!out.status.success(), "mastavn {args:?} should fail");
     String::from_utf8(out.stderr).unwrap()
-}
-
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> Self {
-        let p = std::env::temp_dir().join(format!("mastavn-cli-{tag}-{}", std::process::id()));
-        std::fs::create_dir_all(&p).unwrap();
-        TempDir(p)
-    }
-    fn file(&self, name: &str) -> String {
-        self.0.join(name).to_string_lossy().into_owned()
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
 }
 
 fn is_png(path: &str) -> bool {
@@ -88,7 +77,7 @@ fn random_eval_scores_far_below_and_prints_a_table() {
 
 #[test]
 fn episodes_are_byte_identical_for_a_seed() {
-    let dir = TempDir::new("episodes");
+    let dir = temp_dir("episodes");
     let (a, b, c) = (dir.file("a.json"), dir.file("b.json"), dir.file("c.json"));
     let args = |out: &str, seed: &str| {
         ok(&[
@@ -144,7 +133,7 @@ fn scenes_list_and_draw() {
     assert_eq!(v.as_array().unwrap().len(), 4);
     let table = ok(&["scenes", "list", "--set", "mp3d-like"]);
     assert!(table.contains("house_84") && table.contains("85 scenes"));
-    let dir = TempDir::new("draw");
+    let dir = temp_dir("draw");
     let map = dir.file("map.png");
     ok(&["scenes", "draw", "--set", "replica-like", "--scene", "apartment_0", "--out", &map]);
     assert!(is_png(&map));
@@ -152,7 +141,7 @@ fn scenes_list_and_draw() {
 
 #[test]
 fn render_writes_depth_and_rgb_deterministically() {
-    let dir = TempDir::new("render");
+    let dir = temp_dir("render");
     let (d1, d2, rgb) = (dir.file("d1.png"), dir.file("d2.png"), dir.file("rgb.png"));
     let base = ["render", "--set", "replica-like", "--scene", "office_0", "--node", "10", "--heading", "90"];
     ok(&[&base[..], &["--out", &d1, "--rgb", &rgb]].concat());
@@ -163,7 +152,7 @@ fn render_writes_depth_and_rgb_deterministically() {
 
 #[test]
 fn bad_input_is_named_and_exits_non_zero() {
-    let dir = TempDir::new("bad");
+    let dir = temp_dir("bad");
     let out = dir.file("x.png");
     let render = |scene: &str, node: &str, heading: &str, out: &str| {
         fails(&[
@@ -225,7 +214,7 @@ fn bad_input_is_named_and_exits_non_zero() {
 
 #[test]
 fn rir_spectrogram_and_sounds_commands() {
-    let dir = TempDir::new("audio");
+    let dir = temp_dir("audio");
     let (rir, rir2, shoe, snd, spec, spec2) = (
         dir.file("rir.wav"),
         dir.file("rir2.wav"),
@@ -287,7 +276,7 @@ fn rir_spectrogram_and_sounds_commands() {
 
 #[test]
 fn bad_audio_input_is_named() {
-    let dir = TempDir::new("badaudio");
+    let dir = temp_dir("badaudio");
     let text = dir.file("notes.wav");
     std::fs::write(&text, "this is not audio").unwrap();
     let err = fails(&["spectrogram", &text, "--out", &dir.file("x.npy")]);
@@ -332,41 +321,19 @@ fn bad_audio_input_is_named() {
     assert!(err.contains("node 99999 is out of range"), "{err}");
 }
 
-const TINY_TRAIN: &str = r#"
-total_env_steps = 64
-rollout_steps = 8
-
-[env]
-set = "mp3d-like"
-scenes = 1
-agents = 2
-envs = 2
-image_size = 32
-max_steps = 50
-
-[model.mast]
-d_model = 16
-heads = 2
-mlp_hidden = 16
-depth_patch = 8
-
-[ppo]
-epochs = 1
-
-[eval]
-episodes = 2
-
-[validate]
-every = 2
-episodes = 2
-"#;
+/// The shared tiny config for 64 env steps (4 updates) with a final evaluation of 2
+/// episodes and a validation every 2 updates.
+fn tiny_train() -> String {
+    tiny("").replace("total_env_steps = 96", "total_env_steps = 64").replace("episodes = 0", "episodes = 2")
+        + "\n[validate]\nevery = 2\nepisodes = 2\n"
+}
 
 /// The real training entry point for a few updates (cleanrl-style smoke test).
 #[test]
 fn train_inline_runs_end_to_end_on_a_tiny_config() {
-    let dir = TempDir::new("train");
+    let dir = temp_dir("train");
     let cfg = dir.file("tiny.toml");
-    std::fs::write(&cfg, TINY_TRAIN).unwrap();
+    std::fs::write(&cfg, tiny_train()).unwrap();
     let out_dir = dir.file("run");
     let out = ok(&["train", "--inline", "--config", &cfg, "--out", &out_dir, "--json"]);
     let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
@@ -470,7 +437,7 @@ fn train_inline_runs_end_to_end_on_a_tiny_config() {
 
 #[test]
 fn bad_training_configs_name_the_key_and_start_nothing() {
-    let dir = TempDir::new("badcfg");
+    let dir = temp_dir("badcfg");
     let cases = [
         ("[env]\nagentz = 2\n", "agentz"),
         ("[ppo]\nlr = -0.001\n", "lr"),

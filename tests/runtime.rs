@@ -9,56 +9,12 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-/// A tiny config: 16 kHz scenes, 32 px depth, a 16-wide MAST, 2 envs × 8
-/// steps per actor, so each update is quick.
-fn tiny(extra: &str) -> String {
-    format!(
-        r#"
-seed = 5
-total_env_steps = 96
-rollout_steps = 8
+mod common;
+use common::{tiny, TempDir};
 
-[env]
-set = "mp3d-like"
-scenes = 1
-agents = 2
-envs = 2
-image_size = 32
-max_steps = 40
-
-[model.mast]
-d_model = 16
-heads = 2
-mlp_hidden = 16
-depth_patch = 8
-
-[ppo]
-epochs = 1
-
-[eval]
-episodes = 0
-{extra}"#
-    )
-}
-
-struct TempDir(PathBuf, String);
-
-impl TempDir {
-    fn new(tag: &str) -> Self {
-        let p = std::env::temp_dir().join(format!("mastavn-rt-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        TempDir(p, tag.to_string())
-    }
-    fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
+/// A scratch directory of this crate's.
+fn temp_dir(tag: &str) -> TempDir {
+    TempDir::new("rt", tag)
 }
 
 /// A `mastavn train` launcher process.
@@ -76,7 +32,7 @@ impl Run {
         std::fs::write(&cfg, config).unwrap();
         let out = dir.path(name);
         // Unique per test and run: tests run side by side.
-        let run_id = format!("t{}-{}-{name}", std::process::id(), dir.1);
+        let run_id = format!("t{}-{}-{name}", std::process::id(), dir.tag);
         let log = std::fs::File::create(dir.path(&format!("{name}.log"))).unwrap();
         let child = Command::new(env!("CARGO_BIN_EXE_mastavn"))
             .args(["train", "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()])
@@ -206,7 +162,7 @@ fn seqs(learner: &Value, actor: usize) -> Vec<u64> {
 /// shared memory, and the two runs end with bit-identical weights.
 #[test]
 fn sync_runs_consume_every_rollout_once_and_reproduce() {
-    let dir = TempDir::new("sync");
+    let dir = temp_dir("sync");
     let a = Run::start(&dir, "a", &tiny(""), &["--actors", "2", "--mode", "sync"]);
     let b = Run::start(&dir, "b", &tiny(""), &["--actors", "2", "--mode", "sync"]);
     let (ra, rb) = (succeeded(a), succeeded(b));
@@ -244,7 +200,7 @@ fn sync_runs_consume_every_rollout_once_and_reproduce() {
 /// changes nothing either.
 #[test]
 fn one_sync_actor_trains_exactly_like_inline() {
-    let dir = TempDir::new("inline");
+    let dir = temp_dir("inline");
     let threads = |k: usize| tiny("").replace("envs = 2\n", &format!("envs = 2\nthreads = {k}\n"));
     assert!(threads(2).contains("threads = 2"), "the tiny config sets env.envs");
     // The distributed run also validates (after updates 3 and 6): that
@@ -285,7 +241,7 @@ fn one_sync_actor_trains_exactly_like_inline() {
 /// actors deliver rollouts the learner takes (none rejected).
 #[test]
 fn dagger_trains_alike_distributed_and_inline() {
-    let dir = TempDir::new("dagger");
+    let dir = temp_dir("dagger");
     let dagger = |extra: &str| {
         tiny(&format!("[dagger]\nbeta_end = 0.2\n{extra}"))
             .replace("seed = 5\n", "seed = 5\nalgo = \"dagger\"\n")
@@ -325,7 +281,7 @@ fn dagger_trains_alike_distributed_and_inline() {
 /// lag bound, and what was sent is accounted for.
 #[test]
 fn async_mode_bounds_the_policy_lag() {
-    let dir = TempDir::new("async");
+    let dir = temp_dir("async");
     let cfg =
         tiny("[runtime]\nmax_policy_lag = 1\n").replace("total_env_steps = 96", "total_env_steps = 192");
     let run = Run::start(&dir, "run", &cfg, &["--actors", "2", "--mode", "async"]);
@@ -366,7 +322,7 @@ fn async_mode_bounds_the_policy_lag() {
 /// the end and never sees a partial or invalid rollout.
 #[test]
 fn killed_actor_is_restarted_and_training_completes() {
-    let dir = TempDir::new("kill");
+    let dir = temp_dir("kill");
     let cfg = tiny("").replace("total_env_steps = 96", "total_env_steps = 320");
     let mut run = Run::start(&dir, "run", &cfg, &["--actors", "2"]);
     run.wait_updates(2);
@@ -388,7 +344,7 @@ fn killed_actor_is_restarted_and_training_completes() {
 /// run exits, nothing is left in shared memory.
 #[test]
 fn sigterm_checkpoints_and_leaves_nothing_behind() {
-    let dir = TempDir::new("term");
+    let dir = temp_dir("term");
     let cfg = tiny("").replace("total_env_steps = 96", "total_env_steps = 100000");
     let mut run = Run::start(&dir, "run", &cfg, &["--actors", "2"]);
     run.wait_updates(2);
@@ -416,7 +372,7 @@ fn sigterm_checkpoints_and_leaves_nothing_behind() {
 /// configured budget.
 #[test]
 fn sigkilled_run_resumes_and_its_stale_resources_are_cleaned() {
-    let dir = TempDir::new("resume");
+    let dir = temp_dir("resume");
     let cfg = tiny("").replace("total_env_steps = 96", "total_env_steps = 320\ncheckpoint_every = 1");
     let mut run = Run::start(&dir, "run", &cfg, &["--actors", "2"]);
     run.wait_updates(3);
@@ -476,7 +432,7 @@ fn malformed_rollouts_are_rejected_and_counted() {
     use mastavn_runtime::learner::{actor_dims, port_limits};
     use mastavn_wire::{RolloutDims, RolloutSender, SegmentStats};
 
-    let dir = TempDir::new("inject");
+    let dir = temp_dir("inject");
     let text = tiny("").replace("total_env_steps = 96", "total_env_steps = 1000000");
     let mut run = Run::start(&dir, "run", &text, &["--actors", "2"]);
     let config = TrainConfig::parse(&text, "test").unwrap();
@@ -533,7 +489,7 @@ fn malformed_rollouts_are_rejected_and_counted() {
 /// Bad configs and flags are refused before anything starts.
 #[test]
 fn bad_runtime_settings_name_the_key_and_start_nothing() {
-    let dir = TempDir::new("bad");
+    let dir = temp_dir("bad");
     for (name, cfg, args, key) in [
         ("zero", tiny("[runtime]\nactors = 0\n"), vec![], "runtime.actors"),
         ("flag", tiny(""), vec!["--actors", "0"], "--actors"),
@@ -554,7 +510,7 @@ fn bad_runtime_settings_name_the_key_and_start_nothing() {
 /// daemons started by hand from it (no launcher) train to the end.
 #[test]
 fn daemons_run_from_a_spec_file_without_the_launcher() {
-    let dir = TempDir::new("spec");
+    let dir = temp_dir("spec");
     let cfg = dir.path("c.toml");
     std::fs::write(&cfg, tiny("")).unwrap();
     let out = dir.path("run");
@@ -611,7 +567,7 @@ fn daemons_run_from_a_spec_file_without_the_launcher() {
 
 #[test]
 fn bench_e2e_reports_a_real_run_between_two_learner_spells() {
-    let dir = TempDir::new("bench");
+    let dir = temp_dir("bench");
     let cfg = dir.path("c.toml");
     std::fs::write(&cfg, tiny("")).unwrap();
     let child = Command::new(env!("CARGO_BIN_EXE_mastavn"))
