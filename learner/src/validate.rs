@@ -123,10 +123,19 @@ impl Validator {
         Ok(evaluate(&self.world, &self.episodes, policy, self.env)?)
     }
 
+    /// Continues the record of a resumed run: [`Validator::maybe_run`] then
+    /// replaces the best policy only with one that beats `best` (greedy SR,
+    /// then SPL), the best validation the run recorded before it stopped
+    /// ([`best_recorded`]).
+    pub fn continue_from(&mut self, best: Option<(f64, f64)>) {
+        self.best = best;
+    }
+
     /// Validates `policy` after update `done` if due; writes it to `best`
     /// if given (no optimiser state) when it beats every earlier validation
-    /// of this process (greedy SR, then SPL; a resumed run starts counting
-    /// afresh). Returns what was measured.
+    /// (greedy SR, then SPL) of this process, and of the run before it
+    /// resumed if [`Validator::continue_from`] said so. Returns what was
+    /// measured.
     pub fn maybe_run(
         &mut self,
         done: u64,
@@ -157,6 +166,19 @@ impl Validator {
         );
         Ok(Some(stats))
     }
+}
+
+/// The best (greedy SR, SPL) among the validations a run's `metrics.jsonl`
+/// records, every line read: also those after its last checkpoint, which a
+/// resumed run trains again, since `best.safetensors` may hold one of them.
+/// Lines that do not parse (a torn last line) are skipped; `None` without a
+/// file or a validation.
+pub fn best_recorded(metrics: &Path) -> Option<(f64, f64)> {
+    let text = std::fs::read_to_string(metrics).ok()?;
+    text.lines()
+        .filter_map(|l| serde_json::from_str::<crate::train::UpdateLog>(l).ok())
+        .filter_map(|l| l.val.map(|v| (v.sr, v.spl)))
+        .fold(None, |best, key| if best.is_none_or(|b| key > b) { Some(key) } else { best })
 }
 
 #[cfg(test)]
@@ -208,10 +230,71 @@ mod tests {
         v.maybe_run(4, 40, &cfg, policy.as_ref(), Some(&best)).unwrap().expect("due at update 4");
         let (_, _, meta) = load_policy(&best).unwrap();
         assert_eq!(meta.get(crate::checkpoint::UPDATES_KEY).map(String::as_str), Some("2"));
+        // A resumed run whose record is higher keeps the earlier best; one that starts
+        // afresh writes its first validation.
+        let mut resumed = Validator::new(&cfg, None).unwrap().unwrap();
+        resumed.continue_from(Some((a.sr + 1.0, 0.0)));
+        resumed.maybe_run(6, 60, &cfg, policy.as_ref(), Some(&best)).unwrap().expect("due at update 6");
+        let (_, _, meta) = load_policy(&best).unwrap();
+        assert_eq!(meta.get(crate::checkpoint::UPDATES_KEY).map(String::as_str), Some("2"));
+        let mut fresh = Validator::new(&cfg, None).unwrap().unwrap();
+        fresh.maybe_run(8, 80, &cfg, policy.as_ref(), Some(&best)).unwrap().expect("due at update 8");
+        let (_, _, meta) = load_policy(&best).unwrap();
+        assert_eq!(meta.get(crate::checkpoint::UPDATES_KEY).map(String::as_str), Some("8"));
         std::fs::remove_dir_all(&dir).unwrap();
 
         let err =
             TrainConfig::parse("[validate]\nevery = 1\nepisodes = 0\n", "test").unwrap_err().to_string();
         assert!(err.contains("validate.episodes"), "{err}");
+    }
+
+    /// The best of every recorded validation, a torn last line skipped.
+    #[test]
+    fn best_recorded_reads_every_validation_of_the_log() {
+        let dir = std::env::temp_dir().join(format!("mastavn-best-recorded-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("metrics.jsonl");
+        assert_eq!(best_recorded(&path), None, "no file");
+        let line = |update: u64, val: Option<(f64, f64)>| {
+            let l = crate::train::UpdateLog {
+                update,
+                env_steps: update * 10,
+                env_steps_per_s: 1.0,
+                episodes: 0,
+                sr: 0.0,
+                spl: 0.0,
+                max_policy_lag: 0,
+                beta: 0.0,
+                rollout_s: 0.0,
+                learn_s: 0.0,
+                ppo: Default::default(),
+                val: val.map(|(sr, spl)| ValStats {
+                    episodes: 2,
+                    sr,
+                    spl,
+                    sna: 0.0,
+                    sampled_sr: 0.0,
+                    sampled_spl: 0.0,
+                    sampled_sna: 0.0,
+                    agreement: 0.0,
+                    sampled_agreement: 0.0,
+                    seconds: 1.0,
+                }),
+            };
+            serde_json::to_string(&l).unwrap()
+        };
+        let text = [
+            line(1, None),
+            line(2, Some((50.0, 20.0))),
+            line(3, Some((50.0, 30.0))),
+            line(4, Some((40.0, 90.0))),
+        ]
+        .join("\n")
+            + "\n{\"update\": 5, \"val";
+        std::fs::write(&path, text).unwrap();
+        assert_eq!(best_recorded(&path), Some((50.0, 30.0)), "SR first, then SPL");
+        std::fs::write(&path, line(1, None) + "\n").unwrap();
+        assert_eq!(best_recorded(&path), None, "no validation");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

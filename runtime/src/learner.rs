@@ -172,6 +172,11 @@ pub fn run_learner(
     let mut weights = WeightsPublisher::create(&spec.run_id, params, subscribers)?;
     let metrics_path = spec.out.join("metrics.jsonl");
     if spec.resume {
+        // `best.safetensors` holds the best validation recorded so far: only a better
+        // one replaces it.
+        if let Some(v) = validator.as_mut() {
+            v.continue_from(mastavn_learner::validate::best_recorded(&metrics_path));
+        }
         // The updates after the checkpoint are trained again: their old lines go.
         mastavn_learner::plot::keep_metrics_through(&metrics_path, done_updates)
             .map_err(mastavn_learner::train::TrainError::from)?;
