@@ -154,14 +154,15 @@ async fn wait_forwarding(
 }
 
 /// Supervises actor `i`: runs it, restarts it with back-off when it exits
-/// while the run goes on. `signals` carries what the launcher sends every
-/// actor at shutdown (SIGTERM, then SIGKILL after the grace period; 0 while
-/// the run goes on): the task that owns an actor's `Child` signals it, so
-/// no signal can reach a pid that was reaped and reused.
+/// while the run goes on (until `stopping` turns true). `signals` carries
+/// what the launcher sends every actor at shutdown (SIGTERM, then SIGKILL
+/// after the grace period; 0 before): the task that owns an actor's `Child`
+/// signals it, so no signal can reach a pid that was reaped and reused.
 async fn supervise_actor(
     i: usize,
     opts: LaunchOptions,
     spec_bytes: Arc<Vec<u8>>,
+    mut stopping: watch::Receiver<bool>,
     mut signals: watch::Receiver<libc::c_int>,
     failed: mpsc::UnboundedSender<String>,
 ) -> u32 {
@@ -177,7 +178,7 @@ async fn supervise_actor(
             }
         };
         let status = wait_forwarding(&mut child, &mut signals).await;
-        if *signals.borrow() != 0 {
+        if *stopping.borrow() || *signals.borrow() != 0 {
             return restarts;
         }
         let how = match &status {
@@ -191,6 +192,7 @@ async fn supervise_actor(
         tracing::warn!(actor = i, status = %how, backoff_ms = backoff.as_millis() as u64, "actor exited; restarting");
         tokio::select! {
             _ = tokio::time::sleep(backoff) => {}
+            _ = stopping.changed() => return restarts,
             _ = signals.changed() => return restarts,
         }
         restarts += 1;
@@ -287,7 +289,9 @@ pub async fn launch(spec: &RunSpec, opts: &LaunchOptions) -> Result<LaunchReport
         .map_err(|cause| RuntimeError::Process { what: "SIGTERM handler".into(), cause })?;
 
     let mut learner = spawn_daemon(opts, &["learner".to_string()], &spec_bytes)?;
-    // What every actor's supervisor is to send its actor: 0 while the run goes on.
+    // Whether actors are still restarted, and what every actor's supervisor is to
+    // send its actor (0: nothing yet).
+    let (stop_tx, stop_rx) = watch::channel(false);
     let (actor_signal, actor_signals) = watch::channel(0);
     let (fail_tx, mut fail_rx) = mpsc::unbounded_channel();
     let mut actors: Vec<_> = (0..k)
@@ -296,12 +300,13 @@ pub async fn launch(spec: &RunSpec, opts: &LaunchOptions) -> Result<LaunchReport
                 i,
                 opts.clone(),
                 spec_bytes.clone(),
+                stop_rx.clone(),
                 actor_signals.clone(),
                 fail_tx.clone(),
             ))
         })
         .collect();
-    drop((fail_tx, actor_signals));
+    drop((fail_tx, stop_rx, actor_signals));
 
     let mut failure = None;
     let deadline = async {
@@ -317,10 +322,11 @@ pub async fn launch(spec: &RunSpec, opts: &LaunchOptions) -> Result<LaunchReport
         _ = sigterm.recv() => { report.signal = Some(libc::SIGTERM); None }
         Some(msg) = fail_rx.recv() => { failure = Some(msg); None }
     };
-    // Shut down: the learner (unless it ended) gets SIGTERM and its grace to
-    // write its checkpoint; then the actors get SIGTERM (and are no longer
-    // restarted), and SIGKILL what is left after theirs. `learner` is signalled
+    // Shut down: actors are no longer restarted; the learner (unless it ended)
+    // gets SIGTERM and its grace to write its checkpoint; then the actors get
+    // SIGTERM, and SIGKILL what is left after theirs. `learner` is signalled
     // only while its `wait` has not completed, so its pid is still its own.
+    let _ = stop_tx.send(true);
     let learner_status = match learner_status {
         Some(s) => Some(s),
         None => {
