@@ -115,8 +115,7 @@ const TILE: usize = 32;
 
 /// `dst[i, j] = t[j, i]` (or `+=` when `accumulate`) for the `n × m` row-major `t` and
 /// the `m × n` block `dst` at row stride `dst_stride`, tile by tile: read down a column of
-/// a wide `t`, every element is a cache line of its own (the 1280 × 512 weight gradient
-/// of AV-Nav's audio projection took most of its backward pass that way).
+/// a wide `t` one element at a time, every element is a cache line of its own.
 fn add_transposed(dst: &mut [f32], dst_stride: usize, accumulate: bool, t: &[f32], n: usize, m: usize) {
     for i0 in (0..m).step_by(TILE) {
         let i1 = (i0 + TILE).min(m);
