@@ -479,6 +479,40 @@ fn bench_sim_miss_case_times_spectrogram_misses_by_cache_level() {
     }
 }
 
+/// `bench sim --case stream` steps a config's training environments from cold caches
+/// under each stand-in policy and reports every cache level, over the window and its
+/// second half.
+#[test]
+fn bench_sim_stream_case_replays_a_configs_training_stream_per_policy() {
+    let dir = temp_dir("stream");
+    let cfg = dir.file("tiny.toml");
+    std::fs::write(&cfg, tiny("")).unwrap();
+    let out = ok(&["bench", "sim", "--case", "stream", "--config", &cfg, "--seconds", "0.3", "--json"]);
+    let lines: Vec<serde_json::Value> = out.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 2, "{out}");
+    for (v, policy) in lines.iter().zip(["random-walk", "oracle"]) {
+        assert_eq!(
+            (&v["case"], &v["policy"], &v["set"]),
+            (&"stream".into(), &policy.into(), &"mp3d-like".into())
+        );
+        // Every step counts the tiny config's 2 environments × 2 agents.
+        let steps = v["agent_steps"].as_u64().unwrap();
+        assert!(steps > 0 && steps % 4 == 0, "{v}");
+        assert!(v["agent_steps_per_s_per_core"].as_f64().unwrap() > 0.0, "{v}");
+        for key in ["hit_rates", "second_half_hit_rates"] {
+            let rates = v[key].as_object().unwrap();
+            let names: Vec<&str> = rates.keys().map(|k| k.as_str()).collect();
+            assert_eq!(names.len(), 4, "{v}");
+            for name in ["spectrogram", "rir_spectrum", "rir", "source_spectrum"] {
+                let r = rates[name].as_f64().unwrap();
+                assert!((0.0..=1.0).contains(&r), "{name} {r}: {v}");
+            }
+        }
+    }
+    // The oracle walks shortest paths and stops on the target: its episodes end.
+    assert!(lines[1]["episodes_ended"].as_u64().unwrap() > 0, "{out}");
+}
+
 #[test]
 fn scenes_acoustics_reports_every_room_and_the_spread() {
     let out = ok(&["scenes", "acoustics", "--set", "replica-like", "--scene", "apartment_0", "--json"]);

@@ -356,6 +356,8 @@ pub enum SimCase {
     Warm,
     Cold,
     Miss,
+    /// The training stream of `--config` (run only when named).
+    Stream,
 }
 
 #[derive(Args, Debug)]
@@ -372,9 +374,14 @@ pub struct BenchSimArgs {
     /// Agents per environment.
     #[arg(long, default_value_t = 2)]
     pub agents: usize,
-    /// Run only this case.
+    /// Run only this case (`stream` runs only when named).
     #[arg(long)]
     pub case: Option<SimCase>,
+    /// The `stream` case's training config, a preset or TOML file: its scene
+    /// set, split, environments, agents, episode stream and cache sizes
+    /// (`--set`, `--envs` and `--agents` are the other cases').
+    #[arg(long, default_value = "replica")]
+    pub config: String,
     /// Print one JSON object per case.
     #[arg(long)]
     pub json: bool,

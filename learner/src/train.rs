@@ -226,7 +226,15 @@ pub fn actor_collector(
     threads: usize,
     state_len: usize,
 ) -> Result<Collector, TrainError> {
-    let shard_cfg = ShardConfig {
+    let shards = Shards::new(world.clone(), actor_shards(cfg, (index, actors), threads))?;
+    Ok(Collector::new(shards, cfg.rollout_steps, state_len, actor_seed(cfg.seed, index)))
+}
+
+/// The environments of actor `index` of `actors` as [`actor_collector`]
+/// steps them: `env.envs` training environments with global indices
+/// `index · envs ..` on `threads` threads.
+pub fn actor_shards(cfg: &TrainConfig, (index, actors): (usize, usize), threads: usize) -> ShardConfig {
+    ShardConfig {
         envs: cfg.env.envs,
         first_env: index * cfg.env.envs,
         total_envs: actors * cfg.env.envs,
@@ -236,9 +244,7 @@ pub fn actor_collector(
         scene_limit: cfg.env.scenes,
         episode_limit: cfg.env.episodes,
         threads,
-    };
-    let shards = Shards::new(world.clone(), shard_cfg)?;
-    Ok(Collector::new(shards, cfg.rollout_steps, state_len, actor_seed(cfg.seed, index)))
+    }
 }
 
 /// What a learner carries from one update to the next besides the weights:

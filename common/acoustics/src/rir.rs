@@ -16,6 +16,8 @@ use rustfft::FftPlanner;
 use crate::bands::{bands_for, KernelBank, BAND_CENTRES, MAX_BANDS};
 use crate::head::ears;
 use crate::paths::{Propagation, Tail};
+use mastavn_mix::splitmix64;
+use mastavn_simd::simd_dispatch;
 
 /// A sampled impulse response, channel-major.
 #[derive(Clone, Debug, PartialEq)]
@@ -65,13 +67,7 @@ impl NoiseBank {
         let mut state = 0x05EE_D0FA_C005_71C5_u64;
         let mut gauss = move || {
             // Box–Muller on a SplitMix64 stream.
-            let mut u = || {
-                state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-                let mut z = state;
-                z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-                z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-                ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-            };
+            let mut u = || (splitmix64(&mut state) >> 11) as f64 / (1u64 << 53) as f64;
             let (a, b) = (u().max(1e-300), u());
             ((-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()) as f32
         };
@@ -171,6 +167,22 @@ pub fn render(prop: &Propagation, ears_of: Ears, tables: &Tables, out: &mut Rir)
     }
 }
 
+/// Samples of the tail's per-band amplitudes computed at once (and the run
+/// length after which [`add_tail`] tests whether every band has decayed).
+const TAIL_BLOCK: usize = 256;
+
+/// A band's amplitude below which the tail ends (tested at run ends).
+const TAIL_FLOOR: f32 = 1e-9;
+
+/// Adds the late tail: per band, noise times an exponential decay, summed over
+/// bands. Each channel reads its own noise offset, in runs of up to
+/// [`TAIL_BLOCK`] samples that also end where the noise bank wraps, and stops
+/// after the first run at whose end every band's amplitude is below
+/// [`TAIL_FLOOR`]. The amplitudes are those of one multiply chain per band
+/// (`a[n + 1] = a[n] · step`), computed a block at a time for both channels;
+/// the sum over bands runs per sample in band order and is added to the
+/// output after, so every sample is the same sum of the same products as a
+/// sample-by-sample loop gives (the test below keeps that loop).
 fn add_tail(t: &Tail, tables: &Tables, out: &mut Rir) {
     let fs = out.sample_rate as f32;
     let bands = tables.kernels.bands();
@@ -182,36 +194,168 @@ fn add_tail(t: &Tail, tables: &Tables, out: &mut Rir) {
     let offset = (t.seed % bank.len as u64) as usize;
     // Energy E decaying as exp(−13.8 (t − origin)/T) has per-sample variance
     // E·13.8/(T·fs)·exp(−13.8 (t − origin)/T): amplitude a₀·rⁿ per band.
-    let mut amp0 = [0.0f32; MAX_BANDS];
+    let mut amp = [0.0f32; MAX_BANDS];
     let mut step = [0.0f32; MAX_BANDS];
     let elapsed = start as f32 / fs - t.origin;
     for b in 0..bands {
         let rate = 13.815_51 / t.rt60[b].max(1e-3);
-        amp0[b] = (t.energy[b] * rate / fs).sqrt() * (-0.5 * rate * elapsed).exp();
+        amp[b] = (t.energy[b] * rate / fs).sqrt() * (-0.5 * rate * elapsed).exp();
         step[b] = (-0.5 * rate / fs).exp();
     }
-    for c in 0..out.channels {
-        let dst = &mut out.data[c * out.len + start..(c + 1) * out.len];
-        let noise = &bank.noise[c];
-        let mut amp = amp0;
-        let mut k = (offset + start + c * 7919) % bank.len;
-        // Bands innermost: their decays are independent, so the loop is not
-        // bound by one multiply chain.
-        let mut n = 0;
-        while n < dst.len() {
-            let run = (bank.len - k).min(dst.len() - n).min(256);
-            for (i, o) in dst[n..n + run].iter_mut().enumerate() {
-                let mut acc = 0.0;
-                for b in 0..bands {
-                    acc += amp[b] * noise[b][k + i];
-                    amp[b] *= step[b];
-                }
-                *o += acc;
+    let len = out.len - start;
+    let channels = out.channels;
+    // Per channel: the noise index at sample 0 of the tail, the end of its run
+    // in progress, and where it stops once a run end has said so.
+    let k0: [usize; 2] = std::array::from_fn(|c| (offset + start + c * 7919) % bank.len);
+    let run_end =
+        |c: usize, from: usize| from + (bank.len - (k0[c] + from) % bank.len).min(len - from).min(TAIL_BLOCK);
+    let mut next_end: [usize; 2] = std::array::from_fn(|c| run_end(c, 0));
+    let mut stop: [Option<usize>; 2] = [None; 2];
+    let mut table = [[0.0f32; TAIL_BLOCK]; MAX_BANDS];
+    let mut acc = [0.0f32; TAIL_BLOCK];
+    let mut n = 0;
+    let writes = |stop: Option<usize>, n: usize| stop.is_none_or(|e| n < e);
+    while n < len && (0..channels).any(|c| writes(stop[c], n)) {
+        let blk = TAIL_BLOCK.min(len - n);
+        // All bands per sample (the unused ones stay 0): the chains advance side by side.
+        for i in 0..blk {
+            for b in 0..MAX_BANDS {
+                table[b][i] = amp[b];
+                amp[b] *= step[b];
             }
-            n += run;
-            k = (k + run) % bank.len;
-            if amp[..bands].iter().all(|&a| a < 1e-9) {
-                break;
+        }
+        // The amplitude of band b at sample p of this block, or just after it.
+        let at = |b: usize, p: usize| if p < n + blk { table[b][p - n] } else { amp[b] };
+        for c in 0..channels {
+            if !writes(stop[c], n) {
+                continue;
+            }
+            while stop[c].is_none() && next_end[c] <= n + blk {
+                let e = next_end[c];
+                if e == len || (0..bands).all(|b| at(b, e) < TAIL_FLOOR) {
+                    stop[c] = Some(e);
+                } else {
+                    next_end[c] = run_end(c, e);
+                }
+            }
+            let hi = stop[c].map_or(n + blk, |e| e.min(n + blk));
+            let dst = &mut out.data[c * out.len + start..(c + 1) * out.len];
+            // The block in at most two pieces, split where the noise bank wraps.
+            let mut p = n;
+            while p < hi {
+                let k = (k0[c] + p) % bank.len;
+                let piece = (bank.len - k).min(hi - p);
+                let noise: [&[f32]; MAX_BANDS] =
+                    std::array::from_fn(|b| if b < bands { &bank.noise[c][b][k..k + piece] } else { &[] });
+                let rows: [&[f32]; MAX_BANDS] = std::array::from_fn(|b| &table[b][p - n..p - n + piece]);
+                tail_piece(&mut dst[p..p + piece], &mut acc[..piece], &rows[..bands], &noise[..bands]);
+                p += piece;
+            }
+        }
+        n += blk;
+    }
+}
+
+simd_dispatch! {
+    /// `dst[i] += Σ_b amp[b][i] · noise[b][i]`, the sum from 0 in band order, in an AVX2
+    /// build when the CPU has it (a multiply and an add per term, never fused: the same
+    /// bits as the scalar loop).
+    fn tail_piece(dst: &mut [f32], acc: &mut [f32], amp: &[&[f32]], noise: &[&[f32]]) => tail_piece_body
+}
+
+#[inline(always)]
+fn tail_piece_body(dst: &mut [f32], acc: &mut [f32], amp: &[&[f32]], noise: &[&[f32]]) {
+    acc.fill(0.0);
+    for (a, x) in amp.iter().zip(noise) {
+        for ((s, &a), &x) in acc.iter_mut().zip(&a[..dst.len()]).zip(&x[..dst.len()]) {
+            *s += a * x;
+        }
+    }
+    dst.iter_mut().zip(&*acc).for_each(|(d, &s)| *d += s);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The tail as a sample-by-sample loop: bands innermost, the amplitudes
+    /// updated after each sample, runs of up to 256 samples ending also where
+    /// the noise wraps, stopping after the first run at whose end every band
+    /// is below 1e-9.
+    fn add_tail_by_sample(t: &Tail, tables: &Tables, out: &mut Rir) {
+        let fs = out.sample_rate as f32;
+        let bands = tables.kernels.bands();
+        let start = (t.start * fs).ceil().max(0.0) as usize;
+        if start >= out.len {
+            return;
+        }
+        let bank = &tables.noise;
+        let offset = (t.seed % bank.len as u64) as usize;
+        let mut amp0 = [0.0f32; MAX_BANDS];
+        let mut step = [0.0f32; MAX_BANDS];
+        let elapsed = start as f32 / fs - t.origin;
+        for b in 0..bands {
+            let rate = 13.815_51 / t.rt60[b].max(1e-3);
+            amp0[b] = (t.energy[b] * rate / fs).sqrt() * (-0.5 * rate * elapsed).exp();
+            step[b] = (-0.5 * rate / fs).exp();
+        }
+        for c in 0..out.channels {
+            let dst = &mut out.data[c * out.len + start..(c + 1) * out.len];
+            let noise = &bank.noise[c];
+            let mut amp = amp0;
+            let mut k = (offset + start + c * 7919) % bank.len;
+            let mut n = 0;
+            while n < dst.len() {
+                let run = (bank.len - k).min(dst.len() - n).min(256);
+                for (i, o) in dst[n..n + run].iter_mut().enumerate() {
+                    let mut acc = 0.0;
+                    for b in 0..bands {
+                        acc += amp[b] * noise[b][k + i];
+                        amp[b] *= step[b];
+                    }
+                    *o += acc;
+                }
+                n += run;
+                k = (k + run) % bank.len;
+                if amp[..bands].iter().all(|&a| a < 1e-9) {
+                    break;
+                }
+            }
+        }
+    }
+
+    /// Blocked over bands and shared between the ears, the tail has the bits of the
+    /// sample-by-sample loop: long and short decays (the early stop inside and after a
+    /// wrap of the noise bank), starts before and after the first sample, mono and
+    /// binaural, on top of existing samples.
+    #[test]
+    fn tail_in_blocks_has_the_bits_of_the_sample_loop() {
+        let mut state = 7u64;
+        let mut uniform = || (splitmix64(&mut state) >> 40) as f32 / (1u64 << 24) as f32;
+        for fs in [16_000u32, 44_100] {
+            let tables = tables(fs);
+            for case in 0..40 {
+                let rt = [0.002, 0.05, 0.3, 0.9, 3.0][case % 5];
+                let tail = Tail {
+                    origin: 0.01 * uniform(),
+                    start: if case % 7 == 0 { 0.6 } else { 0.05 * uniform() },
+                    energy: std::array::from_fn(|_| 0.01 + uniform()),
+                    rt60: std::array::from_fn(|_| rt * (0.5 + uniform())),
+                    seed: (uniform().to_bits() as u64) << 20 ^ case as u64,
+                };
+                for channels in [1, 2] {
+                    let len = [fs as usize / 2, 1000, 3 * fs as usize / 2][case % 3];
+                    let mut a = Rir::zeros(fs, channels, len);
+                    a.data
+                        .iter_mut()
+                        .enumerate()
+                        .for_each(|(i, v)| *v = ((i * 37 % 101) as f32 - 50.0) * 1e-3);
+                    let mut b = a.clone();
+                    add_tail(&tail, &tables, &mut a);
+                    add_tail_by_sample(&tail, &tables, &mut b);
+                    let diff = a.data.iter().zip(&b.data).position(|(x, y)| x.to_bits() != y.to_bits());
+                    assert_eq!(diff, None, "fs {fs} case {case} channels {channels} rt {rt}");
+                }
             }
         }
     }

@@ -14,18 +14,28 @@
 //!   the STFT), the RIR only (a forward FFT more, with the RIR-spectrum cache
 //!   off), or nothing (the cold path above). In turns, so that the machine's
 //!   drift weighs on all three alike.
+//! - **stream** (only when named): the training stream of a config (`--config`,
+//!   default the `replica` preset) from cold caches sized as the config sizes
+//!   them: its environments on one core, fresh episodes from its split, the
+//!   actions of a random-walk team (STOP on the target: an untrained team's
+//!   stream) and then, on fresh caches, of the oracle (shortest paths: a
+//!   trained team's). Per policy the agent-steps/s and each cache level's hit
+//!   rate, over the whole window and over its second half (the caches fill
+//!   within the first minutes: `--seconds 120` or more reads the steady state).
 
 use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use serde_json::json;
 
 use mastavn_acoustics::hearing::{Acoustics, CacheConfig};
 use mastavn_acoustics::RirConfig;
 use mastavn_actor::shards::{ShardConfig, Shards};
 use mastavn_audio::SoundLibrary;
-use mastavn_sim::hearing::{Emission, Hearing};
+use mastavn_learner::config::TrainConfig;
+use mastavn_learner::train::{actor_shards, build_world};
+use mastavn_sim::hearing::{CacheCounts, Emission, Hearing};
 use mastavn_sim::rng::Rng;
 use mastavn_sim::set::SceneStore;
 use mastavn_sim::{Action, Camera, EnvConfig, EpisodeSpec, Heading, Pose, SceneSet, Sounds, Split, World};
@@ -46,6 +56,13 @@ fn random_walk(shards: &Shards, rng: &mut Rng, out: &mut Vec<Action>) {
 }
 
 pub fn run(a: BenchSimArgs) -> Result<()> {
+    if a.case == Some(SimCase::Stream) {
+        for policy in [StreamPolicy::RandomWalk, StreamPolicy::Oracle] {
+            let case = stream(&a, policy)?;
+            println!("{}", if a.json { case.to_string() } else { serde_json::to_string_pretty(&case)? });
+        }
+        return Ok(());
+    }
     let set: SceneSet = a.set.into();
     mastavn_sim::episode::check_agents(a.agents)?;
     let fs = set.sample_rate();
@@ -263,5 +280,95 @@ fn miss(
         "spectrogram_hits": spec.hits,
         "rir_spectrum_hits": h.hits,
         "rir_hits_without_rir_spectra": rir.hits,
+    }))
+}
+
+/// Whose actions drive the [`stream`] case.
+#[derive(Clone, Copy)]
+enum StreamPolicy {
+    RandomWalk,
+    Oracle,
+}
+
+impl StreamPolicy {
+    fn name(self) -> &'static str {
+        match self {
+            StreamPolicy::RandomWalk => "random-walk",
+            StreamPolicy::Oracle => "oracle",
+        }
+    }
+}
+
+/// Each cache level's hit rate between two snapshots of its counters.
+fn hit_rates_between(
+    before: &[CacheCounts],
+    after: &[CacheCounts],
+) -> serde_json::Map<String, serde_json::Value> {
+    before
+        .iter()
+        .zip(after)
+        .map(|(b, a)| {
+            let d = CacheCounts { name: a.name, hits: a.hits - b.hits, misses: a.misses - b.misses };
+            (a.name.to_string(), json!(d.hit_rate()))
+        })
+        .collect()
+}
+
+fn stream(a: &BenchSimArgs, policy: StreamPolicy) -> Result<serde_json::Value> {
+    let cfg = TrainConfig::load(&a.config)?;
+    let world = build_world(&cfg, &[])?;
+    let hearing = world.hearing().context("the stream case needs a world with hearing")?.clone();
+    // Actor 0 of one, on one thread: per-core figures.
+    let mut shards = Shards::new(world.clone(), actor_shards(&cfg, (0, 1), 1))?;
+    let mut rng = Rng::new(4);
+    let mut actions = Vec::new();
+    let counts = || hearing.cache_counts();
+    let (start_counts, start) = (counts(), Instant::now());
+    let mut half: Option<(Vec<CacheCounts>, Instant, u64)> = None;
+    let (mut agent_steps, mut episodes) = (0u64, 0u64);
+    while start.elapsed().as_secs_f64() < a.seconds {
+        if half.is_none() && start.elapsed().as_secs_f64() >= a.seconds / 2.0 {
+            half = Some((counts(), Instant::now(), agent_steps));
+        }
+        match policy {
+            StreamPolicy::RandomWalk => random_walk(&shards, &mut rng, &mut actions),
+            StreamPolicy::Oracle => {
+                actions.clear();
+                for env in shards.envs() {
+                    actions
+                        .extend(env.agents().iter().map(|ag| env.goal().best_action(env.scene(), ag.pose)));
+                }
+            }
+        }
+        // Every agent slot counts, as an actor's segment counts them.
+        agent_steps += actions.len() as u64;
+        episodes += shards.step(&actions)?.finished.len() as u64;
+    }
+    let (end_counts, end) = (counts(), Instant::now());
+    let elapsed = (end - start).as_secs_f64();
+    let (half_counts, half_start, half_steps) = half.unwrap_or_else(|| (start_counts.clone(), start, 0));
+    let half_seconds = (end - half_start).as_secs_f64();
+    Ok(json!({
+        "bench": "sim",
+        "case": "stream",
+        "config": a.config,
+        "policy": policy.name(),
+        "set": world.set().name(),
+        "sample_rate": world.set().sample_rate(),
+        "envs": cfg.env.envs,
+        "agents": cfg.env.agents,
+        "cache_mb": {
+            "rir": cfg.audio.rir_cache_mb,
+            "rir_spectrum": cfg.audio.rir_spectrum_cache_mb,
+            "spectrogram": cfg.audio.spectrogram_cache_mb,
+            "source_spectrum": cfg.audio.source_cache_mb,
+        },
+        "seconds": elapsed,
+        "agent_steps": agent_steps,
+        "episodes_ended": episodes,
+        "agent_steps_per_s_per_core": agent_steps as f64 / elapsed,
+        "hit_rates": hit_rates_between(&start_counts, &end_counts),
+        "second_half_agent_steps_per_s_per_core": (agent_steps - half_steps) as f64 / half_seconds.max(1e-9),
+        "second_half_hit_rates": hit_rates_between(&half_counts, &end_counts),
     }))
 }
