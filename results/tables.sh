@@ -18,6 +18,7 @@ C=results/checkpoints
 ROWS=(
   "random-walk-1|replica-like|random-walk|1|—"
   "random-walk-2|replica-like|random-walk|2|—"
+  "avnav-replica|replica-like|$C/avnav-replica.safetensors|2|AV-Nav, DAgger, 1.0M env steps (results/runs/avnav-dagger-replica)"
   "mast-replica-dagger|replica-like|$C/mast-replica-dagger.safetensors|2|DAgger, 1.0M env steps (results/runs/mast-dagger-replica)"
   "mast-replica|replica-like|$C/mast-replica.safetensors|2|DAgger 1.0M, then PPO 300k env steps (results/runs/mast-dagger-ppo-replica)"
   "mast-no-encoder-replica|replica-like|$C/mast-no-encoder-replica.safetensors|2|w/o EN, DAgger, 1.0M env steps (results/runs/mast-no-encoder-dagger-replica)"
