@@ -9,7 +9,7 @@ mod cli;
 mod commands;
 
 fn main() -> ExitCode {
-    keep_freed_memory();
+    mastavn_learner::malloc::keep_freed_memory();
     let args = cli::Cli::parse();
     if !matches!(args.command, cli::Command::Learner(_) | cli::Command::Actor(_)) {
         quiet_on_closed_pipe();
@@ -27,24 +27,6 @@ fn main() -> ExitCode {
             eprintln!("error: {}", describe(&err));
             ExitCode::FAILURE
         }
-    }
-}
-
-/// Tells glibc's malloc to serve every allocation below 1 GiB from its heaps and never
-/// to hand freed memory back to the kernel. Its default serves large blocks (activations
-/// and gradients of a training minibatch, a few hundred KiB to MiBs each) with fresh
-/// `mmap`s and unmaps them on free, so every tape op paid page faults on zeroed pages,
-/// and two learner threads faulting at once serialised on the kernel's page-table lock:
-/// `mastavn bench e2e --standalone` measured 2.2 M minor faults and 4.1 s of system time
-/// in 18 s, and the two-thread learner at 849 agent-steps/s; with these settings 0.17 M
-/// faults, 0.5 s, and 1,385 agent-steps/s. A process keeps its peak heap instead.
-fn keep_freed_memory() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: mallopt only changes malloc's tuning parameters; it is called before any
-    // other thread exists.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
-        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
     }
 }
 

@@ -4,22 +4,20 @@
 //!
 //! ```bash
 //! cargo build --release -p mastavn-learner --example learn_fixed
-//! GLIBC_TUNABLES=glibc.malloc.mmap_threshold=33554432:glibc.malloc.trim_threshold=2147483647 \
-//!     target/release/examples/learn_fixed 20 smoke
+//! target/release/examples/learn_fixed 20 smoke
 //! ```
 //!
-//! The malloc settings stand in for those `mastavn` sets for itself (`keep_freed_memory`
-//! in `deploy/src/main.rs`: never return freed memory; the tunable caps the mmap
-//! threshold at 32 MiB): without them freshly mapped buffers page-fault on every update
-//! and the profile is not the binary's. Only interleaved runs compare two builds; the
-//! machine's speed drifts.
+//! It tunes malloc as `mastavn` does ([`keep_freed_memory`]), so that its profile is the
+//! binary's. Only interleaved runs compare two builds; the machine's speed drifts.
 
 use std::time::Instant;
 
 use mastavn_learner::config::TrainConfig;
+use mastavn_learner::malloc::keep_freed_memory;
 use mastavn_learner::train::{actor_collector, build_policy, build_world, learn, obs_spec, Optimiser};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    keep_freed_memory();
     let mut args = std::env::args().skip(1);
     let updates: u64 = args.next().map(|s| s.parse()).transpose()?.unwrap_or(20);
     let config = args.next().unwrap_or_else(|| "smoke".into());

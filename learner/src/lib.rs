@@ -5,6 +5,7 @@
 pub mod checkpoint;
 pub mod config;
 pub mod eval;
+pub mod malloc;
 pub mod plot;
 pub mod probe;
 pub mod train;

@@ -127,9 +127,15 @@ impl Convolver {
     /// `left + j·right`: it depends on the RIR only, so a caller may keep it for
     /// [`Convolver::second_from_spectra`] with other seconds and sources.
     pub fn rir_spectrum(&mut self, rir: &Rir, spectrum: &mut Vec<Complex<f32>>) {
+        // The FFT input of `rir_spectrum_into`, each sample written once: the packed
+        // channels, then the zero padding.
+        assert_eq!(rir.len, self.rir_len, "RIR length");
+        let l = self.rir_len;
         spectrum.clear();
+        spectrum.resize(l, Complex::default());
+        pack(spectrum, &rir.data[..l], (rir.channels == 2).then(|| &rir.data[l..2 * l]));
         spectrum.resize(self.n, Complex::default());
-        self.rir_spectrum_into(rir, spectrum);
+        self.fft.process_with_scratch(spectrum, &mut self.scratch);
     }
 
     /// [`Convolver::second`] from the source window's spectrum and the RIR's (see

@@ -167,6 +167,41 @@ pub fn render(prop: &Propagation, ears_of: Ears, tables: &Tables, out: &mut Rir)
     }
 }
 
+/// Where the tail starts in a response and how each band decays there.
+struct TailDecay {
+    /// First sample of the tail.
+    start: usize,
+    /// Noise-bank offset of the room.
+    offset: usize,
+    /// Per band, the amplitude at `start` (0 for bands the rate lacks).
+    amp: [f32; MAX_BANDS],
+    /// Per band, the amplitude's factor per sample.
+    step: [f32; MAX_BANDS],
+}
+
+impl TailDecay {
+    /// `None` when the tail starts after the response ends.
+    fn of(t: &Tail, tables: &Tables, out: &Rir) -> Option<TailDecay> {
+        let fs = out.sample_rate as f32;
+        let start = (t.start * fs).ceil().max(0.0) as usize;
+        if start >= out.len {
+            return None;
+        }
+        // Energy E decaying as exp(−13.8 (t − origin)/T) has per-sample variance
+        // E·13.8/(T·fs)·exp(−13.8 (t − origin)/T): amplitude a₀·rⁿ per band.
+        let mut amp = [0.0f32; MAX_BANDS];
+        let mut step = [0.0f32; MAX_BANDS];
+        let elapsed = start as f32 / fs - t.origin;
+        for b in 0..tables.kernels.bands() {
+            let rate = 13.815_51 / t.rt60[b].max(1e-3);
+            amp[b] = (t.energy[b] * rate / fs).sqrt() * (-0.5 * rate * elapsed).exp();
+            step[b] = (-0.5 * rate / fs).exp();
+        }
+        let offset = (t.seed % tables.noise.len as u64) as usize;
+        Some(TailDecay { start, offset, amp, step })
+    }
+}
+
 /// Samples of the tail's per-band amplitudes computed at once (and the run
 /// length after which [`add_tail`] tests whether every band has decayed).
 const TAIL_BLOCK: usize = 256;
@@ -184,24 +219,11 @@ const TAIL_FLOOR: f32 = 1e-9;
 /// output after, so every sample is the same sum of the same products as a
 /// sample-by-sample loop gives (the test below keeps that loop).
 fn add_tail(t: &Tail, tables: &Tables, out: &mut Rir) {
-    let fs = out.sample_rate as f32;
     let bands = tables.kernels.bands();
-    let start = (t.start * fs).ceil().max(0.0) as usize;
-    if start >= out.len {
+    let Some(TailDecay { start, offset, mut amp, step }) = TailDecay::of(t, tables, out) else {
         return;
-    }
+    };
     let bank = &tables.noise;
-    let offset = (t.seed % bank.len as u64) as usize;
-    // Energy E decaying as exp(−13.8 (t − origin)/T) has per-sample variance
-    // E·13.8/(T·fs)·exp(−13.8 (t − origin)/T): amplitude a₀·rⁿ per band.
-    let mut amp = [0.0f32; MAX_BANDS];
-    let mut step = [0.0f32; MAX_BANDS];
-    let elapsed = start as f32 / fs - t.origin;
-    for b in 0..bands {
-        let rate = 13.815_51 / t.rt60[b].max(1e-3);
-        amp[b] = (t.energy[b] * rate / fs).sqrt() * (-0.5 * rate * elapsed).exp();
-        step[b] = (-0.5 * rate / fs).exp();
-    }
     let len = out.len - start;
     let channels = out.channels;
     // Per channel: the noise index at sample 0 of the tail, the end of its run
@@ -219,9 +241,9 @@ fn add_tail(t: &Tail, tables: &Tables, out: &mut Rir) {
         let blk = TAIL_BLOCK.min(len - n);
         // All bands per sample (the unused ones stay 0): the chains advance side by side.
         for i in 0..blk {
-            for b in 0..MAX_BANDS {
-                table[b][i] = amp[b];
-                amp[b] *= step[b];
+            for ((row, a), s) in table.iter_mut().zip(&mut amp).zip(&step) {
+                row[i] = *a;
+                *a *= s;
             }
         }
         // The amplitude of band b at sample p of this block, or just after it.
@@ -283,22 +305,11 @@ mod tests {
     /// the noise wraps, stopping after the first run at whose end every band
     /// is below 1e-9.
     fn add_tail_by_sample(t: &Tail, tables: &Tables, out: &mut Rir) {
-        let fs = out.sample_rate as f32;
         let bands = tables.kernels.bands();
-        let start = (t.start * fs).ceil().max(0.0) as usize;
-        if start >= out.len {
+        let Some(TailDecay { start, offset, amp: amp0, step }) = TailDecay::of(t, tables, out) else {
             return;
-        }
+        };
         let bank = &tables.noise;
-        let offset = (t.seed % bank.len as u64) as usize;
-        let mut amp0 = [0.0f32; MAX_BANDS];
-        let mut step = [0.0f32; MAX_BANDS];
-        let elapsed = start as f32 / fs - t.origin;
-        for b in 0..bands {
-            let rate = 13.815_51 / t.rt60[b].max(1e-3);
-            amp0[b] = (t.energy[b] * rate / fs).sqrt() * (-0.5 * rate * elapsed).exp();
-            step[b] = (-0.5 * rate / fs).exp();
-        }
         for c in 0..out.channels {
             let dst = &mut out.data[c * out.len + start..(c + 1) * out.len];
             let noise = &bank.noise[c];
