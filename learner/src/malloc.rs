@@ -11,10 +11,11 @@
 /// (64 MiB at most each, larger blocks mapped on their own) are unmapped once empty.
 /// Either way every minibatch faults its memory in again as zeroed pages, and two
 /// threads faulting at once serialise on the kernel's page-table lock. One arena whose
-/// top is never trimmed keeps the peak heap mapped and reuses it. Measured with
-/// `learner/examples/learn_fixed.rs 6 replica` (2-core AVX2 EPYC, interleaved, an
-/// unrelated run sharing the machine): per-thread arenas 2.1–3.0 M minor faults and
-/// 691–790 agent-steps/s, one arena 0.52 M and 991–1,035.
+/// top is never trimmed keeps the peak heap mapped and reuses it. Measured with `mastavn
+/// bench e2e --config replica --standalone --seconds 45 --actors 1` (2-core AVX2 EPYC,
+/// interleaved, an unrelated run sharing the machine): a heap per thread 1.52 M and
+/// 1.36 M minor faults, learner 850 and 785 agent-steps/s; one arena 0.42 M and 0.42 M,
+/// 1,042 and 1,039 (BENCHMARKS.md, "malloc is kept from unmapping, in one arena").
 pub fn keep_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: mallopt only changes malloc's tuning parameters; the caller calls it

@@ -178,7 +178,8 @@ async fn supervise_actor(
             }
         };
         let status = wait_forwarding(&mut child, &mut signals).await;
-        if *stopping.borrow() || *signals.borrow() != 0 {
+        // The launcher turns `stopping` on before it sends any signal.
+        if *stopping.borrow() {
             return restarts;
         }
         let how = match &status {
@@ -193,7 +194,6 @@ async fn supervise_actor(
         tokio::select! {
             _ = tokio::time::sleep(backoff) => {}
             _ = stopping.changed() => return restarts,
-            _ = signals.changed() => return restarts,
         }
         restarts += 1;
         backoff = (backoff * 2).min(Duration::from_secs(8));

@@ -114,7 +114,7 @@ impl Convolver {
         assert_eq!(out.len(), rir.channels, "one output per channel");
         assert_eq!(spectrum.len(), self.n, "spectrum length");
         let mut h = std::mem::take(&mut self.h);
-        self.rir_spectrum_into(rir, &mut h);
+        self.rir_spectrum(rir, &mut h);
         // h = left + j·right. With X the (real) source spectrum,
         // X·H = X·Left + j·X·Right, whose inverse is (x⊛left) + j(x⊛right):
         // both outputs from one inverse FFT, no unpacking needed.
@@ -127,8 +127,7 @@ impl Convolver {
     /// `left + j·right`: it depends on the RIR only, so a caller may keep it for
     /// [`Convolver::second_from_spectra`] with other seconds and sources.
     pub fn rir_spectrum(&mut self, rir: &Rir, spectrum: &mut Vec<Complex<f32>>) {
-        // The FFT input of `rir_spectrum_into`, each sample written once: the packed
-        // channels, then the zero padding.
+        // The FFT input: the packed channels, then the zero padding.
         assert_eq!(rir.len, self.rir_len, "RIR length");
         let l = self.rir_len;
         spectrum.clear();
@@ -152,16 +151,6 @@ impl Convolver {
         assert!(spectrum.len() == self.n && rir_spectrum.len() == self.n, "spectrum length");
         multiply_into(&mut self.h, spectrum, rir_spectrum);
         self.inverse_into(out);
-    }
-
-    fn rir_spectrum_into(&mut self, rir: &Rir, h: &mut [Complex<f32>]) {
-        assert_eq!(rir.len, self.rir_len, "RIR length");
-        let l = self.rir_len;
-        let (head, tail) = h.split_at_mut(l);
-        let right = (rir.channels == 2).then(|| &rir.data[l..2 * l]);
-        pack(head, &rir.data[..l], right);
-        tail.fill(Complex::default());
-        self.fft.process_with_scratch(h, &mut self.scratch);
     }
 
     /// The inverse FFT of the product in `self.h`, scaled, its second written into `out`
