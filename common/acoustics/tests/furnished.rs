@@ -45,6 +45,11 @@ fn check(set: SceneSet) {
         let halls = mid_t30(&rooms, |k| k == RoomKind::Corridor);
         assert!(halls.median < 1.0, "{set}: corridors {halls:?}");
     }
+    let offices = mid_t30(&rooms, |k| matches!(k, RoomKind::Office | RoomKind::Meeting));
+    assert!(
+        (0.4..=0.8).contains(&offices.median) && offices.p10 > 0.25 && offices.p90 < 1.0,
+        "{set}: offices and meeting rooms {offices:?}"
+    );
     // Nine rooms in ten ring for well under the 2–3 s of bare rooms (the
     // longest are large tiled kitchens and bathrooms).
     assert!(all.p90 < 1.6, "{set}: {all:?}");

@@ -176,10 +176,10 @@ pub fn generate(name: &str, style: Style, grid: f32, seed: u64) -> Scene {
     let mut rooms: Vec<Room> = rects
         .iter()
         .zip(&kinds)
-        .map(|(&rect, &kind)| make_room(&mut rng, kind, rect, base_height, p.height_m))
+        .map(|(&rect, &kind)| make_room(&mut rng, kind, rect, grid, base_height, p.height_m))
         .collect();
     if let Some(rect) = corridor {
-        let mut c = make_room(&mut rng, RoomKind::Corridor, rect, base_height, p.height_m);
+        let mut c = make_room(&mut rng, RoomKind::Corridor, rect, grid, base_height, p.height_m);
         c.height = c.height.min(base_height as f32);
         rooms.push(c);
     }
@@ -264,7 +264,11 @@ fn assign_kinds(rng: &mut Rng, style: Style, rects: &[Rect]) -> Vec<RoomKind> {
     kinds
 }
 
-fn make_room(rng: &mut Rng, kind: RoomKind, rect: Rect, base: f64, range: (f64, f64)) -> Room {
+/// Floor area from which an office or meeting room is open-plan, under a
+/// suspended acoustic ceiling, m².
+const OPEN_PLAN_M2: f32 = 40.0;
+
+fn make_room(rng: &mut Rng, kind: RoomKind, rect: Rect, grid: f32, base: f64, range: (f64, f64)) -> Room {
     let height = (base + rng.uniform(-0.25, 0.25)).clamp(range.0, range.1 + 0.2) as f32;
     let (wall, floor, ceiling) = match kind {
         RoomKind::Bathroom => (Material::Tile, Material::Tile, Material::Plaster),
@@ -273,11 +277,20 @@ fn make_room(rng: &mut Rng, kind: RoomKind, rect: Rect, base: f64, range: (f64, 
             *rng.pick(&[Material::Tile, Material::WoodFloor]),
             Material::Plaster,
         ),
-        RoomKind::Office | RoomKind::Meeting => (
-            *rng.pick(&[Material::Drywall, Material::Glass, Material::AcousticPanel, Material::Concrete]),
-            Material::Carpet,
-            Material::CeilingTile,
-        ),
+        RoomKind::Office | RoomKind::Meeting => {
+            // Walls and a hard ceiling in one draw (the scenes' layouts hang
+            // on the number of draws). Open-plan rooms (floor at least
+            // `OPEN_PLAN_M2`) sit under a suspended mineral-fibre ceiling;
+            // cellular offices and meeting rooms under gypsum or plaster.
+            let (wall, hard) = *rng.pick(&[
+                (Material::Drywall, Material::Drywall),
+                (Material::Glass, Material::Drywall),
+                (Material::Plaster, Material::Plaster),
+                (Material::Concrete, Material::Plaster),
+            ]);
+            let open_plan = rect.area() as f32 * grid * grid >= OPEN_PLAN_M2;
+            (wall, Material::Carpet, if open_plan { Material::CeilingTile } else { hard })
+        }
         RoomKind::Corridor | RoomKind::Storage => (
             *rng.pick(&[Material::Plaster, Material::Concrete, Material::Drywall]),
             *rng.pick(&[Material::WoodFloor, Material::Concrete, Material::Tile]),
@@ -484,9 +497,10 @@ fn place_furniture(rng: &mut Rng, bare: &Scene, grid: f32) -> Vec<Furniture> {
 // - kitchens and bathrooms: longer (hard, bare surfaces) but well under the
 //   2–3 s of empty rooms: median below 1.5 s.
 // - corridors and halls: up to about 1 s.
-// - offices: 0.4–0.8 s is the range asked for. Every office here has a
-//   mineral-fibre suspended ceiling over carpet (`make_room`; the layout and
-//   its materials are fixed), and such small rooms come out at 0.25–0.4 s.
+// - offices and meeting rooms: 0.4–0.8 s. Open-plan rooms (`OPEN_PLAN_M2`)
+//   under a mineral-fibre suspended ceiling over carpet come out at
+//   0.25–0.45 s; cellular rooms under gypsum or plaster, with blinds and
+//   upholstered chairs, at 0.4–1.1 s (the hardest: plaster on plaster).
 
 /// How a room kind is furnished beyond its furniture boxes.
 struct Soft {
@@ -511,8 +525,8 @@ fn curtain_pair_m2(height: f32) -> f32 {
     2.0 * 0.75 * (height - 0.4)
 }
 
-fn soft(kind: RoomKind) -> Soft {
-    match kind {
+fn soft(room: &Room) -> Soft {
+    match room.kind {
         RoomKind::Living => Soft { rug: (0.85, (0.25, 0.45)), curtains: 0.85, textile_m2: (1.0, 2.5) },
         RoomKind::Bedroom | RoomKind::HotelRoom => {
             Soft { rug: (0.6, (0.15, 0.3)), curtains: 0.9, textile_m2: (1.0, 2.5) }
@@ -520,10 +534,14 @@ fn soft(kind: RoomKind) -> Soft {
         RoomKind::Kitchen => Soft { rug: (0.25, (0.05, 0.1)), curtains: 0.4, textile_m2: (0.2, 0.5) },
         // A bath mat and towels; the fraction is of a 1 m² mat.
         RoomKind::Bathroom => Soft { rug: (1.0, (0.6, 1.2)), curtains: 0.0, textile_m2: (1.5, 3.0) },
-        // Bare windows; the upholstered chairs as textiles.
-        RoomKind::Office | RoomKind::Meeting => {
-            Soft { rug: (0.0, (0.0, 0.0)), curtains: 0.0, textile_m2: (0.5, 1.5) }
-        }
+        // The upholstered chairs, pinboards and files as textiles; fabric
+        // blinds or curtains at most windows of a room without an acoustic
+        // ceiling (under one, the ceiling does the damping).
+        RoomKind::Office | RoomKind::Meeting => Soft {
+            rug: (0.0, (0.0, 0.0)),
+            curtains: if room.ceiling == Material::CeilingTile { 0.0 } else { 0.7 },
+            textile_m2: (1.5, 3.0),
+        },
         RoomKind::Corridor => Soft { rug: (0.5, (0.15, 0.3)), curtains: 0.0, textile_m2: (0.3, 1.0) },
         RoomKind::Storage => Soft { rug: (0.0, (0.0, 0.0)), curtains: 0.0, textile_m2: (0.5, 2.0) },
     }
@@ -536,7 +554,7 @@ fn furnish(rng: &mut Rng, scene: &Scene) -> Vec<Furnishings> {
         .iter()
         .enumerate()
         .map(|(i, room)| {
-            let s = soft(room.kind);
+            let s = soft(room);
             let floor_m2 = room.rect.area() as f32 * scene.grid * scene.grid;
             let rug_chance = if room.floor == Material::Carpet { s.rug.0 / 3.0 } else { s.rug.0 };
             let share = rng.uniform(s.rug.1 .0, s.rug.1 .1) as f32;
