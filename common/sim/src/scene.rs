@@ -493,11 +493,12 @@ impl Scene {
         (dx * dx + dy * dy).sqrt()
     }
 
-    /// A stable digest of the scene's layout (geometry, surface materials,
-    /// furniture boxes and graph: what agents see and where they walk), to
-    /// check that generation is deterministic across runs and machines.
-    /// Furniture kinds and soft furnishings, which only change how rooms
-    /// sound, are left out.
+    /// A stable digest of the scene's layout (geometry, furniture boxes and
+    /// graph: the depth agents see and where they walk), to check that
+    /// generation is deterministic across runs and machines. Surface
+    /// materials, furniture kinds and soft furnishings, which change how
+    /// rooms sound (and the colours of `render --rgb`, which no policy
+    /// observes), are left out.
     pub fn digest(&self) -> u64 {
         let mut h: u64 = 0xcbf2_9ce4_8422_2325;
         let mut eat = |bytes: &[u8]| {
@@ -512,7 +513,7 @@ impl Scene {
         eat(&self.height.to_le_bytes());
         for r in &self.rooms {
             eat(&r.height.to_le_bytes());
-            eat(format!("{:?}{:?}{:?}{:?}{:?}", r.kind, r.rect, r.wall, r.floor, r.ceiling).as_bytes());
+            eat(format!("{:?}{:?}", r.kind, r.rect).as_bytes());
         }
         for f in &self.furniture {
             eat(&f.height.to_le_bytes());
