@@ -426,9 +426,9 @@ fn sigkilled_run_resumes_and_its_stale_resources_are_cleaned() {
 /// training goes on with the real ones only.
 #[test]
 fn malformed_rollouts_are_rejected_and_counted() {
+    use mastavn_learner::build::build_policy;
     use mastavn_learner::checkpoint::obs_spec_for;
     use mastavn_learner::config::TrainConfig;
-    use mastavn_learner::train::build_policy;
     use mastavn_runtime::learner::{actor_dims, port_limits};
     use mastavn_wire::{RolloutDims, RolloutSender, SegmentStats};
 

@@ -12,9 +12,10 @@
 
 use std::time::Instant;
 
+use mastavn_learner::build::{actor_collector, build_policy, build_world, obs_spec, Optimiser};
 use mastavn_learner::config::TrainConfig;
 use mastavn_learner::malloc::keep_freed_memory;
-use mastavn_learner::train::{actor_collector, build_policy, build_world, learn, obs_spec, Optimiser};
+use mastavn_learner::train::learn;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     keep_freed_memory();

@@ -10,8 +10,8 @@ use mastavn_model::{ObsSpec, Policy};
 use mastavn_nn::checkpoint::{self, CheckpointError, Metadata};
 use mastavn_ppo::ValueNorm;
 
+use crate::build::{build_policy, BuildError, Optimiser};
 use crate::config::TrainConfig;
-use crate::train::{build_policy, Optimiser, TrainError};
 
 /// Metadata key holding the training config as TOML.
 pub const CONFIG_KEY: &str = "mastavn.config";
@@ -39,7 +39,7 @@ pub enum PolicyCheckpointError {
     },
     /// Building the policy the config describes failed.
     #[error(transparent)]
-    Build(#[from] TrainError),
+    Build(#[from] BuildError),
 }
 
 /// The observation spec a config implies (depth image side, spectrogram of

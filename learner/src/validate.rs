@@ -9,43 +9,15 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-use serde::{Deserialize, Serialize};
-
 use mastavn_model::Policy;
 use mastavn_sim::{EnvConfig, EpisodeSet, EpisodeSpec, World};
 
+use crate::build::build_world;
 use crate::checkpoint::{save_policy, Schedule};
 use crate::config::TrainConfig;
+use crate::error::TrainError;
 use crate::eval::{evaluate, EvalReport, NeuralPolicy};
-use crate::train::{build_world, TrainError};
-
-/// One validation's results (percent).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ValStats {
-    /// Episodes played (each way).
-    pub episodes: usize,
-    /// Greedy success rate.
-    pub sr: f64,
-    /// Greedy SPL.
-    pub spl: f64,
-    /// Greedy SNA.
-    pub sna: f64,
-    /// Success rate with sampled actions.
-    pub sampled_sr: f64,
-    /// SPL with sampled actions.
-    pub sampled_spl: f64,
-    /// SNA with sampled actions.
-    pub sampled_sna: f64,
-    /// Share of the greedy policy's decisions that were the teacher's
-    /// (the oracle's action from the same pose).
-    #[serde(default)]
-    pub agreement: f64,
-    /// The same for sampled actions.
-    #[serde(default)]
-    pub sampled_agreement: f64,
-    /// Wall time the validation took, seconds.
-    pub seconds: f64,
-}
+use crate::log::{UpdateLog, ValStats};
 
 /// Plays the validation set on schedule and keeps the best policy.
 pub struct Validator {
@@ -176,7 +148,7 @@ impl Validator {
 pub fn best_recorded(metrics: &Path) -> Option<(f64, f64)> {
     let text = std::fs::read_to_string(metrics).ok()?;
     text.lines()
-        .filter_map(|l| serde_json::from_str::<crate::train::UpdateLog>(l).ok())
+        .filter_map(|l| serde_json::from_str::<UpdateLog>(l).ok())
         .filter_map(|l| l.val.map(|v| (v.sr, v.spl)))
         .fold(None, |best, key| if best.is_none_or(|b| key > b) { Some(key) } else { best })
 }
@@ -184,8 +156,8 @@ pub fn best_recorded(metrics: &Path) -> Option<(f64, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::build::build_policy;
     use crate::checkpoint::{load_policy, obs_spec_for};
-    use crate::train::build_policy;
 
     fn tiny(validate: &str) -> TrainConfig {
         let text = format!(
@@ -256,7 +228,7 @@ mod tests {
         let path = dir.join("metrics.jsonl");
         assert_eq!(best_recorded(&path), None, "no file");
         let line = |update: u64, val: Option<(f64, f64)>| {
-            let l = crate::train::UpdateLog {
+            let l = UpdateLog {
                 update,
                 env_steps: update * 10,
                 env_steps_per_s: 1.0,

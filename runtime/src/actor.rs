@@ -17,9 +17,9 @@ use std::time::Duration;
 
 use serde::Serialize;
 
+use mastavn_learner::build::{actor_collector, build_policy, build_world};
 use mastavn_learner::checkpoint::obs_spec_for;
 use mastavn_learner::config::Mode;
-use mastavn_learner::train::{actor_collector, build_policy, build_world};
 use mastavn_sim::hearing::CacheCounts;
 use mastavn_wire::weights::{WeightsError, WeightsSubscriber};
 use mastavn_wire::{RolloutSender, SegmentStats, TransportError};

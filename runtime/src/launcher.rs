@@ -24,8 +24,8 @@ use tokio::process::{Child, Command};
 use tokio::signal::unix::{signal, SignalKind};
 use tokio::sync::{mpsc, watch};
 
+use mastavn_learner::build::build_policy;
 use mastavn_learner::checkpoint::obs_spec_for;
-use mastavn_learner::train::build_policy;
 use mastavn_wire::admin::{cleanup_dead_nodes, run_services};
 use mastavn_wire::RolloutLayout;
 

@@ -25,12 +25,12 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use mastavn_actor::segment::Segment;
+use mastavn_learner::build::{build_policy, build_world, Optimiser};
 use mastavn_learner::checkpoint::{init_policy, obs_spec_for, save_policy, Schedule};
 use mastavn_learner::config::Mode;
+use mastavn_learner::log::UpdateLog;
 use mastavn_learner::train::best_path;
-use mastavn_learner::train::{
-    build_policy, build_world, final_eval, learn, learn_on, Optimiser, RecentEpisodes, UpdateLog,
-};
+use mastavn_learner::train::{final_eval, learn, learn_on, RecentEpisodes};
 use mastavn_learner::validate::Validator;
 use mastavn_sim::metrics::Summary;
 use mastavn_wire::weights::{WeightsCounters, WeightsPublisher};
@@ -150,10 +150,10 @@ pub fn run_learner(
         done_updates = counter(mastavn_learner::checkpoint::UPDATES_KEY);
         env_steps = counter(mastavn_learner::checkpoint::ENV_STEPS_KEY);
         opt.value_norm = mastavn_learner::checkpoint::value_norm_of(&ckpt, &info.metadata)
-            .map_err(mastavn_learner::train::TrainError::from)?;
+            .map_err(mastavn_learner::error::TrainError::from)?;
         tracing::info!(updates = done_updates, env_steps, "resumed from {}", ckpt.display());
     } else if let Some(init) = &spec.init {
-        init_policy(init, cfg, policy.as_mut()).map_err(mastavn_learner::train::TrainError::from)?;
+        init_policy(init, cfg, policy.as_mut()).map_err(mastavn_learner::error::TrainError::from)?;
         tracing::info!("initial weights from {}", init.display());
     }
     let mut schedule = Schedule::checkpoints(cfg);
@@ -179,7 +179,7 @@ pub fn run_learner(
         }
         // The updates after the checkpoint are trained again: their old lines go.
         mastavn_learner::plot::keep_metrics_through(&metrics_path, done_updates)
-            .map_err(mastavn_learner::train::TrainError::from)?;
+            .map_err(mastavn_learner::error::TrainError::from)?;
     }
     let mut metrics = std::fs::OpenOptions::new()
         .create(true)
@@ -278,7 +278,7 @@ pub fn run_learner(
                 let (depth, audio) =
                     (&p[layout.depth..][..batch.depth.len()], &p[layout.audio..][..batch.audio.len()]);
                 let inputs =
-                    batch.inputs_over(depth, audio).map_err(mastavn_learner::train::TrainError::from)?;
+                    batch.inputs_over(depth, audio).map_err(mastavn_learner::error::TrainError::from)?;
                 learn_on(cfg, policy.as_mut(), &mut opt, &batch.rollout, &inputs, u, updates)?
             }
             None => learn(cfg, policy.as_mut(), &mut opt, &batch, u, updates)?,
@@ -316,7 +316,7 @@ pub fn run_learner(
         on_update(&line);
         if schedule.due(u + 1) {
             save_policy(&ckpt, cfg, policy.as_ref(), Some(&opt), u + 1, env_steps)
-                .map_err(mastavn_learner::train::TrainError::from)?;
+                .map_err(mastavn_learner::error::TrainError::from)?;
         }
         if let Some(limit) = spec.loop_seconds {
             let trained_for = start.elapsed().as_secs_f64() - report.startup_seconds;
@@ -334,16 +334,16 @@ pub fn run_learner(
     report.weights_hash = weights_hash(policy.params());
     report.rejected = receiver.rejected().iter().map(|(why, n)| (format!("{why:?}"), *n)).collect();
     save_policy(&ckpt, cfg, policy.as_ref(), Some(&opt), report.updates, env_steps)
-        .map_err(mastavn_learner::train::TrainError::from)?;
+        .map_err(mastavn_learner::error::TrainError::from)?;
     if !report.interrupted && !report.timed_out {
         let world = build_world(cfg, &[(cfg.eval.split, cfg.eval.sounds)])?;
         report.eval = final_eval(cfg, &world, policy.as_ref())?;
     }
     drop(metrics);
     let log = mastavn_learner::plot::read_metrics(&metrics_path)
-        .map_err(mastavn_learner::train::TrainError::from)?;
+        .map_err(mastavn_learner::error::TrainError::from)?;
     mastavn_learner::plot::write_curve(&spec.out.join("curve.png"), &log)
-        .map_err(mastavn_learner::train::TrainError::from)?;
+        .map_err(mastavn_learner::error::TrainError::from)?;
     write_json(&spec.out.join("learner.json"), &report)?;
     Ok(report)
 }

@@ -13,7 +13,7 @@ use mastavn_learner::config::TrainConfig;
 pub enum RuntimeError {
     /// Training pieces (simulator, policy, PPO, checkpoint).
     #[error(transparent)]
-    Train(#[from] mastavn_learner::train::TrainError),
+    Train(#[from] mastavn_learner::error::TrainError),
     /// The iceoryx2 transport.
     #[error(transparent)]
     Transport(#[from] mastavn_wire::TransportError),
@@ -45,6 +45,12 @@ pub enum RuntimeError {
     /// A daemon ended in failure.
     #[error("{0}")]
     Failed(String),
+}
+
+impl From<mastavn_learner::build::BuildError> for RuntimeError {
+    fn from(e: mastavn_learner::build::BuildError) -> Self {
+        RuntimeError::Train(e.into())
+    }
 }
 
 /// One run as every process of it sees it.

@@ -28,8 +28,9 @@ use anyhow::{Context, Result};
 use serde_json::json;
 
 use mastavn_actor::segment::Segment;
+use mastavn_learner::build::{actor_collector, build_policy, build_world, obs_spec, Optimiser};
 use mastavn_learner::config::{Mode, TrainConfig};
-use mastavn_learner::train::{actor_collector, build_policy, build_world, learn, obs_spec, Optimiser};
+use mastavn_learner::train::learn;
 use mastavn_nn::bench::gemm_peak_gflops;
 use mastavn_runtime::launcher::{launch, LaunchOptions};
 use mastavn_runtime::RunSpec;

@@ -2,10 +2,10 @@
 
 use anyhow::{ensure, Result};
 
+use mastavn_learner::build::{build_world, training_stream};
 use mastavn_learner::checkpoint::load_policy;
 use mastavn_learner::eval::NeuralPolicy;
 use mastavn_learner::plot::{read_metrics, write_curve};
-use mastavn_learner::train::{build_world, training_stream};
 use mastavn_sim::baseline::Policy as _;
 use mastavn_sim::draw::{draw_map, Overlay};
 use mastavn_sim::{Action, Env, EnvConfig, EpisodeSet, EpisodeSpec, Observations};

@@ -5,9 +5,11 @@ use std::io::Write;
 use anyhow::{Context, Result};
 use serde_json::json;
 
+use mastavn_learner::build::{build_policy, Optimiser};
 use mastavn_learner::checkpoint::{init_policy, obs_spec_for, value_norm_of};
 use mastavn_learner::config::{Algo, Mode, TrainConfig};
-use mastavn_learner::train::{build_policy, train_inline, Optimiser, UpdateLog};
+use mastavn_learner::log::UpdateLog;
+use mastavn_learner::train::train_inline;
 use mastavn_runtime::launcher::{launch, LaunchOptions};
 use mastavn_runtime::spec::new_run_id;
 use mastavn_runtime::RunSpec;
