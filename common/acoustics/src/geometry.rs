@@ -11,6 +11,7 @@
 //!   points of one jamb are merged into one **corner** on the wall line.
 
 use mastavn_sim::scene::{Axis, Scene};
+use mastavn_sim::walk::CellWalk;
 
 /// Offset of jamb points from the wall line and from the jamb, metres.
 const JAMB_EPS: f32 = 0.02;
@@ -19,39 +20,16 @@ const JAMB_EPS: f32 = 0.02;
 /// crosses, counting up to `limit`.
 pub fn walls_crossed(scene: &Scene, p: [f32; 2], q: [f32; 2], limit: u32) -> u32 {
     let g = scene.grid;
-    let d = [q[0] - p[0], q[1] - p[1]];
-    let (mut cx, mut cy) = ((p[0] / g).floor() as i64, (p[1] / g).floor() as i64);
-    let (tx, ty) = ((q[0] / g).floor() as i64, (q[1] / g).floor() as i64);
-    let step_x: i64 = if d[0] > 0.0 { 1 } else { -1 };
-    let step_y: i64 = if d[1] > 0.0 { 1 } else { -1 };
-    let boundary = |c: i64, s: i64| if s > 0 { (c + 1) as f32 * g } else { c as f32 * g };
-    let mut t_max_x = if d[0] != 0.0 { (boundary(cx, step_x) - p[0]) / d[0] } else { f32::INFINITY };
-    let mut t_max_y = if d[1] != 0.0 { (boundary(cy, step_y) - p[1]) / d[1] } else { f32::INFINITY };
-    let dt_x = if d[0] != 0.0 { g / d[0].abs() } else { f32::INFINITY };
-    let dt_y = if d[1] != 0.0 { g / d[1].abs() } else { f32::INFINITY };
+    let target = [(q[0] / g).floor() as i64, (q[1] / g).floor() as i64];
+    let mut walk = CellWalk::new(g, p, [q[0] - p[0], q[1] - p[1]]);
     let mut walls = 0;
-    let (w, h) = (scene.width as i64, scene.height as i64);
-    while (cx, cy) != (tx, ty) && walls < limit {
-        let cross_x = t_max_x <= t_max_y;
-        let t = if cross_x { t_max_x } else { t_max_y };
-        if t > 1.0 {
+    while walk.cell() != target && walls < limit {
+        let exit = walk.exit();
+        if exit.t > 1.0 {
             break;
         }
-        let wall = if cross_x {
-            let line = if step_x > 0 { cx + 1 } else { cx };
-            !(0..h).contains(&cy) || !(0..=w).contains(&line) || scene.vwall(line as u32, cy as u32)
-        } else {
-            let line = if step_y > 0 { cy + 1 } else { cy };
-            !(0..w).contains(&cx) || !(0..=h).contains(&line) || scene.hwall(cx as u32, line as u32)
-        };
-        walls += u32::from(wall);
-        if cross_x {
-            cx += step_x;
-            t_max_x += dt_x;
-        } else {
-            cy += step_y;
-            t_max_y += dt_y;
-        }
+        walls += u32::from(walk.exit_is_wall(scene, exit));
+        walk.advance();
     }
     walls
 }

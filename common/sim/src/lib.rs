@@ -23,6 +23,7 @@ pub mod scene;
 pub mod set;
 pub mod stats;
 pub mod vision;
+pub mod walk;
 pub mod world;
 
 pub use env::{Env, EnvConfig, ObsMut, Observations, Outcome, RewardConfig};

@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::SimError;
 use crate::nav::{Heading, Pose};
 use crate::scene::Scene;
+use crate::walk::CellWalk;
 
 /// Camera intrinsics and placement.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -89,53 +90,29 @@ struct Segment {
 /// collecting cell segments until a wall or `u_max`.
 fn traverse(scene: &Scene, origin: [f32; 2], dir: [f32; 2], u_max: f32, out: &mut Vec<Segment>) {
     out.clear();
-    let g = scene.grid;
-    let (mut cx, mut cy) = ((origin[0] / g).floor() as i64, (origin[1] / g).floor() as i64);
-    let step_x: i64 = if dir[0] > 0.0 { 1 } else { -1 };
-    let step_y: i64 = if dir[1] > 0.0 { 1 } else { -1 };
-    let next_boundary = |c: i64, s: i64| {
-        if s > 0 {
-            (c + 1) as f32 * g
-        } else {
-            c as f32 * g
-        }
-    };
-    let mut t_max_x =
-        if dir[0] != 0.0 { (next_boundary(cx, step_x) - origin[0]) / dir[0] } else { f32::INFINITY };
-    let mut t_max_y =
-        if dir[1] != 0.0 { (next_boundary(cy, step_y) - origin[1]) / dir[1] } else { f32::INFINITY };
-    let dt_x = if dir[0] != 0.0 { g / dir[0].abs() } else { f32::INFINITY };
-    let dt_y = if dir[1] != 0.0 { g / dir[1].abs() } else { f32::INFINITY };
+    let mut walk = CellWalk::new(scene.grid, origin, dir);
     let mut u = 0.0f32;
     loop {
-        let cross_x = t_max_x <= t_max_y;
-        let u_next = if cross_x { t_max_x } else { t_max_y };
-        let (x, y) = (cx as u32, cy as u32);
-        // Boundary about to be crossed, and whether it is a wall.
-        let wall = if cross_x {
-            let line = if step_x > 0 { cx + 1 } else { cx };
-            scene.vwall(line as u32, y)
-        } else {
-            let line = if step_y > 0 { cy + 1 } else { cy };
-            scene.hwall(x, line as u32)
-        };
-        out.push(Segment { x, y, u0: u, u1: u_next, wall: wall.then_some(cross_x) });
-        if wall || u_next > u_max {
-            return;
-        }
-        u = u_next;
-        if cross_x {
-            cx += step_x;
-            t_max_x += dt_x;
-        } else {
-            cy += step_y;
-            t_max_y += dt_y;
-        }
+        let [cx, cy] = walk.cell();
         // The outside of the building is walled off, so the walk cannot
         // leave the grid; guard anyway against malformed scenes.
-        if cx < 0 || cy < 0 || cx >= scene.width as i64 || cy >= scene.height as i64 {
+        if cx < 0 || cy < 0 || cx >= i64::from(scene.width) || cy >= i64::from(scene.height) {
             return;
         }
+        let exit = walk.exit();
+        let wall = walk.exit_is_wall(scene, exit);
+        out.push(Segment {
+            x: cx as u32,
+            y: cy as u32,
+            u0: u,
+            u1: exit.t,
+            wall: wall.then_some(exit.vertical),
+        });
+        if wall || exit.t > u_max {
+            return;
+        }
+        u = exit.t;
+        walk.advance();
     }
 }
 
