@@ -497,10 +497,11 @@ fn place_furniture(rng: &mut Rng, bare: &Scene, grid: f32) -> Vec<Furniture> {
 // - kitchens and bathrooms: longer (hard, bare surfaces) but well under the
 //   2–3 s of empty rooms: median below 1.5 s.
 // - corridors and halls: up to about 1 s.
-// - offices and meeting rooms: 0.4–0.8 s. Open-plan rooms (`OPEN_PLAN_M2`)
-//   under a mineral-fibre suspended ceiling over carpet come out at
-//   0.25–0.45 s; cellular rooms under gypsum or plaster, with blinds and
-//   upholstered chairs, at 0.4–1.1 s (the hardest: plaster on plaster).
+// - offices and meeting rooms: median 0.4–0.8 s, the range the furnished-
+//   acoustics issue asks for. Open-plan rooms (`OPEN_PLAN_M2`) under a
+//   mineral-fibre suspended ceiling over carpet come out at 0.27–0.44 s;
+//   cellular rooms under gypsum or plaster, with blinds and upholstered
+//   chairs, at 0.36–1.05 s (the longest: plaster on plaster).
 
 /// How a room kind is furnished beyond its furniture boxes.
 struct Soft {
