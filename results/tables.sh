@@ -18,6 +18,7 @@ C=results/checkpoints
 ROWS=(
   "random-walk-1|replica-like|random-walk|1|—"
   "random-walk-2|replica-like|random-walk|2|—"
+  "avnav1-replica|replica-like|$C/avnav1-replica.safetensors|1|AV-Nav, DAgger, 1.0M env steps (results/runs/avnav1-dagger-replica)"
   "avnav-replica|replica-like|$C/avnav-replica.safetensors|2|AV-Nav, DAgger, 1.0M env steps (results/runs/avnav-dagger-replica)"
   "mast-replica-dagger|replica-like|$C/mast-replica-dagger.safetensors|2|DAgger, 1.0M env steps (results/runs/mast-dagger-replica)"
   "mast-replica|replica-like|$C/mast-replica.safetensors|2|DAgger 1.0M, then PPO 300k env steps (results/runs/mast-dagger-ppo-replica)"

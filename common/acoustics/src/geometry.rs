@@ -35,7 +35,7 @@ pub fn walls_crossed(scene: &Scene, p: [f32; 2], q: [f32; 2], limit: u32) -> u32
 }
 
 /// Euclidean distance in the plane.
-pub fn dist2(a: [f32; 2], b: [f32; 2]) -> f32 {
+pub fn plane_distance(a: [f32; 2], b: [f32; 2]) -> f32 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }
 
@@ -83,7 +83,7 @@ impl Jambs {
             visible[i * n + i] = 0.0;
             for j in i + 1..n {
                 if walls_crossed(scene, points[i], points[j], 1) == 0 {
-                    let d = dist2(points[i], points[j]);
+                    let d = plane_distance(points[i], points[j]);
                     visible[i * n + j] = d;
                     visible[j * n + i] = d;
                 }
@@ -100,16 +100,28 @@ impl Jambs {
         if n == 0 {
             return None;
         }
-        let from_src: Vec<f32> = self
-            .points
-            .iter()
-            .map(|&p| if walls_crossed(scene, src, p, 1) == 0 { dist2(src, p) } else { f32::INFINITY })
-            .collect();
-        let to_dst: Vec<f32> = self
-            .points
-            .iter()
-            .map(|&p| if walls_crossed(scene, p, dst, 1) == 0 { dist2(p, dst) } else { f32::INFINITY })
-            .collect();
+        let from_src: Vec<f32> =
+            self.points
+                .iter()
+                .map(|&p| {
+                    if walls_crossed(scene, src, p, 1) == 0 {
+                        plane_distance(src, p)
+                    } else {
+                        f32::INFINITY
+                    }
+                })
+                .collect();
+        let to_dst: Vec<f32> =
+            self.points
+                .iter()
+                .map(|&p| {
+                    if walls_crossed(scene, p, dst, 1) == 0 {
+                        plane_distance(p, dst)
+                    } else {
+                        f32::INFINITY
+                    }
+                })
+                .collect();
         // Dijkstra over the points, O(n²) on a dense graph.
         let mut best = from_src.clone();
         let mut prev = vec![usize::MAX; n];

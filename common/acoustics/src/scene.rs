@@ -4,7 +4,7 @@
 use mastavn_sim::scene::Scene;
 
 use crate::bands::{BandGains, MAX_BANDS};
-use crate::geometry::{dist2, walls_crossed, Jambs};
+use crate::geometry::{plane_distance, walls_crossed, Jambs};
 use crate::paths::{
     add_images, air, corner_loss, direct, tail, ImageRoom, Path, PathKind, Propagation, DOOR_AREA, WALL_TL_DB,
 };
@@ -165,7 +165,7 @@ pub fn propagate(
         let origin = d.delay;
         prop.paths.push(d);
         let entry = entry_point(bx, source, listener);
-        (entry, [1.0; MAX_BANDS], dist2(source, entry), origin)
+        (entry, [1.0; MAX_BANDS], plane_distance(source, entry), origin)
     } else {
         if cfg.transmission {
             let mut t = direct(s3, l3);
@@ -183,14 +183,14 @@ pub fn propagate(
         points.push(listener);
         let mut loss = [1.0f32; MAX_BANDS];
         for w in points.windows(3) {
-            let detour = dist2(w[0], w[1]) + dist2(w[1], w[2]) - dist2(w[0], w[2]);
+            let detour = plane_distance(w[0], w[1]) + plane_distance(w[1], w[2]) - plane_distance(w[0], w[2]);
             let c = corner_loss(detour);
             for b in 0..MAX_BANDS {
                 loss[b] *= c[b];
             }
         }
         let last = points[points.len() - 2];
-        let before: f32 = points[..points.len() - 1].windows(2).map(|w| dist2(w[0], w[1])).sum();
+        let before: f32 = points[..points.len() - 1].windows(2).map(|w| plane_distance(w[0], w[1])).sum();
         let leg = [last[0] - listener[0], last[1] - listener[1], cfg.source_height - cfg.ear_height];
         let total = before + (leg[0] * leg[0] + leg[1] * leg[1] + leg[2] * leg[2]).sqrt();
         let a = air(total);
@@ -202,7 +202,7 @@ pub fn propagate(
             dir: [leg[0] / n, leg[1] / n, leg[2] / n],
         });
         let entry = entry_point(bx, last, listener);
-        (entry, loss, before + dist2(last, entry), total / SPEED_OF_SOUND)
+        (entry, loss, before + plane_distance(last, entry), total / SPEED_OF_SOUND)
     };
     let src3 = [apparent[0], apparent[1], cfg.source_height];
     if cfg.max_order > 0 {
