@@ -161,29 +161,11 @@ impl Jambs {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mastavn_sim::material::Material;
-    use mastavn_sim::scene::{Opening, Rect, Room, RoomKind};
 
     /// Two 4×4 rooms (1 m grid) side by side, a 1-cell door at row 3 of
     /// the wall x = 4.
-    pub(crate) fn two_rooms() -> Scene {
-        let room = |x0| Room {
-            kind: RoomKind::Living,
-            rect: Rect { x0, y0: 0, x1: x0 + 4, y1: 4 },
-            height: 2.5,
-            wall: Material::Plaster,
-            floor: Material::WoodFloor,
-            ceiling: Material::Plaster,
-        };
-        Scene::build(
-            "two".into(),
-            1.0,
-            8,
-            4,
-            vec![room(0), room(4)],
-            Vec::new(),
-            vec![Opening { axis: Axis::Vertical, pos: 4, from: 3, to: 4 }],
-        )
+    fn two_rooms() -> Scene {
+        mastavn_sim::fixtures::two_rooms_on(1.0, 4, 3)
     }
 
     #[test]

@@ -6,9 +6,8 @@ use mastavn_acoustics::rir::{Ears, Rir};
 use mastavn_acoustics::scene::SceneAcoustics;
 use mastavn_acoustics::synth::{scene_paths, scene_rir, shoebox_rir};
 use mastavn_acoustics::{RirConfig, SPEED_OF_SOUND};
-use mastavn_sim::material::Material;
 use mastavn_sim::nav::{Heading, Pose};
-use mastavn_sim::scene::{Axis, Opening, Rect, Room, RoomKind, Scene};
+use mastavn_sim::scene::Scene;
 
 fn argmax(x: &[f32]) -> usize {
     (0..x.len()).max_by(|&a, &b| x[a].abs().total_cmp(&x[b].abs())).unwrap()
@@ -121,23 +120,7 @@ fn interaural_cues_follow_the_source_direction() {
 
 /// Two 4×4 m rooms on a 1 m grid, joined by a door at y ∈ [3, 4] on x = 4.
 fn two_rooms() -> Scene {
-    let room = |x0| Room {
-        kind: RoomKind::Living,
-        rect: Rect { x0, y0: 0, x1: x0 + 4, y1: 4 },
-        height: 2.5,
-        wall: Material::Plaster,
-        floor: Material::WoodFloor,
-        ceiling: Material::Plaster,
-    };
-    Scene::build(
-        "two".into(),
-        1.0,
-        8,
-        4,
-        vec![room(0), room(4)],
-        Vec::new(),
-        vec![Opening { axis: Axis::Vertical, pos: 4, from: 3, to: 4 }],
-    )
+    mastavn_sim::fixtures::two_rooms_on(1.0, 4, 3)
 }
 
 #[test]

@@ -27,16 +27,23 @@ pub fn box_room() -> Scene {
     )
 }
 
-/// Two 4×5 rooms side by side; the wall between them (line x = 4) has a
-/// one-cell door at row 2.
+/// Two 4×5 rooms side by side on a 0.5 m grid; the wall between them (line
+/// x = 4) has a one-cell door at row 2.
 pub fn two_rooms() -> Scene {
+    two_rooms_on(0.5, 5, 2)
+}
+
+/// Two 4-cell-wide rooms of `rows` rows side by side on a `grid` metre
+/// grid; the wall between them (line x = 4) has a one-cell door at row
+/// `door_row`.
+pub fn two_rooms_on(grid: f32, rows: u32, door_row: u32) -> Scene {
     Scene::build(
         "two".into(),
-        0.5,
+        grid,
         8,
-        5,
-        vec![room(Rect { x0: 0, y0: 0, x1: 4, y1: 5 }), room(Rect { x0: 4, y0: 0, x1: 8, y1: 5 })],
+        rows,
+        vec![room(Rect { x0: 0, y0: 0, x1: 4, y1: rows }), room(Rect { x0: 4, y0: 0, x1: 8, y1: rows })],
         Vec::new(),
-        vec![Opening { axis: Axis::Vertical, pos: 4, from: 2, to: 3 }],
+        vec![Opening { axis: Axis::Vertical, pos: 4, from: door_row, to: door_row + 1 }],
     )
 }

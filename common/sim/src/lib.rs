@@ -35,5 +35,5 @@ pub use set::{SceneSet, Split};
 pub use vision::Camera;
 pub use world::World;
 
-#[cfg(test)]
-pub(crate) mod fixtures;
+#[cfg(any(test, feature = "fixtures"))]
+pub mod fixtures;
