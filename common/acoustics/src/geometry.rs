@@ -100,28 +100,16 @@ impl Jambs {
         if n == 0 {
             return None;
         }
-        let from_src: Vec<f32> =
-            self.points
-                .iter()
-                .map(|&p| {
-                    if walls_crossed(scene, src, p, 1) == 0 {
-                        plane_distance(src, p)
-                    } else {
-                        f32::INFINITY
-                    }
-                })
-                .collect();
-        let to_dst: Vec<f32> =
-            self.points
-                .iter()
-                .map(|&p| {
-                    if walls_crossed(scene, p, dst, 1) == 0 {
-                        plane_distance(p, dst)
-                    } else {
-                        f32::INFINITY
-                    }
-                })
-                .collect();
+        // Distance along a leg with line of sight, infinite through a wall.
+        let leg = |a: [f32; 2], b: [f32; 2]| {
+            if walls_crossed(scene, a, b, 1) == 0 {
+                plane_distance(a, b)
+            } else {
+                f32::INFINITY
+            }
+        };
+        let from_src: Vec<f32> = self.points.iter().map(|&p| leg(src, p)).collect();
+        let to_dst: Vec<f32> = self.points.iter().map(|&p| leg(p, dst)).collect();
         // Dijkstra over the points, O(n²) on a dense graph.
         let mut best = from_src.clone();
         let mut prev = vec![usize::MAX; n];
