@@ -426,17 +426,17 @@ fn sigkilled_run_resumes_and_its_stale_resources_are_cleaned() {
 /// training goes on with the real ones only.
 #[test]
 fn malformed_rollouts_are_rejected_and_counted() {
-    use mastavn_learner::build::build_policy;
-    use mastavn_learner::checkpoint::obs_spec_for;
-    use mastavn_learner::config::TrainConfig;
-    use mastavn_runtime::learner::{actor_dims, port_limits};
+    use mastavn_run::build::build_policy;
+    use mastavn_run::checkpoint::obs_spec_for;
+    use mastavn_run::config::TrainConfig;
+    use mastavn_run::spec::{actor_dims, port_limits};
     use mastavn_wire::{RolloutDims, RolloutSender, SegmentStats};
 
     let dir = temp_dir("inject");
     let text = tiny("").replace("total_env_steps = 96", "total_env_steps = 1000000");
     let mut run = Run::start(&dir, "run", &text, &["--actors", "2"]);
     let config = TrainConfig::parse(&text, "test").unwrap();
-    let spec = mastavn_runtime::RunSpec {
+    let spec = mastavn_run::RunSpec {
         run_id: run.run_id.clone(),
         config: config.clone(),
         out: run.out.clone(),

@@ -1,10 +1,7 @@
-//! The actor side of MASTAVN: [`shards::Shards`], a batch of environments
-//! stepped in lock-step into flat buffers (or as independent groups, one per
-//! thread); [`collect::Collector`], the actor loop that runs the policy over
-//! them into a [`segment::Segment`]; and the
-//! segment's rollout-sample form, which the actor daemon sends to the
-//! learner and single-process training hands to PPO directly.
+//! The actor side of MASTAVN: the actor daemon ([`daemon::run_actor`]), which
+//! steps its environment shards with the newest weight version and sends
+//! each rollout segment to the learner over iceoryx2. The shards, the actor
+//! loop and the segment live in `mastavn-run`, shared with single-process
+//! training and evaluation.
 
-pub mod collect;
-pub mod segment;
-pub mod shards;
+pub mod daemon;

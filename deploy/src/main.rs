@@ -7,9 +7,10 @@ use clap::Parser;
 
 mod cli;
 mod commands;
+mod launcher;
 
 fn main() -> ExitCode {
-    mastavn_learner::malloc::keep_freed_memory();
+    mastavn_run::malloc::keep_freed_memory();
     let args = cli::Cli::parse();
     if !matches!(args.command, cli::Command::Learner(_) | cli::Command::Actor(_)) {
         quiet_on_closed_pipe();

@@ -12,10 +12,10 @@
 
 use std::time::Instant;
 
-use mastavn_learner::build::{actor_collector, build_policy, build_world, obs_spec, Optimiser};
-use mastavn_learner::config::TrainConfig;
-use mastavn_learner::malloc::keep_freed_memory;
 use mastavn_learner::train::learn;
+use mastavn_run::build::{actor_collector, build_policy, build_world, obs_spec, Optimiser};
+use mastavn_run::config::TrainConfig;
+use mastavn_run::malloc::keep_freed_memory;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     keep_freed_memory();

@@ -1,14 +1,11 @@
-//! The learner side of MASTAVN: the training configuration, the PPO learner
-//! step with single-process training, and evaluation of policies over
-//! episode sets.
+//! The learner side of MASTAVN: the learner daemon ([`daemon::run_learner`]:
+//! rollouts in over iceoryx2, PPO or DAgger, weight versions out), the
+//! single-process training it shares its update step with
+//! ([`train::train_inline`]), validation while training ([`validate`]), the
+//! learning curve ([`plot`]) and the memory-less probe of what one
+//! observation tells ([`probe`]).
 
-pub mod build;
-pub mod checkpoint;
-pub mod config;
-pub mod error;
-pub mod eval;
-pub mod log;
-pub mod malloc;
+pub mod daemon;
 pub mod plot;
 pub mod probe;
 pub mod train;

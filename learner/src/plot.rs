@@ -7,7 +7,7 @@ use std::path::Path;
 use mastavn_sim::draw::{write_png, PngColour};
 use mastavn_sim::SimError;
 
-use crate::log::UpdateLog;
+use mastavn_run::log::UpdateLog;
 
 const W: usize = 720;
 const H: usize = 420;
@@ -284,7 +284,7 @@ mod tests {
                 rollout_s: 0.0,
                 learn_s: 0.0,
                 ppo: Default::default(),
-                val: (i % 5 == 4).then_some(crate::log::ValStats {
+                val: (i % 5 == 4).then_some(mastavn_run::log::ValStats {
                     episodes: 2,
                     sr: 50.0,
                     spl: 40.0,

@@ -1,5 +1,5 @@
 //! Single-process training (`mastavn train --inline`): the actor loop
-//! ([`mastavn_actor::collect::Collector`]) and the PPO learner step run in
+//! ([`mastavn_run::collect::Collector`]) and the PPO learner step run in
 //! one process, one after the other, with no IPC. The distributed runtime
 //! runs the same two pieces in separate processes.
 //!
@@ -8,22 +8,24 @@
 //! BPTT over the segment) → log. At the end: the final evaluation on the
 //! configured episode set, greedy actions.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use mastavn_actor::segment::Segment;
 use mastavn_model::{Policy, SegmentInputs};
 use mastavn_ppo::{update_with, PpoConfig, Rollout, UpdateStats};
+use mastavn_run::build::{
+    actor_collector, as_nn, build_policy, build_world, eval_episodes, obs_spec, Optimiser,
+};
+use mastavn_run::checkpoint::{init_policy, save_policy, Schedule};
+use mastavn_run::config::TrainConfig;
+use mastavn_run::error::TrainError;
+use mastavn_run::eval::{evaluate, NeuralPolicy};
+use mastavn_run::log::{TrainReport, UpdateLog};
+use mastavn_run::segment::Segment;
 use mastavn_sim::metrics::{EpisodeMetrics, Summary};
 use mastavn_sim::{EnvConfig, World};
 
-use crate::build::{actor_collector, as_nn, build_policy, build_world, eval_episodes, obs_spec, Optimiser};
-use crate::checkpoint::{init_policy, save_policy, Schedule};
-use crate::config::TrainConfig;
-use crate::error::TrainError;
-use crate::eval::{evaluate, NeuralPolicy};
-use crate::log::{TrainReport, UpdateLog};
 use crate::validate::Validator;
 
 /// One update `u` of `updates` on `segment` (a batch of any number of
@@ -145,13 +147,6 @@ impl RecentEpisodes {
         }
     }
 
-    /// Adds finished episodes' metrics.
-    pub fn extend(&mut self, finished: &[EpisodeMetrics]) {
-        let successes = finished.iter().filter(|m| m.success).count() as u32;
-        let spl: f64 = finished.iter().map(|m| m.spl).sum();
-        self.push(finished.len() as u32, successes, spl);
-    }
-
     /// (SR %, SPL %) over the window (0 before any episode ended).
     pub fn rates(&self) -> (f64, f64) {
         let n: u32 = self.window.iter().map(|w| w.0).sum();
@@ -170,6 +165,123 @@ pub fn best_path(checkpoint: &Path) -> std::path::PathBuf {
     checkpoint.with_file_name("best.safetensors")
 }
 
+/// One update as a training loop saw it, before the bookkeeping.
+pub struct UpdateFacts {
+    /// Updates done, this one included.
+    pub update: u64,
+    /// Environment steps trained on, this update's included.
+    pub env_steps: u64,
+    /// Episodes that finished in this update's rollouts.
+    pub episodes: u32,
+    /// Of which successful.
+    pub successes: u32,
+    /// Their SPL, summed.
+    pub spl_sum: f64,
+    /// Largest policy lag among the rollouts (0 inline and in sync mode).
+    pub max_policy_lag: u64,
+    /// DAgger's teacher share of the rollouts.
+    pub beta: f64,
+    /// Wall seconds spent getting the rollouts.
+    pub rollout_s: f64,
+    /// Wall seconds of the update.
+    pub learn_s: f64,
+    /// The update's statistics.
+    pub stats: UpdateStats,
+}
+
+/// What both training loops (single-process and the learner daemon) do
+/// around every update: the log line (SR and SPL over the recent episodes,
+/// the rate since the loop started), validation on the config's schedule
+/// (the best policy to `best.safetensors` beside the checkpoint), and the
+/// checkpoint on the config's schedule ([`Schedule`]).
+pub struct Bookkeeper {
+    recent: RecentEpisodes,
+    validator: Option<Validator>,
+    schedule: Schedule,
+    checkpoint: Option<PathBuf>,
+    start: Instant,
+    env_steps_at_start: u64,
+}
+
+impl Bookkeeper {
+    /// For a loop that starts now at `env_steps_at_start` (a resumed run's
+    /// count, else 0), validating with `validator` and checkpointing to
+    /// `checkpoint` if given.
+    pub fn new(
+        cfg: &TrainConfig,
+        validator: Option<Validator>,
+        checkpoint: Option<&Path>,
+        env_steps_at_start: u64,
+    ) -> Self {
+        Bookkeeper {
+            recent: RecentEpisodes::default(),
+            validator,
+            schedule: Schedule::checkpoints(cfg),
+            checkpoint: checkpoint.map(Path::to_path_buf),
+            start: Instant::now(),
+            env_steps_at_start,
+        }
+    }
+
+    /// The log line of update `f.update`, with the validation run after it if
+    /// one is due.
+    pub fn line(
+        &mut self,
+        cfg: &TrainConfig,
+        f: UpdateFacts,
+        policy: &dyn Policy,
+    ) -> Result<UpdateLog, TrainError> {
+        self.recent.push(f.episodes, f.successes, f.spl_sum);
+        let (sr, spl) = self.recent.rates();
+        let mut line = UpdateLog {
+            update: f.update,
+            env_steps: f.env_steps,
+            env_steps_per_s: (f.env_steps - self.env_steps_at_start) as f64
+                / self.start.elapsed().as_secs_f64(),
+            episodes: f.episodes as usize,
+            sr,
+            spl,
+            max_policy_lag: f.max_policy_lag,
+            beta: f.beta,
+            rollout_s: f.rollout_s,
+            learn_s: f.learn_s,
+            ppo: f.stats,
+            val: None,
+        };
+        if let Some(v) = self.validator.as_mut() {
+            let best = self.checkpoint.as_deref().map(best_path);
+            line.val = v.maybe_run(f.update, f.env_steps, cfg, policy, best.as_deref())?;
+        }
+        Ok(line)
+    }
+
+    /// Writes the checkpoint after update `done` if the schedule says so, or
+    /// if `force`.
+    pub fn checkpoint(
+        &mut self,
+        cfg: &TrainConfig,
+        policy: &dyn Policy,
+        opt: &Optimiser,
+        done: u64,
+        env_steps: u64,
+        force: bool,
+    ) -> Result<(), TrainError> {
+        let due = self.schedule.due(done);
+        if let Some(path) = &self.checkpoint {
+            if due || force {
+                save_policy(path, cfg, policy, Some(opt), done, env_steps)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// (episodes, successes, SPL sum) of finished episodes.
+pub fn episode_counts(finished: &[EpisodeMetrics]) -> (u32, u32, f64) {
+    let successes = finished.iter().filter(|m| m.success).count() as u32;
+    (finished.len() as u32, successes, finished.iter().map(|m| m.spl).sum())
+}
+
 /// Trains as configured, starting from the weights of checkpoint `init`
 /// if given, calling `on_update` after every update; writes a checkpoint
 /// to `checkpoint` on the config's schedule ([`Schedule`]) and at the end,
@@ -183,17 +295,16 @@ pub fn train_inline(
     mut on_update: impl FnMut(&UpdateLog),
 ) -> Result<(Box<dyn Policy>, TrainReport), TrainError> {
     let world = build_world(cfg, &[(cfg.eval.split, cfg.eval.sounds), Validator::sounds(cfg)])?;
-    let mut validator = Validator::new(cfg, Some(world.clone()))?;
+    let validator = Validator::new(cfg, Some(world.clone()))?;
     let mut policy = build_policy(cfg, obs_spec(&world))?;
     if let Some(path) = init {
         init_policy(path, cfg, policy.as_mut())?;
     }
-    let mut schedule = Schedule::checkpoints(cfg);
     let mut collector = actor_collector(cfg, &world, (0, 1), cfg.env_threads(None), policy.state_len())?;
     let mut opt = Optimiser::new(cfg, policy.params());
     let updates = cfg.updates_for(1);
     let start = Instant::now();
-    let mut recent = RecentEpisodes::default();
+    let mut book = Bookkeeper::new(cfg, validator, checkpoint, 0);
     let mut log = Vec::new();
     let mut env_steps = 0u64;
     for u in 0..updates {
@@ -205,34 +316,23 @@ pub fn train_inline(
         let t = Instant::now();
         let stats = learn(cfg, policy.as_mut(), &mut opt, collector.segment(), u, updates)?;
         let learn_s = t.elapsed().as_secs_f64();
-        recent.extend(collector.finished());
-        let (sr, spl) = recent.rates();
-        let mut line = UpdateLog {
+        let (episodes, successes, spl_sum) = episode_counts(collector.finished());
+        let facts = UpdateFacts {
             update: u + 1,
             env_steps,
-            env_steps_per_s: env_steps as f64 / start.elapsed().as_secs_f64(),
-            episodes: collector.finished().len(),
-            sr,
-            spl,
+            episodes,
+            successes,
+            spl_sum,
             max_policy_lag: 0,
             beta: cfg.teacher_share(u, 1),
             rollout_s,
             learn_s,
-            ppo: stats,
-            val: None,
+            stats,
         };
-        if let Some(v) = validator.as_mut() {
-            let best = checkpoint.map(best_path);
-            line.val = v.maybe_run(u + 1, env_steps, cfg, policy.as_ref(), best.as_deref())?;
-        }
+        let line = book.line(cfg, facts, policy.as_ref())?;
         on_update(&line);
         log.push(line);
-        let last = u + 1 == updates;
-        if let Some(path) = checkpoint {
-            if schedule.due(u + 1) || last {
-                save_policy(path, cfg, policy.as_ref(), Some(&opt), u + 1, env_steps)?;
-            }
-        }
+        book.checkpoint(cfg, policy.as_ref(), &opt, u + 1, env_steps, u + 1 == updates)?;
     }
     let seconds = start.elapsed().as_secs_f64();
     let eval = final_eval(cfg, &world, policy.as_ref())?;

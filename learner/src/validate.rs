@@ -1,4 +1,4 @@
-//! Validation while training ([`crate::config::ValidateSection`]): a fixed
+//! Validation while training ([`mastavn_run::config::ValidateSection`]): a fixed
 //! set of episodes on scenes the run does not train on, played with the
 //! current policy greedily and with sampled actions, on the schedule the
 //! config sets. Both training loops (single-process and the learner daemon)
@@ -12,12 +12,12 @@ use std::time::Instant;
 use mastavn_model::Policy;
 use mastavn_sim::{EnvConfig, EpisodeSet, EpisodeSpec, World};
 
-use crate::build::build_world;
-use crate::checkpoint::{save_policy, Schedule};
-use crate::config::TrainConfig;
-use crate::error::TrainError;
-use crate::eval::{evaluate, EvalReport, NeuralPolicy};
-use crate::log::{UpdateLog, ValStats};
+use mastavn_run::build::build_world;
+use mastavn_run::checkpoint::{save_policy, Schedule};
+use mastavn_run::config::TrainConfig;
+use mastavn_run::error::TrainError;
+use mastavn_run::eval::{evaluate, EvalReport, NeuralPolicy};
+use mastavn_run::log::{UpdateLog, ValStats};
 
 /// Plays the validation set on schedule and keeps the best policy.
 pub struct Validator {
@@ -156,8 +156,8 @@ pub fn best_recorded(metrics: &Path) -> Option<(f64, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::build::build_policy;
-    use crate::checkpoint::{load_policy, obs_spec_for};
+    use mastavn_run::build::build_policy;
+    use mastavn_run::checkpoint::{load_policy, obs_spec_for};
 
     fn tiny(validate: &str) -> TrainConfig {
         let text = format!(
@@ -197,22 +197,22 @@ mod tests {
         let s = v.maybe_run(2, 20, &cfg, policy.as_ref(), Some(&best)).unwrap().expect("due at update 2");
         assert_eq!(s.sr, a.sr);
         let (_, _, meta) = load_policy(&best).unwrap();
-        assert_eq!(meta.get(crate::checkpoint::UPDATES_KEY).map(String::as_str), Some("2"));
+        assert_eq!(meta.get(mastavn_run::checkpoint::UPDATES_KEY).map(String::as_str), Some("2"));
         // No better at update 4: the best stays the one of update 2.
         v.maybe_run(4, 40, &cfg, policy.as_ref(), Some(&best)).unwrap().expect("due at update 4");
         let (_, _, meta) = load_policy(&best).unwrap();
-        assert_eq!(meta.get(crate::checkpoint::UPDATES_KEY).map(String::as_str), Some("2"));
+        assert_eq!(meta.get(mastavn_run::checkpoint::UPDATES_KEY).map(String::as_str), Some("2"));
         // A resumed run whose record is higher keeps the earlier best; one that starts
         // afresh writes its first validation.
         let mut resumed = Validator::new(&cfg, None).unwrap().unwrap();
         resumed.continue_from(Some((a.sr + 1.0, 0.0)));
         resumed.maybe_run(6, 60, &cfg, policy.as_ref(), Some(&best)).unwrap().expect("due at update 6");
         let (_, _, meta) = load_policy(&best).unwrap();
-        assert_eq!(meta.get(crate::checkpoint::UPDATES_KEY).map(String::as_str), Some("2"));
+        assert_eq!(meta.get(mastavn_run::checkpoint::UPDATES_KEY).map(String::as_str), Some("2"));
         let mut fresh = Validator::new(&cfg, None).unwrap().unwrap();
         fresh.maybe_run(8, 80, &cfg, policy.as_ref(), Some(&best)).unwrap().expect("due at update 8");
         let (_, _, meta) = load_policy(&best).unwrap();
-        assert_eq!(meta.get(crate::checkpoint::UPDATES_KEY).map(String::as_str), Some("8"));
+        assert_eq!(meta.get(mastavn_run::checkpoint::UPDATES_KEY).map(String::as_str), Some("8"));
         std::fs::remove_dir_all(&dir).unwrap();
 
         let err =

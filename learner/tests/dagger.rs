@@ -5,11 +5,11 @@
 //! student must come to pick the teacher's action from what it sees and
 //! hears far more often than its initial weights do.
 
-use mastavn_learner::build::{build_policy, build_world, eval_episodes, obs_spec};
-use mastavn_learner::config::TrainConfig;
-use mastavn_learner::eval::{evaluate, NeuralPolicy};
 use mastavn_learner::train::train_inline;
 use mastavn_model::Policy;
+use mastavn_run::build::{build_policy, build_world, eval_episodes, obs_spec};
+use mastavn_run::config::TrainConfig;
+use mastavn_run::eval::{evaluate, NeuralPolicy};
 use mastavn_sim::{EnvConfig, World};
 
 const TINY_DAGGER: &str = r#"

@@ -27,13 +27,13 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use serde_json::json;
 
-use mastavn_actor::segment::Segment;
-use mastavn_learner::build::{actor_collector, build_policy, build_world, obs_spec, Optimiser};
-use mastavn_learner::config::{Mode, TrainConfig};
+use crate::launcher::{launch, LaunchOptions};
 use mastavn_learner::train::learn;
 use mastavn_nn::bench::gemm_peak_gflops;
-use mastavn_runtime::launcher::{launch, LaunchOptions};
-use mastavn_runtime::RunSpec;
+use mastavn_run::build::{actor_collector, build_policy, build_world, obs_spec, Optimiser};
+use mastavn_run::config::{Mode, TrainConfig};
+use mastavn_run::segment::Segment;
+use mastavn_run::RunSpec;
 use mastavn_wire::{RolloutDims, RolloutLayout};
 
 use crate::cli::{BenchE2eArgs, ModeArg};

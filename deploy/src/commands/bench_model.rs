@@ -16,13 +16,13 @@ use std::time::Instant;
 use anyhow::Result;
 use serde_json::json;
 
-use mastavn_learner::config::{ModelKind, TrainConfig};
 use mastavn_model::avnav::AvNav;
 use mastavn_model::mast::Mast;
 use mastavn_model::{ActOut, ObsSpec, Policy, SeqObs, StepObs, ACTIONS};
 use mastavn_nn::bench::gemm_peak_gflops;
 use mastavn_nn::optim::{clip_grad_norm, Adam, AdamConfig};
 use mastavn_nn::{Rng, Tape, Tensor};
+use mastavn_run::config::{ModelKind, TrainConfig};
 
 use crate::cli::BenchModelArgs;
 

@@ -31,10 +31,10 @@ use serde_json::json;
 
 use mastavn_acoustics::hearing::{Acoustics, CacheConfig};
 use mastavn_acoustics::RirConfig;
-use mastavn_actor::shards::{ShardConfig, Shards};
 use mastavn_audio::SoundLibrary;
-use mastavn_learner::build::{actor_shards, build_world};
-use mastavn_learner::config::TrainConfig;
+use mastavn_run::build::{actor_shards, build_world};
+use mastavn_run::config::TrainConfig;
+use mastavn_run::shards::{ShardConfig, Shards};
 use mastavn_sim::hearing::{CacheCounts, Emission, Hearing};
 use mastavn_sim::rng::Rng;
 use mastavn_sim::set::SceneStore;

@@ -8,9 +8,9 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 
-use mastavn_runtime::actor::run_actor;
-use mastavn_runtime::learner::run_learner;
-use mastavn_runtime::RunSpec;
+use mastavn_actor::daemon::run_actor;
+use mastavn_learner::daemon::run_learner;
+use mastavn_run::RunSpec;
 
 use crate::cli::{ActorArgs, LearnerArgs};
 

@@ -3,9 +3,9 @@
 use anyhow::{bail, Result};
 use serde_json::json;
 
-use mastavn_learner::build::build_world;
-use mastavn_learner::checkpoint::load_policy;
-use mastavn_learner::eval::{evaluate, NeuralPolicy};
+use mastavn_run::build::build_world;
+use mastavn_run::checkpoint::load_policy;
+use mastavn_run::eval::{evaluate, NeuralPolicy};
 use mastavn_sim::baseline::{OraclePolicy, Policy, RandomPolicy};
 use mastavn_sim::set::SceneStore;
 use mastavn_sim::{Camera, EnvConfig, EpisodeSet, EpisodeSpec, SceneSet, World};

@@ -2,10 +2,10 @@
 
 use anyhow::{ensure, Result};
 
-use mastavn_learner::build::{build_world, training_stream};
-use mastavn_learner::checkpoint::load_policy;
-use mastavn_learner::eval::NeuralPolicy;
 use mastavn_learner::plot::{read_metrics, write_curve};
+use mastavn_run::build::{build_world, training_stream};
+use mastavn_run::checkpoint::load_policy;
+use mastavn_run::eval::NeuralPolicy;
 use mastavn_sim::baseline::Policy as _;
 use mastavn_sim::draw::{draw_map, Overlay};
 use mastavn_sim::{Action, Env, EnvConfig, EpisodeSet, EpisodeSpec, Observations};
@@ -88,12 +88,12 @@ pub fn attention(a: TrajectoriesArgs) -> Result<()> {
     ensure!(
         !matches!(
             cfg.model.kind,
-            mastavn_learner::config::ModelKind::AvNav | mastavn_learner::config::ModelKind::MastNoDecoder
+            mastavn_run::config::ModelKind::AvNav | mastavn_run::config::ModelKind::MastNoDecoder
         ),
         "{}: attention figures need a MAST policy with its decoder",
         a.policy.display()
     );
-    let spec = mastavn_learner::checkpoint::obs_spec_for(&cfg);
+    let spec = mastavn_run::checkpoint::obs_spec_for(&cfg);
     let n = cfg.env.agents;
     let mut mast = Mast::new(cfg.model.mast_config(), spec, n)?;
     mastavn_nn::checkpoint::load(&a.policy, mast.params_mut(), None)?;
@@ -132,9 +132,9 @@ pub fn attention(a: TrajectoriesArgs) -> Result<()> {
             .map(|i| {
                 let row = &out.logits[i * mastavn_model::ACTIONS..(i + 1) * mastavn_model::ACTIONS];
                 Action::from_index(if a.sample {
-                    mastavn_actor::collect::sample(row, &mut rng).0
+                    mastavn_run::collect::sample(row, &mut rng).0
                 } else {
-                    mastavn_actor::collect::greedy(row)
+                    mastavn_run::collect::greedy(row)
                 })
             })
             .collect();

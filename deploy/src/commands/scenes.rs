@@ -246,9 +246,9 @@ pub fn probe(a: ProbeArgs) -> Result<()> {
     }
     let set: SceneSet = a.set.into();
     // The observations a run of the default config sees on this set.
-    let mut cfg = mastavn_learner::config::TrainConfig::default();
+    let mut cfg = mastavn_run::config::TrainConfig::default();
     cfg.env.set = set;
-    let world = mastavn_learner::build::build_world(&cfg, &[])?;
+    let world = mastavn_run::build::build_world(&cfg, &[])?;
     let sounds: Vec<u32> = Sounds::Heard.pool(Split::Train)?.collect();
     let fs = cfg.sample_rate();
     let train = mastavn_learner::probe::sample(&world, fs, Split::Train, &sounds, a.samples, a.seed);

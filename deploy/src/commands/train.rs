@@ -5,14 +5,14 @@ use std::io::Write;
 use anyhow::{Context, Result};
 use serde_json::json;
 
-use mastavn_learner::build::{build_policy, Optimiser};
-use mastavn_learner::checkpoint::{init_policy, obs_spec_for, value_norm_of};
-use mastavn_learner::config::{Algo, Mode, TrainConfig};
-use mastavn_learner::log::UpdateLog;
+use crate::launcher::{launch, LaunchOptions};
 use mastavn_learner::train::train_inline;
-use mastavn_runtime::launcher::{launch, LaunchOptions};
-use mastavn_runtime::spec::new_run_id;
-use mastavn_runtime::RunSpec;
+use mastavn_run::build::{build_policy, Optimiser};
+use mastavn_run::checkpoint::{init_policy, obs_spec_for, resume_policy};
+use mastavn_run::config::{Algo, Mode, TrainConfig};
+use mastavn_run::log::UpdateLog;
+use mastavn_run::spec::new_run_id;
+use mastavn_run::RunSpec;
 use mastavn_sim::metrics::Summary;
 
 use crate::cli::{ModeArg, TrainArgs};
@@ -148,9 +148,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
 fn check_resumable(cfg: &TrainConfig, ckpt: &std::path::Path) -> Result<()> {
     let mut policy = build_policy(cfg, obs_spec_for(cfg))?;
     let mut opt = Optimiser::new(cfg, policy.params());
-    let info = mastavn_nn::checkpoint::load(ckpt, policy.params_mut(), Some(&mut opt.adam))
-        .context("--resume: cannot continue")?;
-    value_norm_of(ckpt, &info.metadata).context("--resume: cannot continue")?;
+    resume_policy(ckpt, policy.as_mut(), &mut opt).context("--resume: cannot continue")?;
     Ok(())
 }
 
@@ -197,7 +195,7 @@ fn run_distributed(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
             "run spec of run `{}` ({} actors, {} MiB of shared memory) written to {}",
             spec.run_id,
             cfg.runtime.actors,
-            mastavn_runtime::launcher::shm_footprint(&spec)? >> 20,
+            crate::launcher::shm_footprint(&spec)? >> 20,
             path.display()
         );
         return Ok(());
@@ -326,7 +324,7 @@ fn run_inline(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
         "env_steps_per_s": report.env_steps as f64 / report.seconds,
         "checkpoint": checkpoint,
         "init": a.init,
-        "weights_hash": mastavn_runtime::flat::weights_hash(policy.params()),
+        "weights_hash": mastavn_run::flat::weights_hash(policy.params()),
         "eval": report.eval.as_ref().map(|s| eval_json(&cfg, s)),
     });
     std::fs::write(a.out.join("report.json"), serde_json::to_string_pretty(&out)?)

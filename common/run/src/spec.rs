@@ -1,19 +1,24 @@
 //! What the launcher hands each daemon: the run spec (bincode on the
-//! child's stdin), and the runtime's error type.
+//! child's stdin); what the daemons agree on about the transport (an
+//! actor's rollout sizes, the port limits); and the runtime's error type.
 
 use std::io::Read;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use mastavn_learner::config::TrainConfig;
+use mastavn_wire::RolloutDims;
+
+use crate::checkpoint::obs_spec_for;
+
+use crate::config::TrainConfig;
 
 /// Errors of the runtime, each naming what failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RuntimeError {
     /// Training pieces (simulator, policy, PPO, checkpoint).
     #[error(transparent)]
-    Train(#[from] mastavn_learner::error::TrainError),
+    Train(#[from] crate::error::TrainError),
     /// The iceoryx2 transport.
     #[error(transparent)]
     Transport(#[from] mastavn_wire::TransportError),
@@ -22,7 +27,7 @@ pub enum RuntimeError {
     Weights(#[from] mastavn_wire::weights::WeightsError),
     /// The actor loop.
     #[error(transparent)]
-    Collect(#[from] mastavn_actor::collect::CollectError),
+    Collect(#[from] crate::collect::CollectError),
     /// Writing an output file.
     #[error("cannot write {path}: {cause}")]
     Write {
@@ -47,8 +52,8 @@ pub enum RuntimeError {
     Failed(String),
 }
 
-impl From<mastavn_learner::build::BuildError> for RuntimeError {
-    fn from(e: mastavn_learner::build::BuildError) -> Self {
+impl From<crate::build::BuildError> for RuntimeError {
+    fn from(e: crate::build::BuildError) -> Self {
         RuntimeError::Train(e.into())
     }
 }
@@ -98,6 +103,43 @@ impl RunSpec {
 pub fn new_run_id() -> String {
     let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
     format!("r{secs:x}-{:x}", std::process::id())
+}
+
+/// The rollout sizes of one actor of `spec`.
+pub fn actor_dims(spec: &RunSpec, state_len: usize) -> RolloutDims {
+    let cfg = &spec.config;
+    let obs = obs_spec_for(cfg);
+    RolloutDims {
+        steps: cfg.rollout_steps as u32,
+        envs: cfg.env.envs as u32,
+        agents: cfg.env.agents as u32,
+        depth_len: obs.depth_len() as u32,
+        audio_len: obs.audio_len() as u32,
+        state_len: state_len as u32,
+    }
+}
+
+/// Maps an I/O error on `path` to [`RuntimeError::Write`].
+pub fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> RuntimeError + '_ {
+    move |cause| RuntimeError::Write { path: path.to_path_buf(), cause }
+}
+
+/// (rollout senders, weight subscribers, rollout queue) of a run of `k`
+/// actors: room for a restarted actor while its killed predecessor's ports
+/// are still registered and for one more (a test injecting rollouts, a
+/// monitor); the learner's queue holds 2 unread rollouts per sender (each
+/// actor has at most one in flight in sync mode; async actors block on a
+/// full queue).
+pub fn port_limits(k: usize) -> (usize, usize, usize) {
+    (2 * k + 1, 2 * k + 1, 2)
+}
+
+/// Writes `value` as pretty JSON to `path` atomically (temp file + rename).
+pub fn write_json(path: &Path, value: &impl Serialize) -> Result<(), RuntimeError> {
+    let tmp = path.with_extension("json.tmp");
+    let text = serde_json::to_string_pretty(value).expect("reports serialise");
+    std::fs::write(&tmp, text).map_err(write_err(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(write_err(path))
 }
 
 #[cfg(test)]

@@ -5,10 +5,10 @@
 
 use std::sync::Arc;
 
+use crate::collect::{CollectError, Collector};
+use crate::shards::{ShardConfig, Shards};
 use mastavn_acoustics::hearing::{Acoustics, CacheConfig};
 use mastavn_acoustics::RirConfig;
-use mastavn_actor::collect::{CollectError, Collector};
-use mastavn_actor::shards::{ShardConfig, Shards};
 use mastavn_audio::SoundLibrary;
 use mastavn_model::avnav::AvNav;
 use mastavn_model::mast::Mast;
@@ -89,7 +89,9 @@ pub fn build_policy(cfg: &TrainConfig, spec: ObsSpec) -> Result<Box<dyn Policy>,
     Ok(policy)
 }
 
-pub(crate) fn as_nn(e: ModelError) -> NnError {
+/// A policy's error as the tensor error PPO's update passes through (a model
+/// error that is not a tensor error keeps its message).
+pub fn as_nn(e: ModelError) -> NnError {
     match e {
         ModelError::Nn(e) => e,
         other => NnError::Invalid { op: "policy.evaluate", msg: other.to_string() },

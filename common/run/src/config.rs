@@ -1,6 +1,6 @@
 //! The training configuration: one TOML file, unknown keys refused, a `///`
 //! line on every field; missing sections and fields take the defaults below
-//! (presets live in `deploy/configs/`).
+//! (presets live in this crate's `configs/`).
 
 use std::path::Path;
 
@@ -410,13 +410,13 @@ pub enum ConfigError {
 
 /// The built-in presets, by name.
 pub const PRESETS: [(&str, &str); 7] = [
-    ("smoke", include_str!("../../deploy/configs/smoke.toml")),
-    ("replica-dagger", include_str!("../../deploy/configs/replica-dagger.toml")),
-    ("replica", include_str!("../../deploy/configs/replica.toml")),
-    ("mp3d", include_str!("../../deploy/configs/mp3d.toml")),
-    ("ablation-no-encoder", include_str!("../../deploy/configs/ablation-no-encoder.toml")),
-    ("ablation-no-decoder", include_str!("../../deploy/configs/ablation-no-decoder.toml")),
-    ("avnav", include_str!("../../deploy/configs/avnav.toml")),
+    ("smoke", include_str!("../configs/smoke.toml")),
+    ("replica-dagger", include_str!("../configs/replica-dagger.toml")),
+    ("replica", include_str!("../configs/replica.toml")),
+    ("mp3d", include_str!("../configs/mp3d.toml")),
+    ("ablation-no-encoder", include_str!("../configs/ablation-no-encoder.toml")),
+    ("ablation-no-decoder", include_str!("../configs/ablation-no-decoder.toml")),
+    ("avnav", include_str!("../configs/avnav.toml")),
 ];
 
 impl TrainConfig {

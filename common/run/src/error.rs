@@ -1,6 +1,6 @@
 //! The errors of a training run.
 
-use mastavn_actor::collect::CollectError;
+use crate::collect::CollectError;
 use mastavn_model::ModelError;
 use mastavn_ppo::PpoError;
 use mastavn_sim::SimError;

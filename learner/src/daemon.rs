@@ -18,26 +18,24 @@
 
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use mastavn_actor::segment::Segment;
-use mastavn_learner::build::{build_policy, build_world, Optimiser};
-use mastavn_learner::checkpoint::{init_policy, obs_spec_for, save_policy, Schedule};
-use mastavn_learner::config::Mode;
-use mastavn_learner::log::UpdateLog;
-use mastavn_learner::train::best_path;
-use mastavn_learner::train::{final_eval, learn, learn_on, RecentEpisodes};
-use mastavn_learner::validate::Validator;
+use mastavn_run::build::{build_policy, build_world, Optimiser};
+use mastavn_run::checkpoint::{init_policy, obs_spec_for, resume_policy};
+use mastavn_run::config::Mode;
+use mastavn_run::flat::{flat_len, weights_hash, write_flat};
+use mastavn_run::log::UpdateLog;
+use mastavn_run::segment::Segment;
+use mastavn_run::spec::{actor_dims, port_limits, write_err, write_json, RunSpec, RuntimeError};
 use mastavn_sim::metrics::Summary;
 use mastavn_wire::weights::{WeightsCounters, WeightsPublisher};
 use mastavn_wire::{RolloutDims, RolloutLayout, RolloutReceiver};
 
-use crate::flat::{flat_len, weights_hash, write_flat};
-use crate::spec::{RunSpec, RuntimeError};
+use crate::train::{final_eval, learn, learn_on, Bookkeeper, UpdateFacts};
+use crate::validate::Validator;
 
 /// What the learner did, written to `learner.json` at the end.
 #[derive(Clone, Debug, Default, Serialize)]
@@ -71,7 +69,7 @@ pub struct LearnerReport {
     pub max_lag: u64,
     /// Samples the receiver rejected, by reason.
     pub rejected: BTreeMap<String, u64>,
-    /// [`crate::flat::weights_hash`] of the final weights.
+    /// [`mastavn_run::flat::weights_hash`] of the final weights.
     pub weights_hash: u64,
     /// Wall time of the training loop, seconds.
     pub seconds: f64,
@@ -86,42 +84,6 @@ pub struct LearnerReport {
     pub timed_out: bool,
     /// The final evaluation, if configured and neither interrupted nor timed out.
     pub eval: Option<Summary>,
-}
-
-/// The rollout sizes of one actor of `spec`.
-pub fn actor_dims(spec: &RunSpec, state_len: usize) -> RolloutDims {
-    let cfg = &spec.config;
-    let obs = obs_spec_for(cfg);
-    RolloutDims {
-        steps: cfg.rollout_steps as u32,
-        envs: cfg.env.envs as u32,
-        agents: cfg.env.agents as u32,
-        depth_len: obs.depth_len() as u32,
-        audio_len: obs.audio_len() as u32,
-        state_len: state_len as u32,
-    }
-}
-
-fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> RuntimeError + '_ {
-    move |cause| RuntimeError::Write { path: path.to_path_buf(), cause }
-}
-
-/// (rollout senders, weight subscribers, rollout queue) of a run of `k`
-/// actors: room for a restarted actor while its killed predecessor's ports
-/// are still registered and for one more (a test injecting rollouts, a
-/// monitor); the learner's queue holds 2 unread rollouts per sender (each
-/// actor has at most one in flight in sync mode; async actors block on a
-/// full queue).
-pub fn port_limits(k: usize) -> (usize, usize, usize) {
-    (2 * k + 1, 2 * k + 1, 2)
-}
-
-/// Writes `value` as pretty JSON to `path` atomically (temp file + rename).
-pub fn write_json(path: &Path, value: &impl Serialize) -> Result<(), RuntimeError> {
-    let tmp = path.with_extension("json.tmp");
-    let text = serde_json::to_string_pretty(value).expect("reports serialise");
-    std::fs::write(&tmp, text).map_err(write_err(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(write_err(path))
 }
 
 /// Runs the learner of `spec` until the env-step budget is trained on or
@@ -142,21 +104,13 @@ pub fn run_learner(
     let ckpt = spec.checkpoint();
     let (mut done_updates, mut env_steps) = (0u64, 0u64);
     if spec.resume {
-        let info =
-            mastavn_nn::checkpoint::load(&ckpt, policy.params_mut(), Some(&mut opt.adam)).map_err(|e| {
-                RuntimeError::Train(mastavn_learner::checkpoint::PolicyCheckpointError::from(e).into())
-            })?;
-        let counter = |key: &str| info.metadata.get(key).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
-        done_updates = counter(mastavn_learner::checkpoint::UPDATES_KEY);
-        env_steps = counter(mastavn_learner::checkpoint::ENV_STEPS_KEY);
-        opt.value_norm = mastavn_learner::checkpoint::value_norm_of(&ckpt, &info.metadata)
-            .map_err(mastavn_learner::error::TrainError::from)?;
+        (done_updates, env_steps) =
+            resume_policy(&ckpt, policy.as_mut(), &mut opt).map_err(mastavn_run::error::TrainError::from)?;
         tracing::info!(updates = done_updates, env_steps, "resumed from {}", ckpt.display());
     } else if let Some(init) = &spec.init {
-        init_policy(init, cfg, policy.as_mut()).map_err(mastavn_learner::error::TrainError::from)?;
+        init_policy(init, cfg, policy.as_mut()).map_err(mastavn_run::error::TrainError::from)?;
         tracing::info!("initial weights from {}", init.display());
     }
-    let mut schedule = Schedule::checkpoints(cfg);
     let mut validator = Validator::new(cfg, None)?;
     let dims = actor_dims(spec, policy.state_len());
     let layout = RolloutLayout::new(dims);
@@ -175,11 +129,11 @@ pub fn run_learner(
         // `best.safetensors` holds the best validation recorded so far: only a better
         // one replaces it.
         if let Some(v) = validator.as_mut() {
-            v.continue_from(mastavn_learner::validate::best_recorded(&metrics_path));
+            v.continue_from(crate::validate::best_recorded(&metrics_path));
         }
         // The updates after the checkpoint are trained again: their old lines go.
-        mastavn_learner::plot::keep_metrics_through(&metrics_path, done_updates)
-            .map_err(mastavn_learner::error::TrainError::from)?;
+        crate::plot::keep_metrics_through(&metrics_path, done_updates)
+            .map_err(mastavn_run::error::TrainError::from)?;
     }
     let mut metrics = std::fs::OpenOptions::new()
         .create(true)
@@ -205,8 +159,8 @@ pub fn run_learner(
         ..LearnerReport::default()
     };
     let mut last_seq: Vec<Option<u64>> = vec![None; k];
-    let mut recent = RecentEpisodes::default();
     let start = Instant::now();
+    let mut book = Bookkeeper::new(cfg, validator, Some(&ckpt), env_steps);
     let steps_per_update = (cfg.rollout_steps * e * k) as u64;
     'updates: for u in done_updates..updates {
         let waiting = Instant::now();
@@ -277,8 +231,7 @@ pub fn run_learner(
                 let p = got.payload();
                 let (depth, audio) =
                     (&p[layout.depth..][..batch.depth.len()], &p[layout.audio..][..batch.audio.len()]);
-                let inputs =
-                    batch.inputs_over(depth, audio).map_err(mastavn_learner::error::TrainError::from)?;
+                let inputs = batch.inputs_over(depth, audio).map_err(mastavn_run::error::TrainError::from)?;
                 learn_on(cfg, policy.as_mut(), &mut opt, &batch.rollout, &inputs, u, updates)?
             }
             None => learn(cfg, policy.as_mut(), &mut opt, &batch, u, updates)?,
@@ -289,35 +242,25 @@ pub fn run_learner(
         report.updates = u + 1;
         version = u + 2;
         weights.publish(version, counters(u + 1, env_steps), |out| write_flat(policy.params(), out))?;
-        recent.push(episodes, successes, spl_sum);
-        let (sr, spl) = recent.rates();
-        let mut line = UpdateLog {
+        let facts = UpdateFacts {
             update: u + 1,
             env_steps,
-            env_steps_per_s: (env_steps - done_updates * steps_per_update) as f64
-                / start.elapsed().as_secs_f64(),
-            episodes: episodes as usize,
-            sr,
-            spl,
+            episodes,
+            successes,
+            spl_sum,
             max_policy_lag: lag,
             beta: cfg.teacher_share(u, k),
             rollout_s,
             learn_s,
-            ppo: stats,
-            val: None,
+            stats,
         };
-        if let Some(v) = validator.as_mut() {
-            line.val = v.maybe_run(u + 1, env_steps, cfg, policy.as_ref(), Some(&best_path(&ckpt)))?;
-        }
+        let line = book.line(cfg, facts, policy.as_ref())?;
         // One write per line, so a killed learner leaves whole lines.
         let mut text = serde_json::to_string(&line).expect("log lines serialise");
         text.push('\n');
         metrics.write_all(text.as_bytes()).map_err(write_err(&metrics_path))?;
         on_update(&line);
-        if schedule.due(u + 1) {
-            save_policy(&ckpt, cfg, policy.as_ref(), Some(&opt), u + 1, env_steps)
-                .map_err(mastavn_learner::error::TrainError::from)?;
-        }
+        book.checkpoint(cfg, policy.as_ref(), &opt, u + 1, env_steps, false)?;
         if let Some(limit) = spec.loop_seconds {
             let trained_for = start.elapsed().as_secs_f64() - report.startup_seconds;
             if trained_for >= limit && u + 1 < updates {
@@ -333,17 +276,15 @@ pub fn run_learner(
     report.weight_version = version;
     report.weights_hash = weights_hash(policy.params());
     report.rejected = receiver.rejected().iter().map(|(why, n)| (format!("{why:?}"), *n)).collect();
-    save_policy(&ckpt, cfg, policy.as_ref(), Some(&opt), report.updates, env_steps)
-        .map_err(mastavn_learner::error::TrainError::from)?;
+    book.checkpoint(cfg, policy.as_ref(), &opt, report.updates, env_steps, true)?;
     if !report.interrupted && !report.timed_out {
         let world = build_world(cfg, &[(cfg.eval.split, cfg.eval.sounds)])?;
         report.eval = final_eval(cfg, &world, policy.as_ref())?;
     }
     drop(metrics);
-    let log = mastavn_learner::plot::read_metrics(&metrics_path)
-        .map_err(mastavn_learner::error::TrainError::from)?;
-    mastavn_learner::plot::write_curve(&spec.out.join("curve.png"), &log)
-        .map_err(mastavn_learner::error::TrainError::from)?;
+    let log = crate::plot::read_metrics(&metrics_path).map_err(mastavn_run::error::TrainError::from)?;
+    crate::plot::write_curve(&spec.out.join("curve.png"), &log)
+        .map_err(mastavn_run::error::TrainError::from)?;
     write_json(&spec.out.join("learner.json"), &report)?;
     Ok(report)
 }

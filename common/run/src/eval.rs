@@ -104,8 +104,8 @@ impl Policy for NeuralPolicy<'_> {
         for (i, a) in actions.iter_mut().enumerate() {
             let row = &self.out.logits[i * mastavn_model::ACTIONS..(i + 1) * mastavn_model::ACTIONS];
             let pick = match &mut self.rng {
-                None => mastavn_actor::collect::greedy(row),
-                Some(rng) => mastavn_actor::collect::sample(row, rng).0,
+                None => crate::collect::greedy(row),
+                Some(rng) => crate::collect::sample(row, rng).0,
             };
             *a = Action::from_index(pick);
         }

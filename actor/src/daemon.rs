@@ -17,16 +17,14 @@ use std::time::Duration;
 
 use serde::Serialize;
 
-use mastavn_learner::build::{actor_collector, build_policy, build_world};
-use mastavn_learner::checkpoint::obs_spec_for;
-use mastavn_learner::config::Mode;
+use mastavn_run::build::{actor_collector, build_policy, build_world};
+use mastavn_run::checkpoint::obs_spec_for;
+use mastavn_run::config::Mode;
+use mastavn_run::flat::{flat_len, read_flat};
+use mastavn_run::spec::{actor_dims, port_limits, write_json, RunSpec, RuntimeError};
 use mastavn_sim::hearing::CacheCounts;
 use mastavn_wire::weights::{WeightsError, WeightsSubscriber};
 use mastavn_wire::{RolloutSender, SegmentStats, TransportError};
-
-use crate::flat::{flat_len, read_flat};
-use crate::learner::{actor_dims, port_limits, write_json};
-use crate::spec::{RunSpec, RuntimeError};
 
 /// What an actor did, written to `actor-<i>.json` when it stops.
 #[derive(Clone, Debug, Default, Serialize)]

@@ -118,6 +118,22 @@ pub fn init_policy(
     Ok(())
 }
 
+/// Continues a run from its checkpoint `path`: loads the parameters into
+/// `policy`, the Adam state and the value normaliser into `opt`, and returns
+/// the (updates, env steps) it had trained. `mastavn train --resume` checks a
+/// checkpoint with this before any process starts, and the learner resumes
+/// with it.
+pub fn resume_policy(
+    path: &Path,
+    policy: &mut dyn Policy,
+    opt: &mut Optimiser,
+) -> Result<(u64, u64), PolicyCheckpointError> {
+    let info = checkpoint::load(path, policy.params_mut(), Some(&mut opt.adam))?;
+    let counter = |key: &str| info.metadata.get(key).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
+    opt.value_norm = value_norm_of(path, &info.metadata)?;
+    Ok((counter(UPDATES_KEY), counter(ENV_STEPS_KEY)))
+}
+
 /// When something recurs in a run: every `every` updates, every `period`
 /// of wall time, or both (whichever comes first), the clock counted from
 /// the last time.

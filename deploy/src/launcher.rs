@@ -24,14 +24,12 @@ use tokio::process::{Child, Command};
 use tokio::signal::unix::{signal, SignalKind};
 use tokio::sync::{mpsc, watch};
 
-use mastavn_learner::build::build_policy;
-use mastavn_learner::checkpoint::obs_spec_for;
+use mastavn_run::build::build_policy;
+use mastavn_run::checkpoint::obs_spec_for;
+use mastavn_run::flat::flat_len;
+use mastavn_run::spec::{actor_dims, port_limits, RunSpec, RuntimeError};
 use mastavn_wire::admin::{cleanup_dead_nodes, run_services};
 use mastavn_wire::RolloutLayout;
-
-use crate::flat::flat_len;
-use crate::learner::{actor_dims, port_limits};
-use crate::spec::{RunSpec, RuntimeError};
 
 /// How the launcher runs.
 #[derive(Clone, Debug)]
@@ -381,7 +379,7 @@ pub async fn launch(spec: &RunSpec, opts: &LaunchOptions) -> Result<LaunchReport
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mastavn_learner::config::TrainConfig;
+    use mastavn_run::config::TrainConfig;
 
     /// The footprint grows with actors and envs, and too little room is an
     /// error that says how much is needed and how to get it.
