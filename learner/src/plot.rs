@@ -1,175 +1,118 @@
 //! Learning curves as PNG: success rate (and SPL) of the recent training
-//! episodes against environment steps, drawn into an RGB buffer with a tiny
-//! built-in 5×7 pixel font for the axis labels (no font files needed).
+//! episodes against environment steps, with the validations' greedy and
+//! sampled success rates where the log has them, drawn by `plotters` into an
+//! RGB buffer (DejaVu Sans, embedded by the `dejavu` crate, for the text).
 
 use std::path::Path;
+use std::sync::OnceLock;
+
+use plotters::prelude::*;
+use plotters::style::{register_font, FontStyle};
 
 use mastavn_sim::draw::{write_png, PngColour};
 use mastavn_sim::SimError;
 
 use mastavn_run::log::UpdateLog;
 
-const W: usize = 720;
-const H: usize = 420;
-const LEFT: usize = 70;
-const RIGHT: usize = 20;
-const TOP: usize = 30;
-const BOTTOM: usize = 50;
+const W: u32 = 720;
+const H: u32 = 420;
+/// The training window's SR.
+const SR: RGBColor = RGBColor(31, 119, 180);
+/// The training window's SPL.
+const SPL: RGBColor = RGBColor(255, 127, 14);
+/// The greedy validation SR.
+const VAL: RGBColor = RGBColor(44, 160, 44);
+/// The sampled validation SR.
+const VAL_SAMPLED: RGBColor = RGBColor(148, 103, 189);
 
-/// 5×7 glyphs, one byte per row (low 5 bits, leftmost pixel = bit 4).
-fn glyph(c: char) -> [u8; 7] {
-    match c {
-        '0' => [0x0E, 0x11, 0x13, 0x15, 0x19, 0x11, 0x0E],
-        '1' => [0x04, 0x0C, 0x04, 0x04, 0x04, 0x04, 0x0E],
-        '2' => [0x0E, 0x11, 0x01, 0x02, 0x04, 0x08, 0x1F],
-        '3' => [0x1F, 0x02, 0x04, 0x02, 0x01, 0x11, 0x0E],
-        '4' => [0x02, 0x06, 0x0A, 0x12, 0x1F, 0x02, 0x02],
-        '5' => [0x1F, 0x10, 0x1E, 0x01, 0x01, 0x11, 0x0E],
-        '6' => [0x06, 0x08, 0x10, 0x1E, 0x11, 0x11, 0x0E],
-        '7' => [0x1F, 0x01, 0x02, 0x04, 0x08, 0x08, 0x08],
-        '8' => [0x0E, 0x11, 0x11, 0x0E, 0x11, 0x11, 0x0E],
-        '9' => [0x0E, 0x11, 0x11, 0x0F, 0x01, 0x02, 0x0C],
-        '.' => [0, 0, 0, 0, 0, 0x0C, 0x0C],
-        '%' => [0x18, 0x19, 0x02, 0x04, 0x08, 0x13, 0x03],
-        '(' => [0x02, 0x04, 0x08, 0x08, 0x08, 0x04, 0x02],
-        ')' => [0x08, 0x04, 0x02, 0x02, 0x02, 0x04, 0x08],
-        'k' => [0x10, 0x10, 0x12, 0x14, 0x18, 0x14, 0x12],
-        'S' => [0x0F, 0x10, 0x10, 0x0E, 0x01, 0x01, 0x1E],
-        'R' => [0x1E, 0x11, 0x11, 0x1E, 0x14, 0x12, 0x11],
-        'P' => [0x1E, 0x11, 0x11, 0x1E, 0x10, 0x10, 0x10],
-        'L' => [0x10, 0x10, 0x10, 0x10, 0x10, 0x10, 0x1F],
-        'V' => [0x11, 0x11, 0x11, 0x11, 0x11, 0x0A, 0x04],
-        'A' => [0x0E, 0x11, 0x11, 0x1F, 0x11, 0x11, 0x11],
-        'e' => [0, 0, 0x0E, 0x11, 0x1F, 0x10, 0x0E],
-        'n' => [0, 0, 0x16, 0x19, 0x11, 0x11, 0x11],
-        'v' => [0, 0, 0x11, 0x11, 0x11, 0x0A, 0x04],
-        's' => [0, 0, 0x0F, 0x10, 0x0E, 0x01, 0x1E],
-        't' => [0x08, 0x08, 0x1C, 0x08, 0x08, 0x09, 0x06],
-        'p' => [0, 0, 0x1E, 0x11, 0x1E, 0x10, 0x10],
-        '/' => [0x01, 0x01, 0x02, 0x04, 0x08, 0x10, 0x10],
-        _ => [0; 7],
-    }
-}
-
-struct Canvas {
-    px: Vec<u8>,
-}
-
-impl Canvas {
-    fn new() -> Canvas {
-        Canvas { px: vec![255; W * H * 3] }
-    }
-
-    fn set(&mut self, x: usize, y: usize, c: [u8; 3]) {
-        if x < W && y < H {
-            let i = (y * W + x) * 3;
-            self.px[i..i + 3].copy_from_slice(&c);
-        }
-    }
-
-    /// `text` at (x, y) (top left), each font pixel drawn `scale`² large.
-    fn text(&mut self, x: usize, y: usize, text: &str, scale: usize) {
-        for (k, c) in text.chars().enumerate() {
-            let g = glyph(c);
-            for (row, bits) in g.iter().enumerate() {
-                for col in 0..5 {
-                    if bits & (0x10 >> col) != 0 {
-                        for dy in 0..scale {
-                            for dx in 0..scale {
-                                self.set(x + (k * 6 + col) * scale + dx, y + row * scale + dy, [0, 0, 0]);
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
-
-    fn text_width(text: &str, scale: usize) -> usize {
-        text.chars().count() * 6 * scale
-    }
-
-    /// A line from (x0, y0) to (x1, y1), `thick` pixels wide.
-    fn line(&mut self, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: [u8; 3], thick: usize) {
-        let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
-        for i in 0..=n {
-            let t = i as f64 / n as f64;
-            let (x, y) = (x0 + t * (x1 - x0), y0 + t * (y1 - y0));
-            for d in 0..thick {
-                for e in 0..thick {
-                    self.set(
-                        (x as usize + d).saturating_sub(thick / 2),
-                        (y as usize + e).saturating_sub(thick / 2),
-                        c,
-                    );
-                }
-            }
-        }
-    }
+/// Registers the embedded font as plotters' "sans-serif", once per process.
+fn font() -> Result<(), String> {
+    static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
+    REGISTERED
+        .get_or_init(|| {
+            register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+                .map_err(|_| "the embedded DejaVu Sans font does not parse".to_string())
+        })
+        .clone()
 }
 
 /// Writes the learning curve of `log` (SR and SPL over the recent training
-/// episodes, %, against env steps, and the greedy validation SR where the
-/// log has validations) to `path`.
+/// episodes, %, against env steps, and the greedy and sampled validation SR
+/// where the log has validations) to `path`.
 pub fn write_curve(path: &Path, log: &[UpdateLog]) -> Result<(), SimError> {
-    let mut c = Canvas::new();
-    let (pw, ph) = ((W - LEFT - RIGHT) as f64, (H - TOP - BOTTOM) as f64);
+    let mut px = vec![255u8; (W * H * 3) as usize];
+    draw_curve(&mut px, log).map_err(|reason| SimError::Write {
+        path: path.to_path_buf(),
+        cause: std::io::Error::other(format!("drawing the curve: {reason}")),
+    })?;
+    write_png(path, W, H, PngColour::Rgb, &px)
+}
+
+fn draw_curve(px: &mut [u8], log: &[UpdateLog]) -> Result<(), String> {
+    font()?;
+    let err = |e: DrawingAreaErrorKind<_>| e.to_string();
+    let root = BitMapBackend::with_buffer(px, (W, H)).into_drawing_area();
     let max_x = log.last().map_or(1, |l| l.env_steps).max(1) as f64;
-    let to_px = |steps: f64, pct: f64| {
-        (LEFT as f64 + pw * steps / max_x, TOP as f64 + ph * (1.0 - pct.clamp(0.0, 100.0) / 100.0))
+    let mut chart = ChartBuilder::on(&root)
+        .margin(12)
+        .x_label_area_size(44)
+        .y_label_area_size(52)
+        .build_cartesian_2d(0.0..max_x, 0.0..100.0)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("env steps")
+        .y_desc("%")
+        .x_labels(6)
+        .y_labels(6)
+        .x_label_formatter(&|&x| match x {
+            0.0 => "0".into(),
+            x if max_x >= 10_000.0 => format!("{:.0}k", x / 1000.0),
+            x => format!("{x:.0}"),
+        })
+        .y_label_formatter(&|y| format!("{y:.0}"))
+        .label_style(("sans-serif", 15))
+        .light_line_style(WHITE)
+        .draw()
+        .map_err(err)?;
+    let series = |pick: fn(&UpdateLog) -> f64| {
+        log.iter().map(move |l| (l.env_steps as f64, pick(l).clamp(0.0, 100.0)))
     };
-    let grey = [220, 220, 220];
-    for k in 0..=5 {
-        let pct = k as f64 * 20.0;
-        let (_, y) = to_px(0.0, pct);
-        c.line((LEFT as f64, y), ((W - RIGHT) as f64, y), grey, 1);
-        let label = format!("{pct:.0}");
-        c.text(LEFT - 8 - Canvas::text_width(&label, 2), y as usize - 7, &label, 2);
-    }
-    let step = nice_step(max_x / 5.0);
-    let mut x = 0.0;
-    while x <= max_x * 1.0001 {
-        let (px, _) = to_px(x, 0.0);
-        c.line((px, TOP as f64), (px, (H - BOTTOM) as f64), grey, 1);
-        let label = if step >= 1000.0 { format!("{:.0}k", x / 1000.0) } else { format!("{x:.0}") };
-        c.text(px as usize - Canvas::text_width(&label, 2) / 2, H - BOTTOM + 8, &label, 2);
-        x += step;
-    }
-    let black = [0, 0, 0];
-    c.line((LEFT as f64, TOP as f64), (LEFT as f64, (H - BOTTOM) as f64), black, 2);
-    c.line((LEFT as f64, (H - BOTTOM) as f64), ((W - RIGHT) as f64, (H - BOTTOM) as f64), black, 2);
-    let (sr_colour, spl_colour) = ([31, 119, 180], [255, 127, 14]);
-    for (pick, colour) in [(0, spl_colour), (1, sr_colour)] {
-        for w in log.windows(2) {
-            let v = |l: &UpdateLog| if pick == 1 { l.sr } else { l.spl };
-            c.line(to_px(w[0].env_steps as f64, v(&w[0])), to_px(w[1].env_steps as f64, v(&w[1])), colour, 2);
+    chart
+        .draw_series(LineSeries::new(series(|l| l.spl), SPL.stroke_width(2)))
+        .map_err(err)?
+        .label("SPL")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 24, y)], SPL.stroke_width(3)));
+    chart
+        .draw_series(LineSeries::new(series(|l| l.sr), SR.stroke_width(2)))
+        .map_err(err)?
+        .label("SR (training window)")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 24, y)], SR.stroke_width(3)));
+    let vals: Vec<(f64, f64, f64)> =
+        log.iter().filter_map(|l| l.val.map(|v| (l.env_steps as f64, v.sr, v.sampled_sr))).collect();
+    if !vals.is_empty() {
+        for (colour, label, pick) in [
+            (VAL_SAMPLED, "val SR, sampled", (|v: &(f64, f64, f64)| v.2) as fn(&(f64, f64, f64)) -> f64),
+            (VAL, "val SR, greedy", |v| v.1),
+        ] {
+            let points: Vec<(f64, f64)> = vals.iter().map(|v| (v.0, pick(v))).collect();
+            chart
+                .draw_series(LineSeries::new(points.iter().copied(), colour.stroke_width(2)))
+                .map_err(err)?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], colour.stroke_width(3)));
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, colour.filled()))).map_err(err)?;
         }
     }
-    let val_colour = [44, 160, 44];
-    let vals: Vec<(f64, f64)> =
-        log.iter().filter_map(|l| l.val.map(|v| (l.env_steps as f64, v.sr))).collect();
-    for w in vals.windows(2) {
-        c.line(to_px(w[0].0, w[0].1), to_px(w[1].0, w[1].1), val_colour, 2);
-    }
-    for &(x, y) in &vals {
-        let (px, py) = to_px(x, y);
-        c.line((px - 3.0, py), (px + 3.0, py), val_colour, 6);
-    }
-    if !vals.is_empty() {
-        // After "(%)", which ends at LEFT + 185 + 3 glyphs.
-        let at = LEFT + 185 + Canvas::text_width("(%)", 2) + 16;
-        c.text(at, 8, "VAL SR", 2);
-        let end = (at + Canvas::text_width("VAL SR", 2) + 8) as f64;
-        c.line((end, 15.0), (end + 30.0, 15.0), val_colour, 3);
-    }
-    c.text(LEFT + 10, 8, "SR", 2);
-    c.line(((LEFT + 40) as f64, 15.0), ((LEFT + 70) as f64, 15.0), sr_colour, 3);
-    c.text(LEFT + 90, 8, "SPL", 2);
-    c.line(((LEFT + 135) as f64, 15.0), ((LEFT + 165) as f64, 15.0), spl_colour, 3);
-    c.text(LEFT + 185, 8, "(%)", 2);
-    let xlabel = "env steps";
-    c.text(LEFT + (W - LEFT - RIGHT - Canvas::text_width(xlabel, 2)) / 2, H - 20, xlabel, 2);
-    write_png(path, W as u32, H as u32, PngColour::Rgb, &c.px)
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)
 }
 
 /// Reads a `metrics.jsonl` training log (one [`UpdateLog`] per line).
@@ -228,12 +171,6 @@ pub fn keep_metrics_through(path: &Path, last_update: u64) -> Result<usize, SimE
     Ok(count)
 }
 
-/// 1, 2 or 5 × 10ⁿ at or above `raw`.
-fn nice_step(raw: f64) -> f64 {
-    let p = 10f64.powf(raw.max(1.0).log10().floor());
-    [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * p).find(|&s| s >= raw).unwrap_or(10.0 * p)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -259,14 +196,6 @@ mod tests {
         assert_eq!(keep_metrics_through(&path, 1).unwrap(), 0, "a missing log keeps nothing");
     }
 
-    #[test]
-    fn steps_are_round() {
-        assert_eq!(nice_step(3800.0), 5000.0);
-        assert_eq!(nice_step(40_000.0), 50_000.0);
-        assert_eq!(nice_step(1.0), 1.0);
-        assert_eq!(nice_step(19.0), 20.0);
-    }
-
     /// The curve is a PNG of the documented size whose plot area holds the
     /// SR colour where the curve runs.
     #[test]
@@ -289,7 +218,7 @@ mod tests {
                     sr: 50.0,
                     spl: 40.0,
                     sna: 30.0,
-                    sampled_sr: 50.0,
+                    sampled_sr: 70.0,
                     sampled_spl: 40.0,
                     sampled_sna: 30.0,
                     agreement: 40.0,
@@ -306,11 +235,22 @@ mod tests {
         let mut reader = decoder.read_info().unwrap();
         let mut buf = vec![0; reader.output_buffer_size()];
         let info = reader.next_frame(&mut buf).unwrap();
-        assert_eq!((info.width, info.height), (W as u32, H as u32));
+        assert_eq!((info.width, info.height), (W, H));
         let blue = buf.chunks(3).filter(|p| p == &[31, 119, 180]).count();
         assert!(blue > 200, "the SR curve is drawn ({blue} pixels)");
         let green = buf.chunks(3).filter(|p| p == &[44, 160, 44]).count();
-        assert!(green > 100, "the validation SR is drawn ({green} pixels)");
+        assert!(green > 100, "the greedy validation SR is drawn ({green} pixels)");
+        let purple = buf.chunks(3).filter(|p| p == &[148, 103, 189]).count();
+        assert!(purple > 100, "the sampled validation SR is drawn ({purple} pixels)");
+        // Text: dark pixels left of the plot area (the y labels) and below it.
+        let dark = |x0: usize, x1: usize, y0: usize, y1: usize| {
+            (y0..y1)
+                .flat_map(|y| (x0..x1).map(move |x| (y * W as usize + x) * 3))
+                .filter(|&i| buf[i] < 100)
+                .count()
+        };
+        assert!(dark(0, 50, 20, 380) > 100, "the y axis is labelled");
+        assert!(dark(60, 700, 385, 420) > 100, "the x axis is labelled");
         std::fs::remove_file(&path).unwrap();
     }
 }
