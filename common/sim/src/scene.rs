@@ -500,13 +500,8 @@ impl Scene {
     /// rooms sound (and the colours of `render --rgb`, which no policy
     /// observes), are left out.
     pub fn digest(&self) -> u64 {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        let mut eat = |bytes: &[u8]| {
-            for &b in bytes {
-                h ^= u64::from(b);
-                h = h.wrapping_mul(0x0000_0100_0000_01B3);
-            }
-        };
+        let mut h = mastavn_mix::Fnv1a::new();
+        let mut eat = |bytes: &[u8]| h.write(bytes);
         eat(self.name.as_bytes());
         eat(&self.grid.to_le_bytes());
         eat(&self.width.to_le_bytes());
@@ -527,6 +522,6 @@ impl Scene {
                 eat(&m.to_le_bytes());
             }
         }
-        h
+        h.finish()
     }
 }
