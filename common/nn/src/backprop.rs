@@ -1,18 +1,17 @@
 //! Every backward rule, in one place. For a node y = op(inputs) with upstream gradient
 //! g = ∂L/∂y, each arm adds ∂L/∂input into the input's buffer (only for inputs that require
-//! grad). Fused kernels live beside their forward passes in [`crate::ops`]; the maths is here.
+//! grad). The fused ops' kernels are in [`crate::kernels`], shared with the forward passes.
 
 use crate::fastmath;
 use crate::gemm::{gemm, View};
-use crate::op::{Op, Unary};
-use crate::ops::attention;
-use crate::ops::conv::{conv2d_backward, Geometry};
-use crate::ops::gru::{gru_backward, gru_dims, GruGrads, GruInputs};
-use crate::ops::layout::transpose_last2_into;
-use crate::ops::matmul::batch_dims;
-use crate::ops::norm::layer_norm_backward;
-use crate::ops::softmax::log_softmax_row;
-use crate::tape::{GradSlots, Tape, Var};
+use crate::kernels::attention::{self, Dims, Mask};
+use crate::kernels::conv::{conv2d_backward, Geometry};
+use crate::kernels::gru::{gru_backward, GruGrads};
+use crate::kernels::layout::transpose_last2_into;
+use crate::kernels::matmul::batch_dims;
+use crate::kernels::norm::layer_norm_backward;
+use crate::kernels::softmax::log_softmax_row;
+use crate::op::{Graph, Op, Unary, Var};
 use crate::tensor::Tensor;
 
 impl Unary {
@@ -91,7 +90,13 @@ fn add_reduced_product(dst: &mut [f32], g: &[f32], a: &[f32]) {
 /// becomes that gradient ([`GradSlots::is_fresh`]): no zeroed buffer, no extra pass, and
 /// the same values as adding onto zeros (up to the sign of a zero, which no parameter
 /// update can see).
-pub(crate) fn backward(t: &Tape<'_>, op: &Op, out: Var, mut g: Tensor, slots: &mut GradSlots<'_, '_>) {
+pub(crate) fn backward<G: Graph + ?Sized>(
+    t: &G,
+    op: &Op,
+    out: Var,
+    mut g: Tensor,
+    slots: &mut GradSlots<'_, G>,
+) {
     let val = |v: Var| t.value(v).data();
     // Rules that can take g whole: g is handed on instead of being read.
     match op {
@@ -272,7 +277,8 @@ pub(crate) fn backward(t: &Tape<'_>, op: &Op, out: Var, mut g: Tensor, slots: &m
         // Per head: dV = Pᵀ dO; dP = dO Vᵀ; dS = P ⊙ (dP − rowsum(dP ⊙ P));
         // dQ = dS K / √dh; dK = dSᵀ Q / √dh.
         Op::Attention { q, k, v, heads, probs } => {
-            let dims = t.attention_dims(*q, *k, *v, *heads);
+            let dims = Dims::check(t.shape(*q), t.shape(*k), t.shape(*v), *heads, &Mask::None)
+                .expect("checked in forward");
             let (mut dq, mut dk, mut dv) = (slots.take(*q), slots.take(*k), slots.take(*v));
             attention::backward(
                 val(*q),
@@ -314,8 +320,9 @@ pub(crate) fn backward(t: &Tape<'_>, op: &Op, out: Var, mut g: Tensor, slots: &m
         // dgx = (da_r, da_z, da_n), dgh = (da_r, da_z, da_n r);
         // dx = dgx W_ihᵀ, dW_ih = xᵀ dgx, db_ih = Σ dgx; dh = g z + dgh W_hhᵀ, likewise W_hh, b_hh.
         Op::Gru { x, h, w_ih, w_hh, b_ih, b_hh, gates } => {
-            let inputs = GruInputs { x: *x, h: *h, w_ih: *w_ih, w_hh: *w_hh, b_ih: *b_ih, b_hh: *b_hh };
-            let dims = gru_dims(t, &inputs).expect("checked in forward");
+            // (batch, input width, hidden width), checked in forward.
+            let (sx, sh) = (t.shape(*x), t.shape(*h));
+            let dims = (sx.dims()[0], sx.dims()[1], sh.dims()[1]);
             let vars = [*x, *h, *w_ih, *w_hh, *b_ih, *b_hh];
             let mut taken: Vec<Option<Tensor>> = vars.iter().map(|&v| slots.take(v)).collect();
             let mut it = taken.iter_mut().map(|d| d.as_mut().map(|d| d.data_mut()));
@@ -433,6 +440,57 @@ pub(crate) fn backward(t: &Tape<'_>, op: &Op, out: Var, mut g: Tensor, slots: &m
                     dst.iter_mut().zip(&gv[i * d..][..d]).for_each(|(a, s)| *a += s);
                 }
             }
+        }
+    }
+}
+
+/// The gradient buffers of the nodes below the one being differentiated; a slot is created
+/// (zeroed) on first use and only for nodes that require grad.
+pub(crate) struct GradSlots<'t, G: Graph + ?Sized> {
+    graph: &'t G,
+    slots: &'t mut [Option<Tensor>],
+}
+
+impl<'t, G: Graph + ?Sized> GradSlots<'t, G> {
+    /// The slots `slots` of the nodes of `graph` below the one being differentiated.
+    pub fn new(graph: &'t G, slots: &'t mut [Option<Tensor>]) -> Self {
+        GradSlots { graph, slots }
+    }
+
+    /// The gradient buffer of `v`, or `None` when no gradient flows to `v`.
+    pub fn get(&mut self, v: Var) -> Option<&mut Tensor> {
+        if !self.graph.requires_grad(v) {
+            return None;
+        }
+        let shape = self.graph.shape(v);
+        Some(self.slots[v.0].get_or_insert_with(|| Tensor::zeros_of(shape)))
+    }
+
+    /// Takes the gradient buffer of `v` out (a zeroed one if absent) so that a rule can
+    /// hold several inputs' buffers at once; pair with [`GradSlots::give`]. If the same
+    /// node is taken twice (attention of x with itself), the second take is a fresh buffer
+    /// and `give` sums the two.
+    pub fn take(&mut self, v: Var) -> Option<Tensor> {
+        if !self.graph.requires_grad(v) {
+            return None;
+        }
+        let shape = self.graph.shape(v);
+        Some(self.slots[v.0].take().unwrap_or_else(|| Tensor::zeros_of(shape)))
+    }
+
+    /// Whether `v`'s gradient buffer does not exist yet (and one would be made for it):
+    /// a rule may then build the buffer out of the upstream gradient it owns and
+    /// [`GradSlots::give`] it, instead of adding into a zeroed one.
+    pub fn is_fresh(&self, v: Var) -> bool {
+        self.graph.requires_grad(v) && self.slots[v.0].is_none()
+    }
+
+    /// Returns a buffer from [`GradSlots::take`].
+    pub fn give(&mut self, v: Var, g: Option<Tensor>) {
+        let Some(g) = g else { return };
+        match &mut self.slots[v.0] {
+            Some(existing) => existing.data_mut().iter_mut().zip(g.data()).for_each(|(e, x)| *e += x),
+            slot => *slot = Some(g),
         }
     }
 }

@@ -11,11 +11,11 @@
 
 use crate::fastmath;
 use crate::gemm::{gemm, View};
-use crate::ops::attention::{self, Dims, Mask};
-use crate::ops::conv::{conv2d_forward, Conv2dConfig, Geometry};
-use crate::ops::gru::{add_rows, gru_gates};
-use crate::ops::matmul::linear_accumulate;
-use crate::ops::norm::layer_norm_rows;
+use crate::kernels::attention::{self, Dims, Mask};
+use crate::kernels::conv::{conv2d_forward, Conv2dConfig, Geometry};
+use crate::kernels::gru::{add_rows, gru_gates};
+use crate::kernels::matmul::linear_accumulate;
+use crate::kernels::norm::layer_norm_rows;
 use crate::tensor::Tensor;
 
 /// A growable f32 buffer for the inference path: [`Buffer::take`] hands out the first `len`

@@ -1,13 +1,16 @@
 //! Neural-network core of MASTAVN: a reverse-mode tape over f32 tensors on faer matrix
 //! kernels, the ops the models need, a parameter store, Adam and initialisation.
 //!
-//! Layers, bottom up: [`Tensor`] (shape + row-major data) → [`Tape`] (records ops whose
-//! inputs need gradients; [`Tape::backward`] applies the rules of `backprop`) → ops (methods
-//! on [`Tape`], one module per concept in [`ops`]) → [`ParamStore`] (named parameters, the
-//! checkpoint keys) → [`optim`] (Adam, gradient clipping) and [`init`] (orthogonal).
-//! [`checkpoint`] saves and loads stores and Adam state as safetensors files; [`bench`](mod@bench)
-//! measures the GEMM peak and times closures. [`infer`] runs the same forward kernels without
-//! a tape, on caller-owned buffers (the allocation-free inference path).
+//! Layers, bottom up: [`Tensor`] (shape + row-major data) → `kernels` (each op's arithmetic
+//! over slices: forward and backward, on GEMM and the fast maths, knowing nothing of the
+//! tape) → `op` (the recorded operations and [`Var`]) → `backprop` (the rules, reading the
+//! graph through one trait) → [`Tape`] (records ops whose inputs need gradients;
+//! [`Tape::backward`] applies the rules) → [`ops`] (the forward passes as methods on
+//! [`Tape`], one module per concept) → [`ParamStore`] (named parameters, the checkpoint keys)
+//! → [`optim`] (Adam, gradient clipping) and [`init`] (orthogonal). [`checkpoint`] saves and
+//! loads stores and Adam state as safetensors files; [`bench`](mod@bench) measures the GEMM
+//! peak and times closures. [`infer`] runs the same kernels without a tape, on caller-owned
+//! buffers (the allocation-free inference path). No module imports one above it.
 //!
 //! ```
 //! use mastavn_nn::{ParamStore, Tape, Tensor};
@@ -35,6 +38,7 @@ mod gemm;
 pub mod gradcheck;
 pub mod infer;
 pub mod init;
+mod kernels;
 mod op;
 pub mod ops;
 pub mod optim;
@@ -46,9 +50,10 @@ pub mod tensor;
 
 pub use checkpoint::CheckpointError;
 pub use error::{NnError, Result};
-pub use ops::attention::{attention_naive, Mask};
-pub use ops::categorical::{argmax_rows, sample_categorical};
-pub use ops::conv::Conv2dConfig;
+pub use kernels::attention::Mask;
+pub use kernels::categorical::{argmax_rows, sample_categorical};
+pub use kernels::conv::Conv2dConfig;
+pub use ops::attention::attention_naive;
 pub use ops::gru::{gru_cell_naive, GruInputs};
 pub use params::{ParamId, ParamStore};
 pub use rng::Rng;

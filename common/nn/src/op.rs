@@ -4,23 +4,29 @@
 //! second operand's shape equals the trailing dimensions of the first (bias `[n]` over
 //! `[.., n]`, position embedding `[t, d]` over `[b, t, d]`, scalar over anything).
 
-use crate::ops::conv::Conv2dConfig;
-use crate::tape::Var;
+use crate::kernels::conv::Conv2dConfig;
+pub(crate) use crate::kernels::elementwise::Unary;
+use crate::shape::Shape;
+use crate::tensor::Tensor;
 
-/// Elementwise functions y = f(x).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) enum Unary {
-    Relu,
-    /// GELU, tanh approximation: 0.5 x (1 + tanh(√(2/π) (x + 0.044715 x³))).
-    Gelu,
-    Tanh,
-    Sigmoid,
-    Exp,
-    Log,
-    /// min(max(x, lo), hi).
-    Clamp(f32, f32),
-    /// s x + c.
-    Affine(f32, f32),
+/// Handle to a node of one [`crate::Tape`]. Using a `Var` on another tape is a logic error
+/// (it panics or reads the wrong node).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Var(pub(crate) usize);
+
+/// What the backward rules read of a recorded graph: each node's value and whether
+/// gradients flow to it. The tape implements it; the rules see nothing else of the tape.
+pub(crate) trait Graph {
+    /// The value of node `v`.
+    fn value(&self, v: Var) -> &Tensor;
+
+    /// Whether gradients flow to `v`.
+    fn requires_grad(&self, v: Var) -> bool;
+
+    /// The shape of node `v`.
+    fn shape(&self, v: Var) -> Shape {
+        self.value(v).shape()
+    }
 }
 
 /// One recorded operation.

@@ -7,17 +7,14 @@
 
 use std::sync::Arc;
 
-use crate::backprop;
+use crate::backprop::{self, GradSlots};
 use crate::error::{NnError, Result};
-use crate::op::Op;
+use crate::op::{Graph, Op};
 use crate::params::{ParamId, ParamStore};
 use crate::shape::Shape;
 use crate::tensor::Tensor;
 
-/// Handle to a node of one [`Tape`]. Using a `Var` on another tape is a logic error (it
-/// panics or reads the wrong node).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub struct Var(pub(crate) usize);
+pub use crate::op::Var;
 
 enum Value<'a> {
     Owned(Tensor),
@@ -183,56 +180,20 @@ impl<'a> Tape<'a> {
             let (lower, upper) = grads.split_at_mut(i);
             // Intermediate gradients are dropped as soon as they are propagated.
             let Some(g) = upper[0].take() else { continue };
-            backprop::backward(self, op, Var(i), g, &mut GradSlots { tape: self, slots: lower });
+            backprop::backward(self, op, Var(i), g, &mut GradSlots::new(self, lower));
         }
         let params = (0..=loss.0).filter_map(|i| self.nodes[i].param.map(|p| (p, i))).collect();
         Ok(Gradients { grads, params })
     }
 }
 
-/// The gradient buffers of the nodes below the one being differentiated; a slot is created
-/// (zeroed) on first use and only for nodes that require grad.
-pub(crate) struct GradSlots<'t, 'a> {
-    tape: &'t Tape<'a>,
-    slots: &'t mut [Option<Tensor>],
-}
-
-impl GradSlots<'_, '_> {
-    /// The gradient buffer of `v`, or `None` when no gradient flows to `v`.
-    pub fn get(&mut self, v: Var) -> Option<&mut Tensor> {
-        if !self.tape.requires_grad(v) {
-            return None;
-        }
-        let shape = self.tape.shape(v);
-        Some(self.slots[v.0].get_or_insert_with(|| Tensor::zeros_of(shape)))
+impl Graph for Tape<'_> {
+    fn value(&self, v: Var) -> &Tensor {
+        Tape::value(self, v)
     }
 
-    /// Takes the gradient buffer of `v` out (a zeroed one if absent) so that a rule can
-    /// hold several inputs' buffers at once; pair with [`GradSlots::give`]. If the same
-    /// node is taken twice (attention of x with itself), the second take is a fresh buffer
-    /// and `give` sums the two.
-    pub fn take(&mut self, v: Var) -> Option<Tensor> {
-        if !self.tape.requires_grad(v) {
-            return None;
-        }
-        let shape = self.tape.shape(v);
-        Some(self.slots[v.0].take().unwrap_or_else(|| Tensor::zeros_of(shape)))
-    }
-
-    /// Whether `v`'s gradient buffer does not exist yet (and one would be made for it):
-    /// a rule may then build the buffer out of the upstream gradient it owns and
-    /// [`GradSlots::give`] it, instead of adding into a zeroed one.
-    pub fn is_fresh(&self, v: Var) -> bool {
-        self.tape.requires_grad(v) && self.slots[v.0].is_none()
-    }
-
-    /// Returns a buffer from [`GradSlots::take`].
-    pub fn give(&mut self, v: Var, g: Option<Tensor>) {
-        let Some(g) = g else { return };
-        match &mut self.slots[v.0] {
-            Some(existing) => existing.data_mut().iter_mut().zip(g.data()).for_each(|(e, x)| *e += x),
-            slot => *slot = Some(g),
-        }
+    fn requires_grad(&self, v: Var) -> bool {
+        Tape::requires_grad(self, v)
     }
 }
 

@@ -3,6 +3,7 @@
 //! dimensions before it and *inner* the product of those after it.
 
 use crate::error::{NnError, Result};
+use crate::kernels::layout::*;
 use crate::op::Op;
 use crate::shape::Shape;
 use crate::tape::{Tape, Var};
@@ -13,24 +14,6 @@ fn check_axis(op: &'static str, s: Shape, axis: usize) -> Result<()> {
         return Err(NnError::OutOfRange { op, what: format!("axis {axis}"), shape: s.to_vec() });
     }
     Ok(())
-}
-
-/// Copies an [outer, rows, cols] block set transposed into [outer, cols, rows].
-pub(crate) fn transpose_last2_into(src: &[f32], dst: &mut [f32], rows: usize, cols: usize, add: bool) {
-    if rows * cols == 0 {
-        return;
-    }
-    for (s, d) in src.chunks_exact(rows * cols).zip(dst.chunks_exact_mut(rows * cols)) {
-        for i in 0..rows {
-            for j in 0..cols {
-                if add {
-                    d[j * rows + i] += s[i * cols + j];
-                } else {
-                    d[j * rows + i] = s[i * cols + j];
-                }
-            }
-        }
-    }
 }
 
 impl Tape<'_> {

@@ -5,17 +5,11 @@
 
 use crate::error::{NnError, Result};
 use crate::gemm::{gemm, View};
+use crate::kernels::matmul::*;
 use crate::op::Op;
 use crate::shape::Shape;
 use crate::tape::{Tape, Var};
 use crate::tensor::Tensor;
-
-/// Leading batch count, m, k of a [.., m, k] shape of rank ≥ 2.
-pub(crate) fn batch_dims(s: Shape) -> (usize, usize, usize) {
-    let d = s.dims();
-    let r = d.len();
-    (d[..r - 2].iter().product(), d[r - 2], d[r - 1])
-}
 
 impl Tape<'_> {
     /// a [.., k] · b [k, n] → [.., n]: the dense layer's product.
@@ -87,13 +81,6 @@ impl Tape<'_> {
         let y = Tensor::from_parts(Shape::new(&dims)?, out);
         Ok(self.push(y, &[a, b], || Op::BatchMatMul { a, b }))
     }
-}
-
-/// The product half of [`Tape::linear`] and of its inference twin: adds x [m, k] · w [k, n]
-/// onto `out` [m, n], which holds m copies of the bias.
-pub(crate) fn linear_accumulate(x: &[f32], m: usize, w: &Tensor, out: &mut [f32]) {
-    let (k, n) = (w.dims()[0], w.dims()[1]);
-    gemm(out, n, true, View::new(x, m, k), View::new(w.data(), k, n), 1.0);
 }
 
 #[cfg(test)]

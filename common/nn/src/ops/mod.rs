@@ -1,5 +1,5 @@
-//! Forward passes of the ops, as methods on [`crate::Tape`], grouped by concept, with the
-//! fused kernels they share with [`crate::backprop`].
+//! Forward passes of the ops, as methods on [`crate::Tape`] that record them, grouped by
+//! concept; their arithmetic is in the crate's `kernels` module, shared with the backward rules.
 
 pub mod attention;
 pub mod categorical;
