@@ -11,6 +11,7 @@
 //!   evaluated with back-propagation through time for training.
 
 pub mod avnav;
+pub mod bench;
 pub mod inputs;
 pub mod layers;
 pub mod mast;

@@ -10,25 +10,21 @@
 //! - **train**: forward over a BPTT sequence (8 steps × 16 envs × 2 agents),
 //!   backward, gradient clipping and an Adam step; samples are agent-steps.
 //!   FLOPs count forward ×3 (backward ≈ 2 forward).
-
-use std::time::Instant;
+//!
+//! The measuring is `mastavn_model::bench::measure`; this command builds the
+//! policy from the config and prints.
 
 use anyhow::Result;
 use serde_json::json;
 
 use mastavn_model::avnav::AvNav;
+use mastavn_model::bench::{measure, ModelBench};
 use mastavn_model::mast::Mast;
-use mastavn_model::{ActOut, ObsSpec, Policy, SeqObs, StepObs, ACTIONS};
+use mastavn_model::ObsSpec;
 use mastavn_nn::bench::gemm_peak_gflops;
-use mastavn_nn::optim::{clip_grad_norm, Adam, AdamConfig};
-use mastavn_nn::{Rng, Tape, Tensor};
 use mastavn_run::config::{ModelKind, TrainConfig};
 
 use crate::cli::BenchModelArgs;
-
-fn random(n: usize, rng: &mut Rng) -> Vec<f32> {
-    (0..n).map(|_| rng.uniform() as f32).collect()
-}
 
 pub fn run(a: BenchModelArgs) -> Result<()> {
     let peak = gemm_peak_gflops(1024, 256, 256, a.seconds);
@@ -37,11 +33,11 @@ pub fn run(a: BenchModelArgs) -> Result<()> {
     let audio_shape = mastavn_acoustics::spectrogram::shape(cfg.sample_rate() as usize, 2);
     let spec = ObsSpec { depth_rows: side, depth_cols: side, audio: audio_shape };
     let sizes = format!("depth {side}x{side}, spectrogram {audio_shape:?}");
-    let report = match cfg.model.kind {
+    let (model, bench): (String, ModelBench) = match cfg.model.kind {
         ModelKind::AvNav => {
             let policy = AvNav::new(cfg.model.avnav, spec, 2)?;
             let model = format!("av-nav hidden {}, {sizes}", cfg.model.avnav.hidden);
-            measure(&a, peak, policy, AvNav::flops_per_step, model)?
+            (model, measure(policy, a.envs, a.seconds, peak, AvNav::flops_per_step)?)
         }
         _ => {
             let policy = Mast::new(cfg.model.mast_config(), spec, 2)?;
@@ -54,101 +50,23 @@ pub fn run(a: BenchModelArgs) -> Result<()> {
                 m.decoder_layers,
                 policy.tokens_per_agent(),
             );
-            measure(&a, peak, policy, Mast::flops_per_step, model)?
+            (model, measure(policy, a.envs, a.seconds, peak, Mast::flops_per_step)?)
         }
     };
+    let mut report = serde_json::to_value(&bench)?;
+    let fields = report.as_object_mut().expect("a struct serialises to a JSON object");
+    for (key, value) in [
+        ("bench", json!("model")),
+        ("config", json!(a.config)),
+        ("model", json!(model)),
+        ("gemm_peak_gflops", json!(peak)),
+    ] {
+        fields.insert(key.into(), value);
+    }
     if a.json {
         println!("{report}");
     } else {
         println!("{}", serde_json::to_string_pretty(&report)?);
     }
     Ok(())
-}
-
-/// Times `policy`'s batched `act` and one training step (forward over a
-/// BPTT sequence, backward, clipping, Adam), `flops(policy, envs)` being
-/// the FLOPs of one forward step of `envs` environments.
-fn measure<P: Policy>(
-    a: &BenchModelArgs,
-    peak: f64,
-    mut policy: P,
-    flops: impl Fn(&P, usize) -> f64,
-    model: String,
-) -> Result<serde_json::Value> {
-    let spec = policy.obs_spec();
-    let mut rng = Rng::new(0);
-
-    // act
-    let bn = a.envs * 2;
-    let depth = random(bn * spec.depth_len(), &mut rng);
-    let audio = random(bn * spec.audio_len(), &mut rng);
-    let mut state = vec![0.0; bn * policy.state_len()];
-    let mut out = ActOut::default();
-    let obs = StepObs { envs: a.envs, depth: &depth, audio: &audio };
-    policy.act(&obs, &mut state, &mut out)?;
-    let start = Instant::now();
-    let mut calls = 0u64;
-    while start.elapsed().as_secs_f64() < a.seconds {
-        policy.act(&obs, &mut state, &mut out)?;
-        calls += 1;
-    }
-    let act_s = start.elapsed().as_secs_f64();
-    let act_rate = calls as f64 * bn as f64 / act_s;
-    let act_gflops = calls as f64 * flops(&policy, a.envs) / act_s / 1e9;
-
-    // train
-    let (steps, envs) = (8usize, 16usize);
-    let tbn = steps * envs * 2;
-    let sdepth = random(tbn * spec.depth_len(), &mut rng);
-    let saudio = random(tbn * spec.audio_len(), &mut rng);
-    let sstate = vec![0.0; envs * 2 * policy.state_len()];
-    let dones = vec![0u8; steps * envs];
-    let weights = Tensor::from_vec(&[tbn, ACTIONS], random(tbn * ACTIONS, &mut rng))?;
-    let mut adam = Adam::new(AdamConfig::default(), policy.params());
-    let mut train_step = |policy: &mut P| -> Result<()> {
-        let seq = SeqObs { steps, envs, depth: &sdepth, audio: &saudio, state: &sstate, dones: &dones };
-        let mut store = std::mem::take(policy.params_mut());
-        store.zero_grad();
-        {
-            let mut t = Tape::new();
-            let (logits, values) = policy.evaluate(&mut t, &store, &seq)?;
-            let w = t.constant(weights.clone());
-            let l = t.mul(logits, w)?;
-            let (l, v) = (t.sum(l), t.sum(values));
-            let loss = t.add(l, v)?;
-            let grads = t.backward(loss)?;
-            drop(t);
-            grads.accumulate_into(&mut store);
-        }
-        clip_grad_norm(&mut store, 0.5);
-        adam.step(&mut store)?;
-        *policy.params_mut() = store;
-        Ok(())
-    };
-    train_step(&mut policy)?;
-    let start = Instant::now();
-    let mut iters = 0u64;
-    while start.elapsed().as_secs_f64() < a.seconds {
-        train_step(&mut policy)?;
-        iters += 1;
-    }
-    let train_s = start.elapsed().as_secs_f64();
-    let train_rate = iters as f64 * tbn as f64 / train_s;
-    let train_gflops = iters as f64 * 3.0 * steps as f64 * flops(&policy, envs) / train_s / 1e9;
-
-    Ok(json!({
-        "bench": "model",
-        "config": a.config,
-        "model": model,
-        "gemm_peak_gflops": peak,
-        "act_batch": format!("{} envs x 2 agents", a.envs),
-        "act_agent_steps_per_s_per_core": act_rate,
-        "act_gflops": act_gflops,
-        "act_fraction_of_peak": act_gflops / peak,
-        "train_batch": format!("{steps} steps x {envs} envs x 2 agents"),
-        "train_samples_per_s_per_core": train_rate,
-        "train_gflops": train_gflops,
-        "train_fraction_of_peak": train_gflops / peak,
-        "flops_per_agent_step": flops(&policy, 1) / 2.0,
-    }))
 }
