@@ -7,6 +7,7 @@
 //! [`hearing`] (the per-step observation with its caches).
 
 pub mod bands;
+pub mod bench;
 pub mod cache;
 pub mod convolve;
 pub mod cue;

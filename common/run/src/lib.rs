@@ -11,8 +11,10 @@
 //!   weights vector the weights service carries ([`flat`]);
 //! - evaluation of a policy over an episode set ([`eval`]), the update log
 //!   ([`log`]), errors ([`error`]), the run spec and what the daemons agree
-//!   on about the transport ([`spec`]).
+//!   on about the transport ([`spec`]);
+//! - the throughput of environment shards ([`bench`]).
 
+pub mod bench;
 pub mod build;
 pub mod checkpoint;
 pub mod collect;
