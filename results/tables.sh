@@ -22,7 +22,7 @@ ROWS=(
   "avnav-replica|replica-like|$C/avnav-replica.safetensors|2|AV-Nav, DAgger, 1.0M env steps (results/runs/avnav-dagger-replica)"
   "mast-replica-dagger|replica-like|$C/mast-replica-dagger.safetensors|2|DAgger, 1.0M env steps (results/runs/mast-dagger-replica)"
   "mast-replica|replica-like|$C/mast-replica.safetensors|2|DAgger 1.0M, then PPO 300k env steps (results/runs/mast-dagger-ppo-replica)"
-  "mast-ppo-replica|replica-like|$C/mast-ppo-replica.safetensors|2|PPO from scratch, 1.56M env steps (results/runs/ppo-scratch/e-constant-lr)"
+  "mast-ppo-replica|replica-like|$C/mast-ppo-replica.safetensors|2|PPO from scratch, 2.17M env steps (results/runs/ppo-scratch/e-constant-lr)"
   "mast-no-encoder-replica|replica-like|$C/mast-no-encoder-replica.safetensors|2|w/o EN, DAgger, 1.0M env steps (results/runs/mast-no-encoder-dagger-replica)"
   "mast-no-decoder-replica|replica-like|$C/mast-no-decoder-replica.safetensors|2|w/o DE, DAgger, 1.0M env steps (results/runs/mast-no-decoder-dagger-replica)"
   "oracle-2|replica-like|oracle|2|— (privileged: the map and the target)"
