@@ -7,7 +7,6 @@ use clap::Parser;
 
 mod cli;
 mod commands;
-mod launcher;
 
 fn main() -> ExitCode {
     mastavn_run::malloc::keep_freed_memory();

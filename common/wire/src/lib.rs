@@ -18,6 +18,7 @@
 //! service next to it so the learner sleeps until a sample is ready.
 
 pub mod admin;
+pub mod bench;
 pub mod layout;
 pub mod transport;
 pub mod weights;

@@ -5,7 +5,7 @@ use std::io::Write;
 use anyhow::{Context, Result};
 use serde_json::json;
 
-use crate::launcher::{launch, LaunchOptions};
+use mastavn_deploy::launcher::{launch, LaunchOptions};
 use mastavn_learner::train::train_inline;
 use mastavn_run::build::{build_policy, Optimiser};
 use mastavn_run::checkpoint::{init_policy, obs_spec_for, resume_policy};
@@ -195,7 +195,7 @@ fn run_distributed(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
             "run spec of run `{}` ({} actors, {} MiB of shared memory) written to {}",
             spec.run_id,
             cfg.runtime.actors,
-            crate::launcher::shm_footprint(&spec)? >> 20,
+            mastavn_deploy::launcher::shm_footprint(&spec)? >> 20,
             path.display()
         );
         return Ok(());
