@@ -16,7 +16,7 @@ use serde::Serialize;
 
 use mastavn_sim::episode::SOUND_SPLITS;
 use mastavn_sim::hearing::{Emission, Hearing};
-use mastavn_sim::rng::Rng;
+use mastavn_sim::rng::{Random, Rng};
 use mastavn_sim::set::SceneStore;
 use mastavn_sim::{Heading, Pose, Split};
 

@@ -21,7 +21,7 @@
 
 use mastavn_sim::hearing::{Emission, Hearing};
 use mastavn_sim::nav::{Heading, Pose};
-use mastavn_sim::rng::Rng;
+use mastavn_sim::rng::{Random, Rng};
 use mastavn_sim::set::SceneStore;
 use mastavn_sim::stats::{correlation, predict, ridge};
 use serde::Serialize;

@@ -412,7 +412,7 @@ impl Policy for AvNav {
 
 #[cfg(test)]
 mod tests {
-    use mastavn_nn::Rng;
+    use mastavn_nn::{Random, Rng};
 
     use super::{AvNav, AvNavConfig};
     use crate::{ActOut, ObsSpec, Policy, StepObs};

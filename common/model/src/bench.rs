@@ -13,7 +13,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use mastavn_nn::optim::{clip_grad_norm, Adam, AdamConfig};
-use mastavn_nn::{Rng, Tape, Tensor};
+use mastavn_nn::{Random, Rng, Tape, Tensor};
 
 use crate::{ActOut, ModelError, Policy, SeqObs, StepObs, ACTIONS};
 
@@ -41,7 +41,7 @@ pub struct ModelBench {
 }
 
 fn random(n: usize, rng: &mut Rng) -> Vec<f32> {
-    (0..n).map(|_| rng.uniform() as f32).collect()
+    (0..n).map(|_| rng.unit() as f32).collect()
 }
 
 /// Times `policy`'s batched `act` over `envs` environments of 2 agents and one training

@@ -3,7 +3,7 @@
 use mastavn_model::avnav::{AvNav, AvNavConfig};
 use mastavn_model::mast::{Mast, MastConfig, Variant};
 use mastavn_model::{ActOut, ObsSpec, Policy, SegmentInputs, SeqObs, StepObs, ACTIONS};
-use mastavn_nn::{ParamStore, Rng, Tape, Tensor, Var};
+use mastavn_nn::{ParamStore, Random, Rng, Tape, Tensor, Var};
 
 const SPEC: ObsSpec = ObsSpec { depth_rows: 8, depth_cols: 8, audio: [5, 4, 2] };
 /// Smallest images the AV-Nav CNN stacks accept (depth 8×8/4, 4×4/2, 3×3/2; audio with a

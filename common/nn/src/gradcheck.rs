@@ -13,7 +13,7 @@
 //! transposed index) is O(|grad|) and far outside.
 
 use crate::error::Result;
-use crate::rng::Rng;
+use crate::rng::{Random, Rng};
 use crate::tape::{Tape, Var};
 use crate::tensor::Tensor;
 

@@ -4,7 +4,7 @@
 //! rows if d0 ≤ rest, orthonormal columns otherwise, all scaled by `gain`.
 
 use crate::error::Result;
-use crate::rng::Rng;
+use crate::rng::{Random, Rng};
 use crate::tensor::Tensor;
 
 /// An orthogonal tensor of shape `dims` (rank ≥ 1), deterministic for a given `rng` state.

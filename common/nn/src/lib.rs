@@ -56,7 +56,7 @@ pub use kernels::conv::Conv2dConfig;
 pub use ops::attention::attention_naive;
 pub use ops::gru::{gru_cell_naive, GruInputs};
 pub use params::{ParamId, ParamStore};
-pub use rng::Rng;
+pub use rng::{Random, Rng};
 pub use shape::{Shape, MAX_RANK};
 pub use tape::{Gradients, Tape, Var};
 pub use tensor::Tensor;

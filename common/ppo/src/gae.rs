@@ -208,19 +208,20 @@ mod tests {
             steps in 1usize..7, envs in 1usize..3, agents in 1usize..3,
             seed in 0u64..10_000, gamma in 0.0f32..=1.0, lambda in 0.0f32..=1.0,
         ) {
+            use mastavn_nn::Random;
             let mut rng = mastavn_nn::Rng::new(seed);
             let mut r = Rollout::new(steps, envs, agents);
             for i in 0..r.len() {
                 r.rewards_mut()[i] = rng.normal() as f32;
                 r.values_mut()[i] = rng.normal() as f32;
-                r.active_mut()[i] = rng.uniform() < 0.8;
+                r.active_mut()[i] = rng.unit() < 0.8;
             }
             for d in r.dones_mut() {
-                *d = rng.uniform() < 0.25;
+                *d = rng.unit() < 0.25;
             }
             for i in 0..envs * agents {
                 r.bootstrap_values_mut()[i] = rng.normal() as f32;
-                r.bootstrap_active_mut()[i] = rng.uniform() < 0.8;
+                r.bootstrap_active_mut()[i] = rng.unit() < 0.8;
             }
             let g = Advantages::compute(&r, gamma, lambda);
             let want = gae_by_definition(&r, gamma, lambda);

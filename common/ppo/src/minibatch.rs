@@ -6,7 +6,7 @@
 //! the sequences. Agents of one environment also stay together because the decoder attends
 //! across them.
 
-use mastavn_nn::Rng;
+use mastavn_nn::{Random, Rng};
 
 use crate::gae::Advantages;
 use crate::rollout::Rollout;

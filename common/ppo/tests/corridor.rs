@@ -13,7 +13,7 @@
 
 use mastavn_nn::init::orthogonal;
 use mastavn_nn::optim::Adam;
-use mastavn_nn::{argmax_rows, sample_categorical, ParamId, ParamStore, Rng, Tape, Tensor, Var};
+use mastavn_nn::{argmax_rows, sample_categorical, ParamId, ParamStore, Random, Rng, Tape, Tensor, Var};
 use mastavn_ppo::{update_with, AgentStep, Objective, PpoConfig, Rollout, ValueNorm};
 
 const CELLS: usize = 5;

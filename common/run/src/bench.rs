@@ -19,7 +19,7 @@ use serde::Serialize;
 
 use mastavn_acoustics::hearing::Acoustics;
 use mastavn_sim::hearing::{CacheCounts, Hearing};
-use mastavn_sim::rng::Rng;
+use mastavn_sim::rng::{Random, Rng};
 use mastavn_sim::{Action, World};
 
 use crate::build::{actor_shards, build_world};

@@ -8,7 +8,7 @@
 use mastavn_model::{ActOut, Policy, StepObs, ACTIONS};
 use mastavn_ppo::{AgentStep, Rollout};
 use mastavn_sim::metrics::EpisodeMetrics;
-use mastavn_sim::rng::Rng;
+use mastavn_sim::rng::{Random, Rng};
 use mastavn_sim::{Action, SimError};
 use mastavn_wire::{RolloutDims, RolloutLayout};
 

@@ -13,7 +13,7 @@
 
 use crate::env::{Env, Observations};
 use crate::nav::Action;
-use crate::rng::{seed_from, Rng};
+use crate::rng::{seed_from, Random, Rng};
 
 /// A policy acting for every agent of one environment.
 pub trait Policy {

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::SimError;
 use crate::nav::{GoalField, Heading, Pose};
-use crate::rng::{seed_from, Rng};
+use crate::rng::{seed_from, Random, Rng};
 use crate::set::{SceneSet, SceneStore, Split};
 
 /// Number of sounds in the library.

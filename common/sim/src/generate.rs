@@ -15,7 +15,7 @@
 //! them.
 
 use crate::material::Material;
-use crate::rng::{seed_from, Rng};
+use crate::rng::{seed_from, Random, Rng};
 use crate::scene::{Axis, Furnishings, Furniture, FurnitureKind, Opening, Rect, Room, RoomKind, Scene};
 
 /// The style of building a scene is drawn as.

@@ -196,8 +196,9 @@ pub struct Subscriber {
     pub reports: Box<dyn Read + Send>,
 }
 
-/// Subscriber processes, killed if the bench fails before they finish.
-struct Children(Vec<Child>);
+/// Child processes killed and reaped when dropped: subscribers of a bench that fails before
+/// they finish, or of a test that panics.
+pub struct Children(pub Vec<Child>);
 
 impl Drop for Children {
     fn drop(&mut self) {

@@ -30,7 +30,7 @@ mod voice;
 use std::ops::Range;
 
 use crate::fir::{fft_filter_same, half_len_for_transition, lowpass_kernel};
-use synth::{Biquad, Ctx, Rng};
+use synth::{Biquad, Ctx, Random, Rng};
 
 /// Number of procedural sounds.
 pub const NUM_SOUNDS: usize = 102;
@@ -240,8 +240,8 @@ fn colour(x: &[f64], sr: f64, id: usize) -> Vec<f64> {
     let mut eqs: Vec<Biquad> = (0..2)
         .map(|_| {
             let f = 250.0 * 20f64.powf(rng.unit());
-            let gain = rng.range(3.0, 8.0) * if rng.chance(0.5) { 1.0 } else { -1.0 };
-            Biquad::peaking(sr, f.min(0.4 * sr), rng.range(0.8, 2.0), gain)
+            let gain = rng.uniform(3.0, 8.0) * if rng.chance(0.5) { 1.0 } else { -1.0 };
+            Biquad::peaking(sr, f.min(0.4 * sr), rng.uniform(0.8, 2.0), gain)
         })
         .collect();
     x.iter().map(|v| eqs.iter_mut().fold(*v, |acc, eq| eq.process(acc))).collect()

@@ -6,56 +6,18 @@
 //! low-pass would have to remove (and nothing folds back as aliasing). A *resonator* is a
 //! two-pole band-pass filter (RBJ cookbook "constant 0 dB peak gain") used for formants
 //! and the modes of knocked or struck objects. Everything runs in `f64`; the only source
-//! of randomness is [`Rng`], a SplitMix64 generator whose stream is fixed by this file.
+//! of randomness is [`Rng`], a SplitMix64 generator whose stream is fixed by `mastavn_mix`.
 
 use std::f64::consts::{PI, TAU};
 
-/// SplitMix64 (Steele, Lea & Flood 2014): tiny, fast, and its output sequence for a seed
-/// is defined by the few lines below, so sounds never change with a dependency update.
-#[derive(Debug, Clone)]
-pub(crate) struct Rng(u64);
+/// The sounds' generator: SplitMix64 ([`mastavn_mix::SplitMix`]), its draws those of
+/// [`Random`]; its output sequence for a seed is defined by those few lines, so sounds never
+/// change with a dependency update.
+pub(crate) use mastavn_mix::{Random, SplitMix as Rng};
 
-impl Rng {
-    pub(crate) fn new(seed: u64) -> Self {
-        Rng(seed)
-    }
-
-    pub(crate) fn next_u64(&mut self) -> u64 {
-        mastavn_mix::splitmix64(&mut self.0)
-    }
-
-    /// Uniform in [0, 1), from the top 53 bits.
-    pub(crate) fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Uniform in [lo, hi).
-    pub(crate) fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.unit()
-    }
-
-    /// Uniform in [-1, 1): white noise.
-    pub(crate) fn noise(&mut self) -> f64 {
-        2.0 * self.unit() - 1.0
-    }
-
-    /// Uniform integer in lo..=hi.
-    pub(crate) fn int(&mut self, lo: usize, hi: usize) -> usize {
-        lo + (self.next_u64() % (hi - lo + 1) as u64) as usize
-    }
-
-    pub(crate) fn chance(&mut self, p: f64) -> bool {
-        self.unit() < p
-    }
-
-    pub(crate) fn pick<T: Copy>(&mut self, items: &[T]) -> T {
-        items[self.int(0, items.len() - 1)]
-    }
-
-    /// Exponentially distributed waiting time with the given mean (Poisson events).
-    pub(crate) fn exp_wait(&mut self, mean: f64) -> f64 {
-        -mean * (1.0 - self.unit()).ln()
-    }
+/// An element of `items` chosen by [`Random::range_mod`] (the draw the sounds were made with).
+pub(crate) fn pick<T: Copy>(rng: &mut Rng, items: &[T]) -> T {
+    items[rng.range_mod(0, items.len() - 1)]
 }
 
 /// What every family generator gets: the rate, the length, the band limit, the variant
@@ -281,24 +243,13 @@ pub(crate) fn midi_hz(note: f64) -> f64 {
 mod tests {
     use super::*;
 
+    /// The sounds' choices are `next_u64() % len`: their bits depend on it.
     #[test]
-    fn splitmix64_matches_reference_stream() {
-        // Reference values of SplitMix64 seeded with 0 (as in Vigna's splitmix64.c).
-        let mut r = Rng::new(0);
-        assert_eq!(r.next_u64(), 0xE220_A839_7B1D_CDAF);
-        assert_eq!(r.next_u64(), 0x6E78_9E6A_A1B9_65F4);
-        assert_eq!(r.next_u64(), 0x06C4_5D18_8009_454F);
-    }
-
-    #[test]
-    fn rng_helpers_stay_in_range() {
-        let mut r = Rng::new(7);
-        for _ in 0..1000 {
-            let u = r.unit();
-            assert!((0.0..1.0).contains(&u));
-            assert!((3..=5).contains(&r.int(3, 5)));
-            assert!((-1.0..1.0).contains(&r.noise()));
-            assert!(r.exp_wait(0.1) >= 0.0);
+    fn pick_draws_by_modulo() {
+        let items = [10, 20, 30, 40, 50];
+        let (mut a, mut b) = (Rng::new(7), Rng::new(7));
+        for _ in 0..100 {
+            assert_eq!(pick(&mut a, &items), items[(b.next_u64() % 5) as usize]);
         }
     }
 

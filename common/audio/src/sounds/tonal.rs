@@ -4,24 +4,24 @@
 
 use std::f64::consts::TAU;
 
-use super::synth::{adsr, gate, midi_hz, saw, square, tilted, Ctx, Phase};
+use super::synth::{adsr, gate, midi_hz, pick, saw, square, tilted, Ctx, Phase, Random};
 
 /// Ringing phone: a dual tone, an electronic trill between two tones, or a clapper bell
 /// warble, switched by a ring cadence (single or double bursts).
 pub(super) fn phone(c: &mut Ctx) -> Vec<f64> {
     let kind = c.variant % 3;
-    let f1 = c.rng.range(340.0, 520.0) * (1.0 + 0.28 * (c.variant / 3) as f64);
-    let f2 = f1 * c.rng.range(1.08, 1.5);
+    let f1 = c.rng.uniform(340.0, 520.0) * (1.0 + 0.28 * (c.variant / 3) as f64);
+    let f2 = f1 * c.rng.uniform(1.08, 1.5);
     let amps = match kind {
         0 => vec![1.0, 0.25, 0.08],
         1 => square(9),
         _ => saw(12),
     };
-    let trill_hz = c.rng.range(12.0, 26.0);
+    let trill_hz = c.rng.uniform(12.0, 26.0);
     let double = c.rng.chance(0.5);
     // Pauses stay under a second so every second of the sound holds some ringing.
-    let on = if double { c.rng.range(0.3, 0.45) } else { c.rng.range(0.6, 1.3) };
-    let period = if double { 2.0 * on + 0.2 + c.rng.range(0.5, 0.9) } else { on + c.rng.range(0.4, 0.9) };
+    let on = if double { c.rng.uniform(0.3, 0.45) } else { c.rng.uniform(0.6, 1.3) };
+    let period = if double { 2.0 * on + 0.2 + c.rng.uniform(0.5, 0.9) } else { on + c.rng.uniform(0.4, 0.9) };
     let (mut p1, mut p2) = (Phase::default(), Phase::default());
     let mut out = c.zeros();
     for (i, o) in out.iter_mut().enumerate() {
@@ -52,17 +52,17 @@ pub(super) fn phone(c: &mut Ctx) -> Vec<f64> {
 /// (rising saw sweeps), all with an odd-harmonic square-ish timbre.
 pub(super) fn alarm(c: &mut Ctx) -> Vec<f64> {
     let kind = c.variant % 5;
-    let lo = c.rng.range(450.0, 900.0) * (1.0 + 0.15 * (c.variant / 5) as f64);
-    let hi = lo * c.rng.range(1.6, 2.4);
+    let lo = c.rng.uniform(450.0, 900.0) * (1.0 + 0.15 * (c.variant / 5) as f64);
+    let hi = lo * c.rng.uniform(1.6, 2.4);
     let amps = if kind == 4 { saw(16) } else { square(15) };
     let rate = match kind {
-        0 => c.rng.range(0.2, 0.35),
-        1 => c.rng.range(2.5, 5.0),
-        2 => c.rng.range(0.7, 1.3),
-        3 => c.rng.range(2.0, 4.0),
-        _ => c.rng.range(0.6, 1.0),
+        0 => c.rng.uniform(0.2, 0.35),
+        1 => c.rng.uniform(2.5, 5.0),
+        2 => c.rng.uniform(0.7, 1.3),
+        3 => c.rng.uniform(2.0, 4.0),
+        _ => c.rng.uniform(0.6, 1.0),
     };
-    let beep_hz = c.rng.range(1800.0, 3200.0);
+    let beep_hz = c.rng.uniform(1800.0, 3200.0);
     let mut ph = Phase::default();
     let mut out = c.zeros();
     for (i, o) in out.iter_mut().enumerate() {
@@ -104,17 +104,17 @@ pub(super) fn music(c: &mut Ctx) -> Vec<f64> {
             a
         }
     };
-    let scale = SCALES[(c.variant + c.rng.int(0, 2)) % 3];
-    let root = 52.0 + c.rng.int(0, 16) as f64;
-    let beat = c.rng.range(0.25, 0.55);
+    let scale = SCALES[(c.variant + c.rng.range_mod(0, 2)) % 3];
+    let root = 52.0 + c.rng.range_mod(0, 16) as f64;
+    let beat = c.rng.uniform(0.25, 0.55);
     let two_voices = c.variant >= 5;
     let (attack, release) = if timbre == 1 || timbre == 2 { (0.05, 0.15) } else { (0.015, 0.08) };
     let mut out = c.zeros();
-    let mut degree = c.rng.int(0, scale.len() - 1) as i32;
+    let mut degree = c.rng.range_mod(0, scale.len() - 1) as i32;
     let mut t0 = 0.02;
     while t0 < c.secs() {
-        let dur = beat * c.rng.pick(&[0.5, 1.0, 1.0, 1.5, 2.0]);
-        degree = (degree + c.rng.pick(&[-2, -1, -1, 1, 1, 2, 3])).clamp(0, 2 * scale.len() as i32 - 1);
+        let dur = beat * pick(&mut c.rng, &[0.5, 1.0, 1.0, 1.5, 2.0]);
+        degree = (degree + pick(&mut c.rng, &[-2, -1, -1, 1, 1, 2, 3])).clamp(0, 2 * scale.len() as i32 - 1);
         let note = |d: i32| {
             let (oct, step) = (d.div_euclid(scale.len() as i32), d.rem_euclid(scale.len() as i32));
             midi_hz(root + 12.0 * oct as f64 + scale[step as usize] as f64)
@@ -177,19 +177,19 @@ pub(super) fn bell(c: &mut Ctx) -> Vec<f64> {
     const BAR: [(f64, f64); 4] = [(1.0, 1.0), (2.756, 0.4), (5.404, 0.2), (8.933, 0.08)];
     let kind = c.variant % 3;
     let f_base = match kind {
-        0 => c.rng.range(220.0, 330.0) * 1.55f64.powi((c.variant / 3) as i32),
-        1 => midi_hz(40.0 + c.rng.int(0, 24) as f64),
-        _ => midi_hz(64.0 + c.rng.int(0, 14) as f64),
+        0 => c.rng.uniform(220.0, 330.0) * 1.55f64.powi((c.variant / 3) as i32),
+        1 => midi_hz(40.0 + c.rng.range_mod(0, 24) as f64),
+        _ => midi_hz(64.0 + c.rng.range_mod(0, 14) as f64),
     };
     let tau0 = match kind {
-        0 => c.rng.range(1.2, 2.5),
-        1 => c.rng.range(0.6, 1.4),
-        _ => c.rng.range(0.25, 0.8),
+        0 => c.rng.uniform(1.2, 2.5),
+        1 => c.rng.uniform(0.6, 1.4),
+        _ => c.rng.uniform(0.25, 0.8),
     };
-    let interval = c.rng.range(0.35, 1.4);
+    let interval = c.rng.uniform(0.35, 1.4);
     // Every bell is cast a little differently: its partials are detuned and reweighted.
     let bell: Vec<(f64, f64)> =
-        BELL.iter().map(|(r, a)| (r * c.rng.range(0.98, 1.02), a * c.rng.range(0.3, 1.0))).collect();
+        BELL.iter().map(|(r, a)| (r * c.rng.uniform(0.98, 1.02), a * c.rng.uniform(0.3, 1.0))).collect();
     let mut out = c.zeros();
     let mut t0 = 0.01;
     let mut step = 0;
@@ -197,9 +197,9 @@ pub(super) fn bell(c: &mut Ctx) -> Vec<f64> {
         let f = match kind {
             // A bell rings at one pitch or alternates with its neighbour a fourth apart.
             0 => f_base * if step % 2 == 1 && c.variant >= 3 { 4.0 / 3.0 } else { 1.0 },
-            _ => f_base * 2f64.powf(c.rng.pick(&[0.0, 3.0, 4.0, 7.0, 12.0, -5.0]) / 12.0),
+            _ => f_base * 2f64.powf(pick(&mut c.rng, &[0.0, 3.0, 4.0, 7.0, 12.0, -5.0]) / 12.0),
         };
-        let amp = c.rng.range(0.6, 1.0);
+        let amp = c.rng.uniform(0.6, 1.0);
         match kind {
             0 => {
                 for &(r, a) in &bell {
@@ -222,7 +222,7 @@ pub(super) fn bell(c: &mut Ctx) -> Vec<f64> {
             }
         }
         step += 1;
-        t0 += interval * c.rng.pick(&[1.0, 1.0, 0.5, 1.5]);
+        t0 += interval * pick(&mut c.rng, &[1.0, 1.0, 0.5, 1.5]);
     }
     out
 }
@@ -231,13 +231,13 @@ pub(super) fn bell(c: &mut Ctx) -> Vec<f64> {
 /// 1.5 and 6 kHz, or insect-like trains of short pulses on one carrier.
 pub(super) fn chirp(c: &mut Ctx) -> Vec<f64> {
     let insect = c.variant % 3 == 2;
-    let carrier = c.rng.range(1_800.0, 3_600.0) + 200.0 * c.variant as f64;
+    let carrier = c.rng.uniform(1_800.0, 3_600.0) + 200.0 * c.variant as f64;
     let mut out = c.zeros();
     if insect {
-        let pulse = c.rng.range(0.008, 0.02);
-        let per_chirp = c.rng.int(2, 6);
-        let gap = c.rng.range(0.015, 0.04);
-        let pause = c.rng.range(0.15, 0.5);
+        let pulse = c.rng.uniform(0.008, 0.02);
+        let per_chirp = c.rng.range_mod(2, 6);
+        let gap = c.rng.uniform(0.015, 0.04);
+        let pause = c.rng.uniform(0.15, 0.5);
         let mut t0 = 0.02;
         while t0 < c.secs() {
             for _ in 0..per_chirp {
@@ -248,28 +248,28 @@ pub(super) fn chirp(c: &mut Ctx) -> Vec<f64> {
         }
         return out;
     }
-    let shapes = [c.rng.int(0, 3), c.rng.int(0, 3), c.rng.int(0, 3)];
-    let syl = c.rng.range(0.04, 0.16);
-    let depth = c.rng.range(400.0, 1_600.0);
-    let trill_hz = c.rng.range(25.0, 60.0);
+    let shapes = [c.rng.range_mod(0, 3), c.rng.range_mod(0, 3), c.rng.range_mod(0, 3)];
+    let syl = c.rng.uniform(0.04, 0.16);
+    let depth = c.rng.uniform(400.0, 1_600.0);
+    let trill_hz = c.rng.uniform(25.0, 60.0);
     let mut t0 = 0.02;
     while t0 < c.secs() {
-        let n_syl = c.rng.int(3, 9);
+        let n_syl = c.rng.range_mod(3, 9);
         for s in 0..n_syl {
             let shape = shapes[s % 3];
-            let base = carrier * c.rng.range(0.9, 1.1);
-            let dur = syl * c.rng.range(0.7, 1.3);
+            let base = carrier * c.rng.uniform(0.9, 1.1);
+            let dur = syl * c.rng.uniform(0.7, 1.3);
             let f = move |u: f64| match shape {
                 0 => base - depth * 0.5 + depth * u,
                 1 => base + depth * 0.5 - depth * u,
                 2 => base + depth * (std::f64::consts::PI * u).sin() - depth * 0.4,
                 _ => base + 0.3 * depth * (TAU * trill_hz * dur * u).sin(),
             };
-            let amp = c.rng.range(0.5, 1.0);
+            let amp = c.rng.uniform(0.5, 1.0);
             add_sweep(c, &mut out, t0, dur, f, amp);
-            t0 += dur + c.rng.range(0.02, 0.07);
+            t0 += dur + c.rng.uniform(0.02, 0.07);
         }
-        t0 += c.rng.range(0.25, 0.8);
+        t0 += c.rng.uniform(0.25, 0.8);
     }
     out
 }

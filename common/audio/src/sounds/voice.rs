@@ -5,7 +5,7 @@
 
 use std::f64::consts::{PI, TAU};
 
-use super::synth::{tilted, Biquad, Ctx, Phase};
+use super::synth::{pick, tilted, Biquad, Ctx, Phase, Random};
 
 /// Formants F1..F4 in Hz of adult vowels /a i u e o æ ɜ/ (Peterson & Barney averages).
 const VOWELS: [[f64; 4]; 7] = [
@@ -29,28 +29,28 @@ const RETUNE_EVERY: usize = 32;
 /// (formant scale) and speaking rate.
 pub(super) fn speech(c: &mut Ctx) -> Vec<f64> {
     const F0: [f64; 9] = [105.0, 205.0, 130.0, 260.0, 155.0, 175.0, 230.0, 85.0, 290.0];
-    let f0_base = F0[c.variant % F0.len()] * c.rng.range(0.95, 1.05);
-    let tract = (1.0 + (f0_base - 100.0) / 600.0) * c.rng.range(0.95, 1.05);
-    let syl_len = c.rng.range(0.13, 0.26);
+    let f0_base = F0[c.variant % F0.len()] * c.rng.uniform(0.95, 1.05);
+    let tract = (1.0 + (f0_base - 100.0) / 600.0) * c.rng.uniform(0.95, 1.05);
+    let syl_len = c.rng.uniform(0.13, 0.26);
     let amps = tilted(80, 1.0);
     // Each speaker's babble leans on a few vowels, as a language or a phrase would.
-    let favourite: Vec<usize> = (0..4).map(|_| c.rng.int(0, VOWELS.len() - 1)).collect();
+    let favourite: Vec<usize> = (0..4).map(|_| c.rng.range_mod(0, VOWELS.len() - 1)).collect();
     let mut syllables = Vec::new(); // (start, length, vowel, fricative, accent)
     let mut t = 0.02;
     while t < c.secs() {
-        let phrase_end = t + c.rng.range(0.9, 2.2);
+        let phrase_end = t + c.rng.uniform(0.9, 2.2);
         while t < phrase_end.min(c.secs()) {
-            let len = syl_len * c.rng.range(0.7, 1.4);
-            syllables.push((t, len, c.rng.pick(&favourite), c.rng.chance(0.35), c.rng.chance(0.3)));
+            let len = syl_len * c.rng.uniform(0.7, 1.4);
+            syllables.push((t, len, pick(&mut c.rng, &favourite), c.rng.chance(0.35), c.rng.chance(0.3)));
             t += len;
         }
-        t += c.rng.range(0.15, 0.45);
+        t += c.rng.uniform(0.15, 0.45);
     }
     let mut formants: Vec<Biquad> =
         (0..4).map(|k| Biquad::bandpass(c.sr, VOWELS[0][k], FORMANT_Q[k])).collect();
     let mut current = VOWELS[syllables[0].2].map(|f| f * tract);
     let glide = (-1.0 / (0.035 * c.sr / RETUNE_EVERY as f64)).exp();
-    let mut fric = Biquad::bandpass(c.sr, c.rng.range(3_000.0, 5_500.0), 2.0);
+    let mut fric = Biquad::bandpass(c.sr, c.rng.uniform(3_000.0, 5_500.0), 2.0);
     let mut ph = Phase::default();
     let mut out = c.zeros();
     let mut syl = 0;
@@ -78,7 +78,7 @@ pub(super) fn speech(c: &mut Ctx) -> Vec<f64> {
         let f0 = f0_base * declination * bump * (1.0 + 0.01 * (TAU * 5.0 * t).sin());
         let source = voiced * c.harmonics(ph.step(f0, c.sr), f0, &amps);
         let mut y: f64 = formants.iter_mut().zip(FORMANT_GAIN).map(|(f, g)| g * f.process(source)).sum();
-        let noise = c.rng.noise();
+        let noise = c.rng.uniform(-1.0, 1.0);
         let f_env = if fricative && u < 0.25 { (PI * u / 0.25).sin() } else { 0.0 };
         y += 0.4 * f_env * fric.process(noise);
         *o = y;
@@ -92,28 +92,28 @@ pub(super) fn speech(c: &mut Ctx) -> Vec<f64> {
 pub(super) fn bark(c: &mut Ctx) -> Vec<f64> {
     let kind = c.variant % 3;
     let peak_f0 = match kind {
-        0 => c.rng.range(550.0, 950.0),
-        1 => c.rng.range(220.0, 420.0),
-        _ => c.rng.range(700.0, 1_100.0),
+        0 => c.rng.uniform(550.0, 950.0),
+        1 => c.rng.uniform(220.0, 420.0),
+        _ => c.rng.uniform(700.0, 1_100.0),
     };
     let formant_hz =
-        [c.rng.range(500.0, 1_100.0), c.rng.range(1_400.0, 2_300.0), c.rng.range(2_800.0, 4_200.0)];
-    let breath = c.rng.range(0.2, 0.6);
-    let bark_len = c.rng.range(0.09, 0.28);
-    let group = c.rng.int(1, 4);
+        [c.rng.uniform(500.0, 1_100.0), c.rng.uniform(1_400.0, 2_300.0), c.rng.uniform(2_800.0, 4_200.0)];
+    let breath = c.rng.uniform(0.2, 0.6);
+    let bark_len = c.rng.uniform(0.09, 0.28);
+    let group = c.rng.range_mod(1, 4);
     let mut events = Vec::new(); // (start, length)
     let mut t = 0.03;
     while t < c.secs() {
         for _ in 0..group {
-            let len = bark_len * c.rng.range(0.8, 1.2);
+            let len = bark_len * c.rng.uniform(0.8, 1.2);
             events.push((t, len));
-            t += len + c.rng.range(0.08, 0.25);
+            t += len + c.rng.uniform(0.08, 0.25);
         }
-        t += c.rng.range(0.2, 0.6);
+        t += c.rng.uniform(0.2, 0.6);
     }
     let amps = tilted(60, 1.0);
     let mut formants: Vec<Biquad> = formant_hz.iter().map(|f| Biquad::bandpass(c.sr, *f, 4.0)).collect();
-    let growl_f0 = c.rng.range(80.0, 140.0);
+    let growl_f0 = c.rng.uniform(80.0, 140.0);
     let mut ph = Phase::default();
     let mut out = c.zeros();
     let mut ev = 0;
@@ -136,7 +136,7 @@ pub(super) fn bark(c: &mut Ctx) -> Vec<f64> {
             (peak_f0, 0.0)
         };
         let voiced = c.harmonics(ph.step(f0, c.sr), f0, &amps);
-        let src = env * ((1.0 - breath) * voiced + breath * 2.0 * c.rng.noise());
+        let src = env * ((1.0 - breath) * voiced + breath * 2.0 * c.rng.uniform(-1.0, 1.0));
         *o = formants.iter_mut().map(|f| f.process(src)).sum();
     }
     out

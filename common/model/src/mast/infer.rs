@@ -164,7 +164,7 @@ impl Mast {
 
 #[cfg(test)]
 mod tests {
-    use mastavn_nn::Rng;
+    use mastavn_nn::{Random, Rng};
 
     use crate::mast::{Mast, MastConfig, Variant};
     use crate::{ActOut, ObsSpec, Policy, StepObs, ACTIONS};

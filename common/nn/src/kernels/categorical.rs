@@ -1,7 +1,7 @@
 //! Categorical distributions over rows of logits: entropy, sampling, argmax.
 
 use crate::kernels::softmax::log_softmax_row;
-use crate::rng::Rng;
+use crate::rng::{Random, Rng};
 use crate::tensor::Tensor;
 
 /// −Σ p log p from log-probabilities (terms with p = 0 contribute 0).
@@ -18,7 +18,7 @@ pub fn sample_categorical(logits: &Tensor, rng: &mut Rng) -> Vec<usize> {
         .chunks_exact(a)
         .map(|row| {
             log_softmax_row(row, &mut lp);
-            let u = rng.uniform() as f32;
+            let u = rng.unit() as f32;
             let mut acc = 0.0;
             for (i, l) in lp.iter().enumerate() {
                 acc += l.exp();
