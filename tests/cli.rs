@@ -458,32 +458,15 @@ fn bad_training_configs_name_the_key_and_start_nothing() {
     assert!(err.contains("cannot read config no-such-preset-or-file"), "{err}");
 }
 
-/// `bench sim --case miss` times each cache level on spectrogram misses only: what its
-/// counters say the timed calls met is what they were meant to meet.
+/// `bench sim` hands each case to the library that measures it (`mastavn_acoustics::bench`,
+/// `mastavn_run::bench`, whose tests check the numbers) and prints one JSON object per case
+/// and policy.
 #[test]
-fn bench_sim_miss_case_times_spectrogram_misses_by_cache_level() {
+fn bench_sim_prints_one_report_per_case_and_policy() {
     let out = ok(&["bench", "sim", "--set", "mp3d-like", "--case", "miss", "--seconds", "0.05", "--json"]);
     let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
-    assert_eq!(v["case"], "miss");
-    let count = v["observations_per_path"].as_u64().unwrap();
-    assert!(count > 0, "{out}");
-    assert_eq!(v["spectrogram_hits"], 0, "every timed call missed the spectrogram cache: {out}");
-    // Each listener's later sounds hit the level below, as do the 101 sounds that follow
-    // the first in the untimed warm-up of the source spectra.
-    assert_eq!(v["rir_spectrum_hits"].as_u64().unwrap(), count + 101, "{out}");
-    assert_eq!(v["rir_hits_without_rir_spectra"].as_u64().unwrap(), count + 101, "{out}");
-    for key in
-        ["rir_spectrum_hit_obs_per_s_per_core", "rir_hit_obs_per_s_per_core", "cold_obs_per_s_per_core"]
-    {
-        assert!(v[key].as_f64().unwrap() > 0.0, "{key}: {out}");
-    }
-}
-
-/// `bench sim --case stream` steps a config's training environments from cold caches
-/// under each stand-in policy and reports every cache level, over the window and its
-/// second half.
-#[test]
-fn bench_sim_stream_case_replays_a_configs_training_stream_per_policy() {
+    assert_eq!((&v["bench"], &v["case"], &v["set"]), (&"sim".into(), &"miss".into(), &"mp3d-like".into()));
+    assert!(v["observations_per_path"].as_u64().unwrap() > 0, "{out}");
     let dir = temp_dir("stream");
     let cfg = dir.file("tiny.toml");
     std::fs::write(&cfg, tiny("")).unwrap();
@@ -495,22 +478,10 @@ fn bench_sim_stream_case_replays_a_configs_training_stream_per_policy() {
             (&v["case"], &v["policy"], &v["set"]),
             (&"stream".into(), &policy.into(), &"mp3d-like".into())
         );
-        // Every step counts the tiny config's 2 environments × 2 agents.
+        // The tiny config's 2 environments × 2 agents, from the config the flag named.
         let steps = v["agent_steps"].as_u64().unwrap();
         assert!(steps > 0 && steps % 4 == 0, "{v}");
-        assert!(v["agent_steps_per_s_per_core"].as_f64().unwrap() > 0.0, "{v}");
-        for key in ["hit_rates", "second_half_hit_rates"] {
-            let rates = v[key].as_object().unwrap();
-            let names: Vec<&str> = rates.keys().map(|k| k.as_str()).collect();
-            assert_eq!(names.len(), 4, "{v}");
-            for name in ["spectrogram", "rir_spectrum", "rir", "source_spectrum"] {
-                let r = rates[name].as_f64().unwrap();
-                assert!((0.0..=1.0).contains(&r), "{name} {r}: {v}");
-            }
-        }
     }
-    // The oracle walks shortest paths and stops on the target: its episodes end.
-    assert!(lines[1]["episodes_ended"].as_u64().unwrap() > 0, "{out}");
 }
 
 #[test]

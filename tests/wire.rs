@@ -10,9 +10,10 @@
 //! Every wait is bounded, so a hang fails instead of stalling CI.
 
 use std::path::PathBuf;
-use std::process::{Child, Command};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
+use mastavn_wire::bench::Children;
 use mastavn_wire::layout::Reject;
 use mastavn_wire::{
     RolloutDims, RolloutLayout, RolloutReceiver, RolloutSender, SegmentStats, TransportError,
@@ -95,17 +96,6 @@ fn sender_process() {
     let deadline = Instant::now() + Duration::from_secs(60);
     while !ack_file(run).exists() && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-struct Children(Vec<Child>);
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
     }
 }
 

@@ -27,7 +27,7 @@ use serde::Serialize;
 use mastavn_acoustics::spectrogram::{N_FFT, POOL, ROWS};
 use mastavn_sim::hearing::Emission;
 use mastavn_sim::nav::{GoalField, Heading, Pose};
-use mastavn_sim::rng::Rng;
+use mastavn_sim::rng::{Random, Rng};
 use mastavn_sim::stats::{predict, ridge};
 use mastavn_sim::{Action, Split, World};
 
