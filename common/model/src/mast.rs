@@ -628,7 +628,8 @@ impl Policy for Mast {
     /// Cuts every environment's patches not cut yet: the buffers are made on
     /// this thread (see [`SegmentInputs`]) and filled on `threads` threads
     /// at once, each a contiguous run of environments (the first on this
-    /// thread; a default segment's 27 MB took ~10 ms on one).
+    /// thread; a segment of the training presets is tens of MB, milliseconds of
+    /// copying on one thread).
     fn prepare(&self, inputs: &SegmentInputs<'_>, threads: usize) -> Result<()> {
         let mut work: Vec<(usize, PatchBuffers)> = (0..inputs.envs())
             .filter(|&e| !inputs.is_cached(e))

@@ -134,7 +134,8 @@ impl Segment {
     /// [`Segment::read_payload`] with the observations (all but a few floats
     /// per agent-step) copied on `threads` threads at once, each a
     /// contiguous run of the per-step blocks (the first on this thread): a
-    /// default rollout's ~27 MB take ~4.5 ms on one thread of the learner.
+    /// rollout of the training presets is tens of MB, milliseconds of copying
+    /// on one thread of the learner.
     pub fn read_payload_on(&mut self, layout: &RolloutLayout, payload: &[f32], first: usize, threads: usize) {
         self.read_payload_parts(layout, payload, first, Some(threads));
     }

@@ -430,8 +430,8 @@ impl<'a> Parts<'a> {
 
 /// Runs `f` on every environment of `parts` on `threads` threads (the calling
 /// thread is one): each takes the next environment not yet taken, so a thread
-/// that meets a slow step (an uncached observation costs ~0.4 ms of impulse
-/// response and spectrogram, a cached one a few µs) does not hold the others
+/// that meets a slow step (an uncached observation costs about a millisecond of
+/// impulse response and spectrogram, a cached one a few µs) does not hold the others
 /// idle behind a fixed share. Environments are independent, so which thread
 /// steps one changes nothing in the results.
 fn for_each_env(threads: usize, mut parts: Parts<'_>, f: impl Fn(EnvSlot<'_>) + Sync) {

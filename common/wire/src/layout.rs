@@ -172,9 +172,9 @@ pub fn validate(
 }
 
 /// [`validate`] with the finiteness scan of the payload cut into `threads`
-/// contiguous shares scanned at once (the first on this thread): a default
-/// rollout is ~27 MB, ~5 ms of scanning on one thread of the learner while
-/// its other cores wait.
+/// contiguous shares scanned at once (the first on this thread): a rollout of
+/// the training presets is tens of MB, milliseconds of scanning on one thread
+/// of the learner while its other cores wait.
 pub fn validate_on(
     header: &RolloutHeader,
     payload: &[f32],
@@ -231,8 +231,8 @@ fn all_finite_on(xs: &[f32], threads: usize) -> bool {
 
 /// Whether no element is NaN or ±∞: those are the floats whose exponent bits are all set.
 /// Runs over chunks with a branch-free maximum of the exponent bits (which vectorises,
-/// unlike `iter().all(is_finite)`, whose early exit keeps it scalar: that took ~6 ms of
-/// the learner's serial time per 15 MB rollout), stopping at the first bad chunk.
+/// unlike `iter().all(is_finite)`, whose early exit keeps it scalar and several times
+/// slower), stopping at the first bad chunk.
 fn all_finite(xs: &[f32]) -> bool {
     const EXP: u32 = 0x7f80_0000;
     xs.chunks(4096).all(|c| c.iter().fold(0u32, |m, v| m.max(v.to_bits() & EXP)) < EXP)

@@ -244,8 +244,8 @@ impl RolloutSender {
 
     /// [`RolloutSender::loan`] with the payload zeroed on `threads` threads
     /// (the calling one and `threads − 1` scoped ones, each a contiguous
-    /// share): a default rollout is ~15 MB, and zeroing it on one thread
-    /// leaves an actor's other cores idle for milliseconds.
+    /// share): a rollout of the training presets is tens of MB, and zeroing
+    /// it on one thread leaves an actor's other cores idle for milliseconds.
     pub fn loan_on(&mut self, threads: usize) -> Result<RolloutLoan<'_>, TransportError> {
         let mut sample =
             self.publisher.loan_slice_uninit(self.layout.len).map_err(ipc("loan rollout sample"))?;
@@ -260,9 +260,9 @@ impl RolloutSender {
     /// holds zeros the first time this sender loans that sample's memory
     /// (zeroed on `threads` threads, as by [`RolloutSender::loan_on`]) and
     /// afterwards whatever this sender last wrote there — a rollout it sent
-    /// or gave up. It saves a pass over the sample per rollout: zeroing a
-    /// default rollout (~27 MB) took ~3 ms of an actor's time on its two
-    /// cores, between receiving weights and starting to collect.
+    /// or gave up. It saves a pass over the sample per rollout: milliseconds
+    /// of an actor's time on its cores, between receiving weights and
+    /// starting to collect.
     pub fn loan_overwrite_on(&mut self, threads: usize) -> Result<RolloutLoan<'_>, TransportError> {
         let mut sample =
             self.publisher.loan_slice_uninit(self.layout.len).map_err(ipc("loan rollout sample"))?;
