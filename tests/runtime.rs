@@ -366,6 +366,51 @@ fn sigterm_checkpoints_and_leaves_nothing_behind() {
     assert_eq!(header["__metadata__"]["mastavn.updates"].as_str(), Some(updates.to_string().as_str()));
 }
 
+/// SIGTERM to `train --inline`: it stops after the update under way, checkpoints every
+/// update it logged and skips the final evaluation; the distributed runtime resumes the
+/// checkpoint (one sync actor trains as the inline loop does) and finishes the budget.
+#[test]
+fn sigterm_to_an_inline_run_checkpoints_and_a_distributed_resume_finishes_it() {
+    let dir = temp_dir("interm");
+    let cfg = dir.path("long.toml");
+    std::fs::write(&cfg, tiny("").replace("total_env_steps = 96", "total_env_steps = 100000")).unwrap();
+    let out = dir.path("run");
+    let child = Command::new(env!("CARGO_BIN_EXE_mastavn"))
+        .args([
+            "train",
+            "--inline",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(dir.path("inline.log")).unwrap())
+        .spawn()
+        .expect("mastavn starts");
+    let mut run = Run { child, out: out.clone(), run_id: "inline".into() };
+    run.wait_updates(2);
+    signal(run.pid(), 15);
+    let (status, stdout, _) = run.finish();
+    assert!(status.success(), "an interrupted inline run exits cleanly: {status}");
+    let r: Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"));
+    assert_eq!(r["interrupted"], true, "{r}");
+    assert!(r["eval"].is_null(), "no final evaluation after a stop: {r}");
+    let logged = std::fs::read_to_string(out.join("metrics.jsonl")).unwrap().lines().count() as u64;
+    let ckpt = std::fs::read(out.join("checkpoint.safetensors")).unwrap();
+    let header_len = u64::from_le_bytes(ckpt[..8].try_into().unwrap()) as usize;
+    let header: Value = serde_json::from_slice(&ckpt[8..8 + header_len]).unwrap();
+    assert_eq!(header["__metadata__"]["mastavn.updates"].as_str(), Some(logged.to_string().as_str()));
+    // Two updates more (16 env steps each), resumed by one sync actor as the inline loop ran.
+    let budget = (logged + 2) * 16;
+    let short = tiny("").replace("total_env_steps = 96", &format!("total_env_steps = {budget}"));
+    let resumed = Run::start(&dir, "run", &short, &["--resume", "--actors", "1"]);
+    let r = succeeded(resumed);
+    assert_eq!(r["resumed_env_steps"].as_u64(), Some(logged * 16), "{r}");
+    assert_eq!(r["env_steps"].as_u64(), Some(budget), "{r}");
+}
+
 /// A launcher killed with SIGKILL takes its children with it and leaves
 /// stale shared memory; the next start cleans it, and `--resume` continues
 /// from the last checkpoint (losing at most one checkpoint interval) to the

@@ -9,6 +9,7 @@
 //! configured episode set, greedy actions.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -287,11 +288,15 @@ pub fn episode_counts(finished: &[EpisodeMetrics]) -> (u32, u32, f64) {
 /// to `checkpoint` on the config's schedule ([`Schedule`]) and at the end,
 /// and validates on the config's schedule ([`Validator`]; the best policy
 /// goes to `best.safetensors` beside the checkpoint); returns the trained
-/// policy and the report.
+/// policy and the report. When `stop` is set it stops before the next
+/// update, checkpoints the updates done (a distributed `--resume` with one
+/// sync actor continues them: it trains as this loop does) and skips the
+/// final evaluation.
 pub fn train_inline(
     cfg: &TrainConfig,
     checkpoint: Option<&Path>,
     init: Option<&Path>,
+    stop: &AtomicBool,
     mut on_update: impl FnMut(&UpdateLog),
 ) -> Result<(Box<dyn Policy>, TrainReport), TrainError> {
     let world = build_world(cfg, &[(cfg.eval.split, cfg.eval.sounds), Validator::sounds(cfg)])?;
@@ -307,7 +312,15 @@ pub fn train_inline(
     let mut book = Bookkeeper::new(cfg, validator, checkpoint, 0);
     let mut log = Vec::new();
     let mut env_steps = 0u64;
+    let mut interrupted = false;
     for u in 0..updates {
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            if u > 0 {
+                book.checkpoint(cfg, policy.as_ref(), &opt, u, env_steps, true)?;
+            }
+            break;
+        }
         collector.set_teacher_share(cfg.teacher_share(u, 1));
         let t = Instant::now();
         collector.collect(policy.as_ref())?;
@@ -335,8 +348,8 @@ pub fn train_inline(
         book.checkpoint(cfg, policy.as_ref(), &opt, u + 1, env_steps, u + 1 == updates)?;
     }
     let seconds = start.elapsed().as_secs_f64();
-    let eval = final_eval(cfg, &world, policy.as_ref())?;
-    Ok((policy, TrainReport { log, seconds, env_steps, eval }))
+    let eval = if interrupted { None } else { final_eval(cfg, &world, policy.as_ref())? };
+    Ok((policy, TrainReport { log, seconds, env_steps, interrupted, eval }))
 }
 
 #[cfg(test)]

@@ -5,6 +5,8 @@
 //! student must come to pick the teacher's action from what it sees and
 //! hears far more often than its initial weights do.
 
+use std::sync::atomic::AtomicBool;
+
 use mastavn_learner::train::train_inline;
 use mastavn_model::Policy;
 use mastavn_run::build::{build_policy, build_world, eval_episodes, obs_spec};
@@ -74,7 +76,7 @@ fn dagger_moves_the_students_agreement_with_the_teacher_up() {
         let world = build_world(&cfg, &[]).unwrap();
         let init = build_policy(&cfg, obs_spec(&world)).unwrap();
         let (sr0, agree0) = play(&cfg, &world, init.as_ref());
-        let (trained, report) = train_inline(&cfg, None, None, |_| {}).unwrap();
+        let (trained, report) = train_inline(&cfg, None, None, &AtomicBool::new(false), |_| {}).unwrap();
         let (sr, agree) = play(&cfg, &world, trained.as_ref());
         eprintln!("seed {seed}, playing alone: SR {sr0:.0} → {sr:.0}, agreement with the teacher {agree0:.1} → {agree:.1}");
         let log = &report.log;

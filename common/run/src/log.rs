@@ -57,7 +57,9 @@ pub struct TrainReport {
     pub seconds: f64,
     /// Environment steps taken.
     pub env_steps: u64,
-    /// The final evaluation, if configured.
+    /// Stopped (by its stop flag) before the budget was reached.
+    pub interrupted: bool,
+    /// The final evaluation, if configured and not interrupted.
     pub eval: Option<Summary>,
 }
 

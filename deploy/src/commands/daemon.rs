@@ -3,24 +3,14 @@
 //! SIGINT into a stop flag, optionally pins itself to a core, and runs the
 //! library loop.
 
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
-
 use anyhow::{Context, Result};
 
 use mastavn_actor::daemon::run_actor;
 use mastavn_learner::daemon::run_learner;
 use mastavn_run::RunSpec;
 
+use super::stop_flag;
 use crate::cli::{ActorArgs, LearnerArgs};
-
-fn stop_flag() -> Result<Arc<AtomicBool>> {
-    let flag = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(sig, flag.clone()).context("cannot install a signal handler")?;
-    }
-    Ok(flag)
-}
 
 /// Pins this process to `core` mod the number of cores.
 /// Pins this process (and the threads it starts later) to cores `first ..

@@ -1,7 +1,10 @@
 //! One module per subcommand; each turns flags into library calls and
 //! prints the result.
 
-use anyhow::Result;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
 
 use crate::cli::{BenchCommand, Cli, Command, FigureCommand, ScenesCommand, SoundsCommand};
 
@@ -44,4 +47,14 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Learner(a) => daemon::learner(a),
         Command::Actor(a) => daemon::actor(a),
     }
+}
+
+/// A flag SIGTERM and SIGINT set: the training loops stop at the next update boundary and
+/// checkpoint.
+fn stop_flag() -> Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, flag.clone()).context("cannot install a signal handler")?;
+    }
+    Ok(flag)
 }

@@ -303,7 +303,8 @@ fn run_inline(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
     let mut write_err = None;
     let checkpoint = a.out.join("checkpoint.safetensors");
     let progress = Progress::new(&cfg, cfg.updates_for(1));
-    let (policy, report) = train_inline(&cfg, Some(&checkpoint), a.init.as_deref(), |line| {
+    let stop = super::stop_flag()?;
+    let (policy, report) = train_inline(&cfg, Some(&checkpoint), a.init.as_deref(), &stop, |line| {
         progress.update(line);
         if let Err(e) = serde_json::to_writer(&mut metrics, line)
             .map_err(std::io::Error::other)
@@ -324,6 +325,7 @@ fn run_inline(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
         "env_steps_per_s": report.env_steps as f64 / report.seconds,
         "checkpoint": checkpoint,
         "init": a.init,
+        "interrupted": report.interrupted,
         "weights_hash": mastavn_run::flat::weights_hash(policy.params()),
         "eval": report.eval.as_ref().map(|s| eval_json(&cfg, s)),
     });
@@ -343,6 +345,14 @@ fn run_inline(a: &TrainArgs, cfg: TrainConfig) -> Result<()> {
     );
     if let Some(s) = &report.eval {
         print_eval(&cfg, s);
+    }
+    if report.interrupted {
+        println!(
+            "stopped by a signal; continue with `mastavn train --config {} --out {} --resume \
+             --actors 1` (the distributed runtime: one sync actor trains as --inline does)",
+            a.out.join("config.toml").display(),
+            a.out.display()
+        );
     }
     Ok(())
 }
