@@ -29,6 +29,7 @@ ROWS=(
   "random-walk-1-mp3d|mp3d-like|random-walk|1|—"
   "random-walk-2-mp3d|mp3d-like|random-walk|2|—"
   "mast-mp3d|mp3d-like|$C/mast-mp3d.safetensors|2|DAgger, 1.0M env steps (results/runs/mast-dagger-mp3d)"
+  "avnav-mp3d|mp3d-like|$C/avnav-mp3d.safetensors|2|AV-Nav, DAgger, 1.0M env steps (results/runs/avnav-dagger-mp3d)"
   "oracle-2-mp3d|mp3d-like|oracle|2|— (privileged: the map and the target)"
 )
 
