@@ -112,6 +112,15 @@ impl Convolver {
     /// [`Convolver::source_spectrum`]).
     pub fn second_from_spectrum(&mut self, spectrum: &[Complex<f32>], rir: &Rir, out: &mut [&mut [f32]]) {
         assert_eq!(out.len(), rir.channels, "one output per channel");
+        self.packed_from_spectrum(spectrum, rir);
+        self.unpack_into(out);
+    }
+
+    /// [`Convolver::second_from_spectrum`] with the second left packed as
+    /// `left + j·right` and unscaled: returns the samples and the scale (1/n) that
+    /// `second_from_spectrum` multiplies them by, for a reader that takes them in place
+    /// ([`crate::spectrogram::Spectrogram::compute_packed`]).
+    pub fn packed_from_spectrum(&mut self, spectrum: &[Complex<f32>], rir: &Rir) -> (&[Complex<f32>], f32) {
         assert_eq!(spectrum.len(), self.n, "spectrum length");
         let mut h = std::mem::take(&mut self.h);
         self.rir_spectrum(rir, &mut h);
@@ -120,7 +129,7 @@ impl Convolver {
         // both outputs from one inverse FFT, no unpacking needed.
         multiply(&mut h, spectrum);
         self.h = h;
-        self.inverse_into(out);
+        self.inverse()
     }
 
     /// The spectrum (length [`Convolver::fft_len`]) of `rir`'s channels packed as
@@ -148,16 +157,34 @@ impl Convolver {
         out: &mut [&mut [f32]],
     ) {
         assert!(out.len() == 1 || out.len() == 2, "one or two channels");
-        assert!(spectrum.len() == self.n && rir_spectrum.len() == self.n, "spectrum length");
-        multiply_into(&mut self.h, spectrum, rir_spectrum);
-        self.inverse_into(out);
+        self.packed_from_spectra(spectrum, rir_spectrum);
+        self.unpack_into(out);
     }
 
-    /// The inverse FFT of the product in `self.h`, scaled, its second written into `out`
-    /// (the real part into the first channel, the imaginary part into the second).
-    fn inverse_into(&mut self, out: &mut [&mut [f32]]) {
+    /// [`Convolver::second_from_spectra`] with the second left packed and unscaled, as
+    /// [`Convolver::packed_from_spectrum`] returns it.
+    pub fn packed_from_spectra(
+        &mut self,
+        spectrum: &[Complex<f32>],
+        rir_spectrum: &[Complex<f32>],
+    ) -> (&[Complex<f32>], f32) {
+        assert!(spectrum.len() == self.n && rir_spectrum.len() == self.n, "spectrum length");
+        multiply_into(&mut self.h, spectrum, rir_spectrum);
+        self.inverse()
+    }
+
+    /// The inverse FFT of the product in `self.h`, unscaled: the second's samples
+    /// (`left + j·right`) and the scale 1/n.
+    fn inverse(&mut self) -> (&[Complex<f32>], f32) {
         let (n, l, w) = (self.n, self.rir_len, self.window);
         self.ifft.process_with_scratch(&mut self.h, &mut self.scratch);
+        (&self.h[l - 1..l - 1 + w], 1.0 / n as f32)
+    }
+
+    /// The second [`Convolver::inverse`] left in `self.h`, scaled, written into `out` (the
+    /// real part into the first channel, the imaginary part into the second).
+    fn unpack_into(&self, out: &mut [&mut [f32]]) {
+        let (n, l, w) = (self.n, self.rir_len, self.window);
         let scale = 1.0 / n as f32;
         let y = &self.h[l - 1..l - 1 + w];
         for (c, o) in out.iter_mut().enumerate() {

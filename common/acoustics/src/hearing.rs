@@ -189,7 +189,7 @@ impl Acoustics {
     /// from (and to) the cache.
     fn spectrogram_of(&self, ws: &mut Workspace, rir: RirSide<'_>, sound: u32, step: u32, out: &mut [f32]) {
         let second = self.second_of(sound, step);
-        let Workspace { conv, spec, left, right, .. } = ws;
+        let Workspace { conv, spec, .. } = ws;
         let key = (sound, second);
         let x = self.sources.get(&key).unwrap_or_else(|| {
             let mut x = Vec::new();
@@ -198,12 +198,13 @@ impl Acoustics {
             self.sources.insert(key, x.clone(), x.len() * std::mem::size_of::<Complex<f32>>());
             x
         });
-        let outs = &mut [left.as_mut_slice(), right.as_mut_slice()];
-        match rir {
-            RirSide::Rir(rir) => conv.second_from_spectrum(&x, rir, outs),
-            RirSide::Spectrum(h) => conv.second_from_spectra(&x, h, outs),
-        }
-        spec.compute(&[left, right], out);
+        // The second read where the inverse FFT left it: the same bits as unpacking it
+        // into two channels first (`hear_uncached`).
+        let (y, scale) = match rir {
+            RirSide::Rir(rir) => conv.packed_from_spectrum(&x, rir),
+            RirSide::Spectrum(h) => conv.packed_from_spectra(&x, h),
+        };
+        spec.compute_packed(y, scale, out);
     }
 
     /// The RIR of `key` (heard by `listener`), from the cache or synthesised into it.

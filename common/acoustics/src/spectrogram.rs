@@ -40,7 +40,8 @@ pub fn shape(samples: usize, channels: usize) -> [usize; 3] {
 pub struct Spectrogram {
     fft: Arc<dyn Fft<f32>>,
     window: Vec<f32>,
-    padded: [Vec<f32>; 2],
+    /// A frame that reaches past either end of the signal, reflected, per channel.
+    edge: Box<[[f32; N_FFT]; 2]>,
     /// The frames of one pooled column, `POOL × N_FFT`, transformed in one call.
     buf: Vec<Complex<f32>>,
     scratch: Vec<Complex<f32>>,
@@ -72,7 +73,7 @@ impl Spectrogram {
         Spectrogram {
             fft,
             window,
-            padded: [Vec::new(), Vec::new()],
+            edge: Box::new([[0.0; N_FFT]; 2]),
             buf: vec![Complex::default(); POOL * N_FFT],
             scratch,
             planes: Box::new([[0.0; BINS]; 4]),
@@ -86,23 +87,24 @@ impl Spectrogram {
     pub fn compute(&mut self, channels: &[&[f32]], out: &mut [f32]) {
         let c = channels.len();
         assert!(c == 1 || c == 2, "1 or 2 channels");
-        let n = channels[0].len();
-        assert!(channels.iter().all(|x| x.len() == n), "channels of equal length");
+        assert!(channels.iter().all(|x| x.len() == channels[0].len()), "channels of equal length");
+        self.columns(Signal::Channels(channels), out);
+    }
+
+    /// [`Spectrogram::compute`] of two channels packed as `z = left + j·right`, each
+    /// channel multiplied by `scale` first (an unscaled inverse FFT's output, read in
+    /// place): the same observation, bit for bit, as `compute` of the two scaled channels.
+    pub fn compute_packed(&mut self, z: &[Complex<f32>], scale: f32, out: &mut [f32]) {
+        self.columns(Signal::Packed { z, scale }, out);
+    }
+
+    fn columns(&mut self, signal: Signal<'_>, out: &mut [f32]) {
+        let (n, c) = (signal.len(), signal.channels());
+        assert!(n > 0, "empty signal");
         let [rows, cols, _] = shape(n, c);
         assert_eq!(out.len(), rows * cols * c, "output size");
         let nf = frames(n);
         let half = N_FFT / 2;
-        for (ch, x) in channels.iter().enumerate() {
-            let p = &mut self.padded[ch];
-            // Every element is written below: no need to clear it first.
-            p.resize(n + 2 * half, 0.0);
-            p[half..half + n].copy_from_slice(x);
-            // numpy's "reflect": mirror without repeating the edge sample.
-            for i in 0..half {
-                p[half - 1 - i] = x[(i + 1).min(n - 1)];
-                p[half + n + i] = x[n.saturating_sub(2 + i)];
-            }
-        }
         let inv = 1.0 / (POOL * POOL) as f32;
         // One pooled column at a time: its (up to) POOL frames in one FFT call, each
         // frame's magnitudes summed into the column's rows as they come. A row's sum
@@ -112,10 +114,28 @@ impl Spectrogram {
             let first = col * POOL;
             let count = (nf - first).min(POOL);
             for f in 0..count {
-                let s = (first + f) * HOP;
-                let left = &self.padded[0][s..s + N_FFT];
-                let right = (c == 2).then(|| &self.padded[1][s..s + N_FFT]);
-                windowed(&mut self.buf[f * N_FFT..(f + 1) * N_FFT], &self.window, left, right);
+                // Frame t covers signal samples t·HOP − N/2 .. t·HOP + N/2: read in place
+                // inside the signal, through the reflected edge buffers at its ends.
+                let start = ((first + f) * HOP) as i64 - half as i64;
+                let buf = &mut self.buf[f * N_FFT..(f + 1) * N_FFT];
+                if start >= 0 && start as usize + N_FFT <= n {
+                    let s = start as usize;
+                    match signal {
+                        Signal::Channels(x) => {
+                            let right = (c == 2).then(|| &x[1][s..s + N_FFT]);
+                            windowed(buf, &self.window, &x[0][s..s + N_FFT], right);
+                        }
+                        Signal::Packed { z, scale } => {
+                            windowed_packed(buf, &self.window, &z[s..s + N_FFT], scale)
+                        }
+                    }
+                } else {
+                    let [left, right] = &mut *self.edge;
+                    for (k, (l, r)) in left.iter_mut().zip(right.iter_mut()).enumerate() {
+                        (*l, *r) = signal.at(reflect(start + k as i64, n));
+                    }
+                    windowed(buf, &self.window, &left[..], (c == 2).then_some(&right[..]));
+                }
             }
             self.fft.process_with_scratch(&mut self.buf[..count * N_FFT], &mut self.scratch);
             self.sums.iter_mut().for_each(|s| s.fill(0.0));
@@ -124,9 +144,7 @@ impl Spectrogram {
                 let right = (c == 2).then_some(&mut right[..]);
                 magnitudes(&self.buf[f * N_FFT..(f + 1) * N_FFT], &mut self.planes, left, right);
                 for (mags, sums) in self.mags[..c].iter().zip(self.sums.iter_mut()) {
-                    for (block, sum) in mags.chunks(POOL).zip(sums.iter_mut()) {
-                        *sum += block.iter().sum::<f32>();
-                    }
+                    pool_add(sums, mags);
                 }
             }
             for row in 0..rows {
@@ -135,6 +153,83 @@ impl Spectrogram {
                 }
             }
         }
+    }
+}
+
+/// The signal a spectrogram reads.
+#[derive(Clone, Copy)]
+enum Signal<'a> {
+    /// One or two equally long channels.
+    Channels(&'a [&'a [f32]]),
+    /// Two channels packed as `left + j·right`, each to be multiplied by `scale`.
+    Packed { z: &'a [Complex<f32>], scale: f32 },
+}
+
+impl Signal<'_> {
+    fn len(&self) -> usize {
+        match self {
+            Signal::Channels(x) => x[0].len(),
+            Signal::Packed { z, .. } => z.len(),
+        }
+    }
+
+    fn channels(&self) -> usize {
+        match self {
+            Signal::Channels(x) => x.len(),
+            Signal::Packed { .. } => 2,
+        }
+    }
+
+    /// Sample `i` of (left, right); right is 0 for one channel.
+    fn at(&self, i: usize) -> (f32, f32) {
+        match self {
+            Signal::Channels(x) => (x[0][i], x.get(1).map_or(0.0, |r| r[i])),
+            Signal::Packed { z, scale } => (z[i].re * scale, z[i].im * scale),
+        }
+    }
+}
+
+/// The sample that signal index `j` (which may lie outside `0..n`) reads under numpy's
+/// "reflect" padding by N/2 (mirrored without repeating the edge sample), clamped into the
+/// signal for signals shorter than the padding.
+fn reflect(j: i64, n: usize) -> usize {
+    if j < 0 {
+        ((-j) as usize).min(n - 1)
+    } else if j as usize >= n {
+        n.saturating_sub(2 + (j as usize - n))
+    } else {
+        j as usize
+    }
+}
+
+simd_dispatch! {
+    /// `sums[r] += ((m[4r] + m[4r+1]) + m[4r+2]) + m[4r+3]` over the pooled rows (the last
+    /// row's block holds only the Nyquist bin), in an AVX2 build when the CPU has it: each
+    /// block summed in bin order from zero, as `block.iter().sum()` does, so bit-identical.
+    fn pool_add(sums: &mut [f32; ROWS], mags: &[f32; BINS]) => pool_add_body
+}
+
+#[inline(always)]
+fn pool_add_body(sums: &mut [f32; ROWS], mags: &[f32; BINS]) {
+    const FULL: usize = BINS / POOL;
+    for (s, b) in sums[..FULL].iter_mut().zip(mags.chunks_exact(POOL)) {
+        *s += ((b[0] + b[1]) + b[2]) + b[3];
+    }
+    for (s, b) in sums[FULL..].iter_mut().zip(mags[FULL * POOL..].chunks(POOL)) {
+        *s += b.iter().sum::<f32>();
+    }
+}
+
+simd_dispatch! {
+    /// `buf = window ⊙ (scale·re(z) + j·scale·im(z))`: [`windowed`] of two scaled channels
+    /// read from their packed form (the same products in the same order, so the same bits).
+    fn windowed_packed(buf: &mut [Complex<f32>], window: &[f32], z: &[Complex<f32>], scale: f32) => windowed_packed_body
+}
+
+#[inline(always)]
+fn windowed_packed_body(buf: &mut [Complex<f32>], window: &[f32], z: &[Complex<f32>], scale: f32) {
+    for ((b, &w), v) in buf.iter_mut().zip(window).zip(z) {
+        *b = Complex::new((v.re * scale) * w, (v.im * scale) * w);
     }
 }
 
@@ -319,6 +414,48 @@ mod tests {
                 for (i, (x, y)) in out.iter().zip(&want).enumerate() {
                     assert_eq!(x.to_bits(), y.to_bits(), "n {n}, {c} channels, entry {i}: {x} vs {y}");
                 }
+            }
+        }
+    }
+
+    /// A packed, unscaled signal gives the observation of its two scaled channels, bit for
+    /// bit: long signals (frames read in place) and short ones (every frame through the
+    /// reflected edge buffers, some shorter than the padding).
+    #[test]
+    fn the_packed_signal_gives_the_bits_of_its_scaled_channels() {
+        let mut next = uniform(0x6a09_e667_f3bc_c908);
+        let mut s = Spectrogram::new();
+        let scale = 1.0 / 69_984.0;
+        for n in [44_100, 16_000, 3_999, 700, 300, 200, 3, 1] {
+            let z: Vec<Complex<f32>> = (0..n).map(|_| Complex::new(next() * 5e4, next() * 2e4)).collect();
+            let a: Vec<f32> = z.iter().map(|v| v.re * scale).collect();
+            let b: Vec<f32> = z.iter().map(|v| v.im * scale).collect();
+            let [rows, cols, c] = shape(n, 2);
+            let (mut want, mut got) = (vec![f32::NAN; rows * cols * c], vec![f32::NAN; rows * cols * c]);
+            s.compute(&[&a, &b], &mut want);
+            s.compute_packed(&z, scale, &mut got);
+            for (i, (x, y)) in got.iter().zip(&want).enumerate() {
+                assert_eq!(x.to_bits(), y.to_bits(), "n {n}, entry {i}: {x} vs {y}");
+            }
+        }
+    }
+
+    /// `reflect` reads, for every padded position, the sample that numpy's "reflect"
+    /// padding by N/2 puts there (clamped for signals shorter than the padding).
+    #[test]
+    fn reflect_reads_what_reflect_padding_puts_there() {
+        let half = N_FFT / 2;
+        for n in (1..40).chain([255, 256, 257, 511, 512, 513, 1000]) {
+            let mut padded = vec![usize::MAX; n + 2 * half];
+            for (i, p) in padded[half..half + n].iter_mut().enumerate() {
+                *p = i;
+            }
+            for i in 0..half {
+                padded[half - 1 - i] = (i + 1).min(n - 1);
+                padded[half + n + i] = n.saturating_sub(2 + i);
+            }
+            for (q, &want) in padded.iter().enumerate() {
+                assert_eq!(reflect(q as i64 - half as i64, n), want, "n {n}, padded index {q}");
             }
         }
     }
