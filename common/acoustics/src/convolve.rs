@@ -91,20 +91,17 @@ impl Convolver {
         assert!(!source.is_empty(), "empty source");
         let (n, l, w) = (self.n, self.rir_len, self.window);
         spectrum.clear();
-        spectrum.resize(n, Complex::default());
+        spectrum.reserve(n);
         let len = source.len() as i64;
         let first = step as i64 * w as i64 - (l as i64 - 1);
-        // Copy the cyclic window in runs up to the end of the source.
+        // The cyclic window in runs up to the end of the source, then the zero padding.
         let mut pos = first.rem_euclid(len) as usize;
-        let mut i = 0;
-        while i < w + l - 1 {
-            let run = (source.len() - pos).min(w + l - 1 - i);
-            for (v, &s) in spectrum[i..i + run].iter_mut().zip(&source[pos..pos + run]) {
-                *v = Complex::new(s, 0.0);
-            }
-            i += run;
+        while spectrum.len() < w + l - 1 {
+            let run = (source.len() - pos).min(w + l - 1 - spectrum.len());
+            spectrum.extend(source[pos..pos + run].iter().map(|&s| Complex::new(s, 0.0)));
             pos = 0;
         }
+        spectrum.resize(n, Complex::default());
         self.fft.process_with_scratch(spectrum, &mut self.scratch);
     }
 
@@ -139,9 +136,15 @@ impl Convolver {
         // The FFT input: the packed channels, then the zero padding.
         assert_eq!(rir.len, self.rir_len, "RIR length");
         let l = self.rir_len;
+        let left = &rir.data[..l];
         spectrum.clear();
-        spectrum.resize(l, Complex::default());
-        pack(spectrum, &rir.data[..l], (rir.channels == 2).then(|| &rir.data[l..2 * l]));
+        spectrum.reserve(self.n);
+        // Written once: the channels, then zeros (no zero fill under the channels).
+        if rir.channels == 2 {
+            spectrum.extend(left.iter().zip(&rir.data[l..2 * l]).map(|(&re, &im)| Complex::new(re, im)));
+        } else {
+            spectrum.extend(left.iter().map(|&re| Complex::new(re, 0.0)));
+        }
         spectrum.resize(self.n, Complex::default());
         self.fft.process_with_scratch(spectrum, &mut self.scratch);
     }
@@ -195,23 +198,6 @@ impl Convolver {
                 o.iter_mut().zip(y).for_each(|(v, z)| *v = z.im * scale);
             }
         }
-    }
-}
-
-simd_dispatch! {
-    /// `h = left + j·right` (`right` zero when `None`), in an AVX2 build when the CPU has it.
-    fn pack(h: &mut [Complex<f32>], left: &[f32], right: Option<&[f32]>) => pack_body
-}
-
-#[inline(always)]
-fn pack_body(h: &mut [Complex<f32>], left: &[f32], right: Option<&[f32]>) {
-    match right {
-        Some(right) => {
-            for ((v, &re), &im) in h.iter_mut().zip(left).zip(right) {
-                *v = Complex::new(re, im);
-            }
-        }
-        None => h.iter_mut().zip(left).for_each(|(v, &re)| *v = Complex::new(re, 0.0)),
     }
 }
 

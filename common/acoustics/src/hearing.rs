@@ -25,7 +25,8 @@ use mastavn_sim::scene::Scene;
 
 use crate::cache::{ByteLru, CacheStats};
 use crate::convolve::Convolver;
-use crate::rir::{render, tables, Rir, Tables};
+use crate::paths::Propagation;
+use crate::rir::{render, render_onto, tables, Rir, Tables};
 use crate::scene::{propagate, SceneAcoustics};
 use crate::spectrogram::{shape, Spectrogram};
 use crate::synth::ears_for;
@@ -161,10 +162,14 @@ impl Acoustics {
     }
 
     fn synthesise(&self, scene_index: usize, scene: &Scene, source: u32, listener: Pose, out: &mut Rir) {
-        let sa = self.scene_acoustics(scene_index, scene);
-        let prop =
-            propagate(scene, sa, scene.node_position(source), scene.node_position(listener.node), &self.cfg);
+        let prop = self.propagation(scene_index, scene, source, listener);
         render(&prop, ears_for(listener), &self.tables, out);
+    }
+
+    /// The paths and tail from `source` to `listener`.
+    fn propagation(&self, scene_index: usize, scene: &Scene, source: u32, listener: Pose) -> Propagation {
+        let sa = self.scene_acoustics(scene_index, scene);
+        propagate(scene, sa, scene.node_position(source), scene.node_position(listener.node), &self.cfg)
     }
 
     /// The observation computed from scratch: RIR synthesis, convolution
@@ -210,8 +215,10 @@ impl Acoustics {
     /// The RIR of `key` (heard by `listener`), from the cache or synthesised into it.
     fn rir(&self, key: RirKey, e: &Emission<'_>, listener: Pose) -> Arc<Rir> {
         self.rirs.get(&key).unwrap_or_else(|| {
+            // Zeroed once, by the allocation.
             let mut r = Rir::zeros(self.cfg.sample_rate, 2, self.cfg.len());
-            self.synthesise(e.scene_index, e.scene, e.source, listener, &mut r);
+            let prop = self.propagation(e.scene_index, e.scene, e.source, listener);
+            render_onto(&prop, ears_for(listener), &self.tables, &mut r);
             let r = Arc::new(r);
             self.rirs.insert(key, r.clone(), r.bytes());
             r

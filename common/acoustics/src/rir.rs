@@ -144,7 +144,13 @@ pub enum Ears {
 /// Renders `prop` into `out` (cleared first; its length and channel count
 /// are kept).
 pub fn render(prop: &Propagation, ears_of: Ears, tables: &Tables, out: &mut Rir) {
-    out.data.iter_mut().for_each(|v| *v = 0.0);
+    out.data.fill(0.0);
+    render_onto(prop, ears_of, tables, out);
+}
+
+/// [`render`] without the clearing: adds `prop`'s response onto `out` (for a response
+/// just made by [`Rir::zeros`], the same samples as `render`).
+pub fn render_onto(prop: &Propagation, ears_of: Ears, tables: &Tables, out: &mut Rir) {
     let fs = out.sample_rate as f64;
     let len = out.len;
     for p in &prop.paths {
