@@ -1,7 +1,7 @@
 //! Single-thread f32 GEMM peak through the crate's faer wrapper
 //! ([`mastavn_nn::bench::gemm_peak_gflops`]), for 1024×256×256 (the bench's reference) and three narrow products, then the
-//! weight gradients Xᵀ G of the default model's patch embeddings (audio 598 wide, visual
-//! 256) and of a 64-wide layer on operands not in cache
+//! weight gradients Xᵀ G of MAST's patch embeddings (audio 598 wide in the smoke config,
+//! 338 in the default's, visual 256) and of a 64-wide layer on operands not in cache
 //! ([`mastavn_nn::bench::weight_gradient_gflops`]): faer on the product as written
 //! against the wrapper's choice.
 //!
@@ -13,13 +13,13 @@ fn main() {
         let g = mastavn_nn::bench::gemm_peak_gflops(m, k, n, seconds);
         println!("gemm {m}x{k}x{n}: {g:.1} GFLOP/s");
     }
-    for (rows, m, n) in [(960, 598, 64), (1024, 256, 64), (1024, 64, 64)] {
+    for (rows, m, n) in [(960, 598, 64), (7680, 338, 64), (1024, 256, 64), (1024, 64, 64), (11776, 64, 64)] {
         let (faer, wrapper) = mastavn_nn::bench::weight_gradient_gflops(rows, m, n, seconds);
         println!("weight gradient X^T G, X {rows}x{m}, G {rows}x{n}, cold: faer as written {faer:.1}, gemm {wrapper:.1} GFLOP/s");
     }
-    // Attention's per-head products at MAST's encoder size (16 tokens, heads of 16) and its
-    // decoder's (2 agent queries, 62 keys): scores Q Kᵀ, P V, and backward's Pᵀ dO, dO Vᵀ,
-    // dS K, dSᵀ Q, each as attention reads its operands.
+    // Attention's per-head products at MAST's encoder sizes (16 visual tokens, 15 or 30
+    // audio tokens, heads of 16) and its decoder's (2 agent queries, 62 keys): scores Q Kᵀ,
+    // P V, and backward's Pᵀ dO, dO Vᵀ, dS K, dSᵀ Q, each as attention reads its operands.
     for (name, m, k, n, at, bt) in [
         ("Q K^T", 16, 16, 16, false, true),
         ("P V", 16, 16, 16, false, false),
@@ -27,6 +27,9 @@ fn main() {
         ("dS^T Q", 16, 16, 16, true, false),
         ("Q K^T", 15, 16, 15, false, true),
         ("P V", 15, 15, 16, false, false),
+        ("Q K^T", 30, 16, 30, false, true),
+        ("P V", 30, 30, 16, false, false),
+        ("P^T dO", 30, 30, 16, true, false),
         ("Q K^T", 2, 16, 62, false, true),
         ("P V", 2, 62, 16, false, false),
     ] {

@@ -14,6 +14,7 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
+use crate::gemm::lanes::Isa;
 use crate::gemm::{faer_gemm, faer_matmul, gemm, small, View};
 
 /// Floating-point operations of one (m×k)·(k×n) product: 2·m·k·n.
@@ -46,8 +47,8 @@ pub fn gemm_peak_gflops(m: usize, k: usize, n: usize, seconds: f64) -> f64 {
 /// GFLOP/s of a weight gradient dW += Xᵀ G (X [rows, m], G [rows, n], row-major, as a
 /// dense layer's backward forms it) on operands that are not in cache: each call takes
 /// the next of as many copies as fit in 64 MB (at least 2, at most 64). Returns (faer on
-/// the product as written, the crate's `gemm`, which computes a wide one as `(Gᵀ X)ᵀ`;
-/// see the `gemm` module).
+/// the product as written, the crate's `gemm`, which sums one over 64 rows or more in its own
+/// loop or computes it as `(Gᵀ X)ᵀ`; see the `gemm` module).
 pub fn weight_gradient_gflops(rows: usize, m: usize, n: usize, seconds: f64) -> (f64, f64) {
     if rows == 0 || m == 0 || n == 0 {
         return (0.0, 0.0);
@@ -79,8 +80,8 @@ pub fn weight_gradient_gflops(rows: usize, m: usize, n: usize, seconds: f64) -> 
 /// GFLOP/s of one small product dst = a·b (m×k by k×n, row-major, each operand read as
 /// stored or, with `a_trans`/`b_trans`, as the transpose of its storage, as attention's
 /// per-head products read theirs), in cache, in two turns: faer itself, then the crate's
-/// path (for M·N·K ≤ 16³ the `gemm` module's own loop, the same bits). Returns (faer,
-/// crate). Zero-sized products return zeros.
+/// path (for nano-gemm's sizes and up to 64 on every side the `gemm` module's own loop,
+/// the same bits). Returns (faer, crate). Zero-sized products return zeros.
 pub fn small_product_gflops(
     m: usize,
     k: usize,
@@ -116,7 +117,7 @@ pub fn small_product_builds_gflops(
     let probe = vec![0.0f32; (m * k).max(k * n)];
     let (a, b) = (View::new(&probe[..m * k], m, k), View::new(&probe[..k * n], k, n));
     let mut out = vec![0.0f32; m * n];
-    let isas = small::Isa::available();
+    let isas = Isa::available();
     if isas.is_empty() || m == 0 || !small::try_gemm_on(isas[0], &mut out, n, false, a, b, 1.0) {
         return Vec::new();
     }
@@ -224,20 +225,20 @@ mod tests {
     #[test]
     fn small_product_builds_are_timed_where_the_loop_takes_the_product() {
         let builds = small_product_builds_gflops(16, 16, 15, false, true, 0.01);
-        assert_eq!(builds.len(), small::Isa::available().len());
+        assert_eq!(builds.len(), Isa::available().len());
         for (name, rate) in &builds {
             assert!(rate.is_finite() && *rate > 0.0, "{name}: {rate}");
         }
-        // Past nano-gemm's bound and a matrix-vector product: faer's, so no builds.
-        assert!(small_product_builds_gflops(17, 16, 16, false, false, 0.01).is_empty());
+        // A side past the loop's 64 and a matrix-vector product: faer's, so no builds.
+        assert!(small_product_builds_gflops(65, 16, 16, false, false, 0.01).is_empty());
         assert!(small_product_builds_gflops(1, 16, 16, false, false, 0.01).is_empty());
         assert!(small_product_builds_gflops(0, 16, 16, false, false, 0.01).is_empty());
     }
 
     #[test]
     fn weight_gradient_rates_are_positive_for_both_forms() {
-        // 400 wide: the wrapper takes the transposed form.
-        let (faer, wrapper) = weight_gradient_gflops(8, 400, 4, 0.01);
+        // 64 rows deep: the wrapper takes the deep loop.
+        let (faer, wrapper) = weight_gradient_gflops(64, 400, 4, 0.01);
         assert!(faer.is_finite() && faer > 0.0 && wrapper.is_finite() && wrapper > 0.0, "{faer} {wrapper}");
         assert_eq!(weight_gradient_gflops(0, 400, 4, 0.01), (0.0, 0.0));
     }

@@ -5,17 +5,23 @@
 //! A *view* is (slice, rows, cols, row stride, transposed?): row-major storage whose element
 //! (i, j) sits at `i * stride + j`; `transposed` reads it as its transpose without copying.
 //!
-//! One kind of product does not go to faer as it comes: a **wide weight gradient** `Xᵀ G`
-//! with X [rows, m] and m ≥ [`WIDE_TRANSPOSED`] (the 598-wide audio patch embedding's) is
-//! computed as `(Gᵀ X)ᵀ` into a scratch block and added transposed. On an X that is not in
-//! cache (as in backward, long after the forward pass made it) faer ran the first form at
-//! ~45–50 GFLOP/s and the second at ~90
-//! (`cargo run --release -p mastavn-nn --example gemm_peak`, the "weight gradient" rows).
-//! Only over [`WIDE_MIN_ROWS`] rows or more: the scratch block is m × n, and a product over
-//! a few rows (a GRU's weight gradient of one step, 8 rows of 1024 × 1536) is cheaper than
-//! copying its output once more. AV-Nav's step-by-step GRU backward spent 38% of its
-//! learner's time in that copy (`perf` on `learner/examples/learn_fixed.rs`).
+//! Two kinds of product do not go to faer as they come, both weight gradients `Xᵀ G` (X
+//! [rows, m] read transposed, G [rows, n] as stored) over [`WIDE_MIN_ROWS`] rows or more:
+//! - up to [`deep::MAX_WIDTH`] columns of G (every MAST layer's), [`deep`]'s loop sums the
+//!   rows' outer products in place, without faer's copies of both operands;
+//! - wider, with m ≥ [`WIDE_TRANSPOSED`], the product is computed as `(Gᵀ X)ᵀ` into a
+//!   scratch block and added transposed: on an X that is not in cache (as in backward, long
+//!   after the forward pass made it) faer ran the first form of a 598-wide X at ~45–50
+//!   GFLOP/s and the second at ~90 (`cargo run --release -p mastavn-nn --example
+//!   gemm_peak`, the "weight gradient" rows).
+//!
+//! Neither over fewer rows: a product over a few rows (a GRU's weight gradient of one step,
+//! 8 rows of 1024 × 1536) is cheaper on faer than copying its output once more (AV-Nav's
+//! step-by-step GRU backward spent 38% of its learner's time in that copy; `perf` on
+//! `learner/examples/learn_fixed.rs`).
 
+pub(crate) mod deep;
+pub(crate) mod lanes;
 pub(crate) mod small;
 
 use std::cell::RefCell;
@@ -28,8 +34,8 @@ pub(crate) const WIDE_TRANSPOSED: usize = 384;
 
 /// ... when X has at least this many rows (the product's depth): below it the product costs
 /// fewer than 2·64 flops per output element, about what the transposed copy of that element
-/// costs.
-pub(crate) const WIDE_MIN_ROWS: usize = 64;
+/// costs. [`deep::MIN_DEPTH`] is the same bound.
+pub(crate) const WIDE_MIN_ROWS: usize = deep::MIN_DEPTH;
 
 /// A read-only row-major matrix view, optionally read transposed.
 #[derive(Clone, Copy)]
@@ -75,6 +81,12 @@ impl<'a> View<'a> {
         }
     }
 
+    /// Whether every element as stored (`rows × cols` at row stride `stride`, at least one
+    /// row) is inside the data.
+    fn fits(&self) -> bool {
+        self.stride >= self.cols && self.data.len() >= (self.rows - 1) * self.stride + self.cols
+    }
+
     fn as_faer(&self) -> MatRef<'a, f32> {
         let m = MatRef::from_row_major_slice_with_stride(self.data, self.rows, self.cols, self.stride);
         if self.trans {
@@ -97,6 +109,9 @@ pub(crate) fn gemm(
 ) {
     let (m, n) = (a.out_rows(), b.out_cols());
     debug_assert_eq!(a.out_cols(), b.out_rows(), "gemm inner dimensions");
+    if deep::try_gemm(dst, dst_stride, accumulate, a, b, alpha) {
+        return;
+    }
     if a.trans && !b.trans && m >= WIDE_TRANSPOSED && a.out_cols() >= WIDE_MIN_ROWS {
         SCRATCH.with_borrow_mut(|t| {
             t.clear();
@@ -139,8 +154,9 @@ thread_local! {
     static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
 
-/// [`gemm`]'s product exactly as faer computes it: the small ones faer hands to nano-gemm
-/// through [`small`]'s loop (the same bits without the per-call cost), the rest on faer.
+/// [`gemm`]'s product exactly as faer computes it: the small ones (nano-gemm's sizes, and up to
+/// 64 on every side) through [`small`]'s loop (the same bits without the per-call cost), the rest
+/// on faer.
 pub(crate) fn faer_gemm(
     dst: &mut [f32],
     dst_stride: usize,
@@ -218,15 +234,15 @@ mod tests {
     }
 
     #[test]
-    fn wide_weight_gradients_take_the_transposed_form_and_match_loops() {
-        // X [rows, m] read transposed times G [rows, n], m at and past the threshold, into a
-        // strided dst whose spare columns must stay untouched; set and accumulate, alpha ≠ 1;
-        // n within one tile and across three (the last partial); rows below and at the
-        // depth the transposed form needs.
+    fn weight_gradients_take_their_forms_and_match_loops() {
+        // X [rows, m] read transposed times G [rows, n], m at and past the wide threshold,
+        // into a strided dst whose spare columns must stay untouched; set and accumulate,
+        // alpha ≠ 1; n within the deep loop's bound and past it (the transposed form, its
+        // last tile partial); rows below and at the depth either form needs.
         for (rows, m, n) in [7, WIDE_MIN_ROWS, WIDE_MIN_ROWS + 3].into_iter().flat_map(|rows| {
             [WIDE_TRANSPOSED - 1, WIDE_TRANSPOSED, WIDE_TRANSPOSED + 5]
                 .into_iter()
-                .flat_map(move |m| [(rows, m, 3), (rows, m, 2 * TILE + 6)])
+                .flat_map(move |m| [(rows, m, 3), (rows, m, deep::MAX_WIDTH + 2 * TILE + 6)])
         }) {
             let x: Vec<f32> = (0..rows * m).map(|i| ((i * 37 % 101) as f32 - 50.0) * 0.01).collect();
             let g: Vec<f32> = (0..rows * n).map(|i| ((i * 53 % 97) as f32 - 48.0) * 0.1).collect();

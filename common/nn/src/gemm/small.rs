@@ -2,20 +2,23 @@
 //!
 //! faer 0.24 hands every product with M·N·K ≤ 16³ (and M, N, K ≥ 2) to nano-gemm, which
 //! plans the call, picks microkernels, and copies its left operand element by element when
-//! that is not column-major. At MAST's per-head attention sizes (16×16×16 scores, 2×16×62
-//! decoder scores, …) the plan, dispatch and copy cost about as much as the arithmetic
-//! (`examples/gemm_peak.rs`, its "small" rows, times both paths in one process). This
-//! module runs those products as one loop over register tiles instead, an operand read
+//! that is not column-major; larger ones it plans, packs and blocks itself. At MAST's
+//! per-head attention sizes (16×16×16 and 30×30×16 scores, 2×16×62 decoder scores, …) the
+//! plan, dispatch and copies cost about as much as the arithmetic (`examples/gemm_peak.rs`,
+//! its "small" rows, times both paths in one process). This module runs the products of
+//! up to 64 on every side as one loop over register tiles instead, an operand read
 //! transposed packed 8 × 8 at a time through the registers, with each output element's
-//! arithmetic exactly as nano-gemm's microkernels do it, AVX2 and AVX-512 alike (faer
-//! transposes a row-major product so that nano-gemm's lanes run along our output's
-//! columns; the order of the lanes never changes an element):
+//! arithmetic exactly as faer's path for its size does it, AVX2 and AVX-512 alike (faer
+//! transposes a row-major product so that its lanes run along our output's columns; the
+//! order of the lanes never changes an element):
 //!
-//! - acc = b[0,j]·a[i,0], then acc = fma(b[k,j], a[i,k], acc) for k = 1..K when K ≤ 16
-//!   (its fixed-depth kernels); from +0 with an fma for every k when K > 16 (its
-//!   any-depth kernel starts from zeroed registers, which differs from the first form only
-//!   in the sign of a sum of zeros);
-//! - replace: dst = α·acc; accumulate: dst = fma(α, acc, dst), one rounding.
+//! - nano-gemm (M·N·K ≤ 16³): acc = b[0,j]·a[i,0], then acc = fma(b[k,j], a[i,k], acc) for
+//!   k = 1..K when K ≤ 16 (its fixed-depth kernels); from +0 with an fma for every k when
+//!   K > 16 (its any-depth kernel starts from zeroed registers, which differs from the
+//!   first form only in the sign of a sum of zeros); replace: dst = α·acc; accumulate:
+//!   dst = fma(α, acc, dst), one rounding;
+//! - faer's own kernels (larger products): from +0 with an fma for every k; replace:
+//!   dst = α·acc; accumulate: dst = dst + α·acc, the product rounded before the sum.
 //!
 //! nano-gemm cuts the depth into blocks of 64 when it copies its operand, and then
 //! accumulates block by block, so products deeper than [`MAX_DEPTH`] stay with faer, as do
@@ -26,6 +29,7 @@
 
 use std::mem::MaybeUninit;
 
+use super::lanes::Isa;
 use super::View;
 
 /// faer's bound on M·N·K for nano-gemm (`NANO_GEMM_THRESHOLD`, 16³).
@@ -34,12 +38,40 @@ const NANO_LIMIT: usize = 16 * 16 * 16;
 /// The deepest product taken here (nano-gemm's depth block when it copies an operand).
 const MAX_DEPTH: usize = 64;
 
+/// The longest side of a product past nano-gemm's sizes taken here.
+const MAX_SIDE: usize = 64;
+
 /// Depths up to this run nano-gemm's fixed-depth kernels (first product a multiply).
 const FIXED_DEPTH: usize = 16;
 
-/// Floats of the packed `b` (K rows of N padded to whole vectors): M ≥ 2, so K·N ≤
-/// NANO_LIMIT / 2, and the padding adds at most 7 per row.
-const PACK: usize = NANO_LIMIT / 2 + 7 * MAX_DEPTH;
+/// Floats of the packed `b` (K rows of N padded to whole vectors): K ≤ MAX_DEPTH and
+/// N ≤ MAX_SIDE, a multiple of the widest padding.
+const PACK: usize = MAX_DEPTH * MAX_SIDE;
+
+/// Whose arithmetic a product's elements follow (see the module's header).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Form {
+    /// nano-gemm's (M·N·K ≤ 16³).
+    Nano,
+    /// faer's own kernels.
+    Faer,
+}
+
+impl Form {
+    /// The form faer computes an m×n×k product in, if the loop here takes it.
+    fn of(m: usize, n: usize, k: usize) -> Option<Form> {
+        // M or N of 1 goes to faer's matrix-vector code and K of 1 to its rank update.
+        if m < 2 || n < 2 || !(2..=MAX_DEPTH).contains(&k) {
+            None
+        } else if m * n * k <= NANO_LIMIT {
+            Some(Form::Nano)
+        } else if m <= MAX_SIDE && n <= MAX_SIDE {
+            Some(Form::Faer)
+        } else {
+            None
+        }
+    }
+}
 
 /// Computes `dst = alpha·a·b` or `dst += alpha·a·b` (as [`super::faer_gemm`]) if faer would
 /// send the product to nano-gemm and this CPU runs the loop here (its widest build);
@@ -55,42 +87,6 @@ pub(super) fn try_gemm(
     match Isa::best() {
         Some(isa) => run(isa, dst, dst_stride, accumulate, a, b, alpha),
         None => false,
-    }
-}
-
-/// The instruction sets the loop has a build for.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum Isa {
-    /// 8 lanes (AVX2 and FMA).
-    Avx2,
-    /// 16 lanes (AVX-512F, with AVX2 and FMA for the packing).
-    Avx512,
-}
-
-impl Isa {
-    /// The widest build this CPU runs, if any.
-    fn best() -> Option<Isa> {
-        Isa::available().last().copied()
-    }
-
-    /// Every build this CPU runs, narrowest first.
-    pub(crate) fn available() -> &'static [Isa] {
-        #[cfg(target_arch = "x86_64")]
-        {
-            use std::arch::is_x86_feature_detected as has;
-            if has!("avx2") && has!("fma") {
-                return if has!("avx512f") { &[Isa::Avx2, Isa::Avx512] } else { &[Isa::Avx2] };
-            }
-        }
-        &[]
-    }
-
-    /// The build's name as the benches print it.
-    pub(crate) fn name(self) -> &'static str {
-        match self {
-            Isa::Avx2 => "avx2",
-            Isa::Avx512 => "avx512",
-        }
     }
 }
 
@@ -120,13 +116,12 @@ fn run(
     alpha: f32,
 ) -> bool {
     let (m, k, n) = (a.out_rows(), a.out_cols(), b.out_cols());
-    // M or N of 1 goes to faer's matrix-vector code and K of 1 to its rank update.
-    if m < 2 || n < 2 || !(2..=MAX_DEPTH).contains(&k) || m * n * k > NANO_LIMIT {
+    let Some(form) = Form::of(m, n, k) else {
         return false;
-    }
+    };
     #[cfg(target_arch = "x86_64")]
     {
-        assert!(fits(&a) && fits(&b), "gemm operand view past its data");
+        assert!(a.fits() && b.fits(), "gemm operand view past its data");
         assert!(dst_stride >= n && dst.len() >= (m - 1) * dst_stride + n, "gemm output past its data");
         let (ars, acs) = if a.trans { (1, a.stride) } else { (a.stride, 1) };
         let mut packed = [MaybeUninit::<f32>::uninit(); PACK];
@@ -135,8 +130,9 @@ fn run(
             // to whole vectors, so that the loop's lanes are contiguous.
             let padded = n.next_multiple_of(8);
             debug_assert!(k * padded <= PACK);
-            // SAFETY: AVX2 is present; the k × padded block fits `packed` (K·N ≤ NANO_LIMIT/2
-            // and K ≤ MAX_DEPTH), and the source reads stay inside the view checked above.
+            // SAFETY: AVX2 is present; the k × padded block fits `packed` (K ≤ MAX_DEPTH and
+            // N ≤ MAX_SIDE, or M ≥ 2 so K·N ≤ NANO_LIMIT/2 with at most 7 lanes of padding per
+            // row), and the source reads stay inside the view checked above.
             unsafe {
                 avx2::pack_transposed(b.data.as_ptr(), b.stride, k, n, packed.as_mut_ptr().cast(), padded)
             };
@@ -144,7 +140,7 @@ fn run(
         } else {
             (b.data.as_ptr(), b.stride)
         };
-        let shape = Shape { m, n, k, ars, acs, bs, ds: dst_stride };
+        let shape = Shape { m, n, k, ars, acs, bs, ds: dst_stride, form };
         // SAFETY: the ISA's features are present (the callers' check: `Isa::best` or
         // `Isa::available`); every index the loop reads or writes lies inside the views just
         // checked, or inside the k packed rows, whose first n lanes are all written (the
@@ -166,14 +162,9 @@ fn run(
     }
 }
 
-/// Whether every element of `v` as stored (`rows × cols` at row stride `stride`) is inside
-/// its data.
-fn fits(v: &View<'_>) -> bool {
-    v.stride >= v.cols && v.data.len() >= (v.rows - 1) * v.stride + v.cols
-}
-
 /// A product's dimensions and strides: a [m, k] read as `a[i, kk] = a[i·ars + kk·acs]`,
-/// b [k, n] with unit column stride and row stride `bs`, dst [m, n] at row stride `ds`.
+/// b [k, n] with unit column stride and row stride `bs`, dst [m, n] at row stride `ds`,
+/// each element computed in `form`.
 #[derive(Clone, Copy)]
 struct Shape {
     m: usize,
@@ -183,73 +174,15 @@ struct Shape {
     acs: usize,
     bs: usize,
     ds: usize,
+    form: Form,
 }
 
 /// The loop, generic over the vector it runs on: each build below instantiates it inside
 /// a function compiled for its instruction set, which everything here is inlined into.
 #[cfg(target_arch = "x86_64")]
-mod lanes {
-    use super::{Shape, FIXED_DEPTH};
-
-    /// A vector of `L` f32 lanes and its operations, as intrinsics of one instruction set.
-    ///
-    /// # Safety
-    ///
-    /// Every method requires the CPU features of the vector's instruction set (AVX2 and FMA
-    /// for `__m256`, AVX-512F for `__m512`): the callers check them (`Isa::best` or
-    /// `Isa::available`) before entering a function compiled for them. [`Lanes::load`] and
-    /// [`Lanes::store`] also require `p` to be valid for reads (writes) of every lane the
-    /// mask selects (all `L` lanes without a mask).
-    pub(super) trait Lanes: Copy {
-        /// Lanes of a vector.
-        const L: usize;
-        /// Which lanes a partial vector's loads and stores touch.
-        type Mask: Copy;
-        /// Lanes `0..tail`, for `tail` in `1..L`.
-        ///
-        /// # Safety
-        ///
-        /// The instruction set's features are present.
-        unsafe fn tail_mask(tail: usize) -> Self::Mask;
-        /// All lanes 0.
-        ///
-        /// # Safety
-        ///
-        /// The instruction set's features are present.
-        unsafe fn zero() -> Self;
-        /// Every lane `x`.
-        ///
-        /// # Safety
-        ///
-        /// The instruction set's features are present.
-        unsafe fn splat(x: f32) -> Self;
-        /// A vector from `p`, masked lanes read as 0 and touching no memory.
-        ///
-        /// # Safety
-        ///
-        /// The instruction set's features are present, and `p` is valid for reads of the
-        /// lanes the mask selects (all `L` without one).
-        unsafe fn load(p: *const f32, mask: Option<Self::Mask>) -> Self;
-        /// `v` to `p`, masked lanes left as they are.
-        ///
-        /// # Safety
-        ///
-        /// The instruction set's features are present, and `p` is valid for writes of the
-        /// lanes the mask selects (all `L` without one).
-        unsafe fn store(p: *mut f32, v: Self, mask: Option<Self::Mask>);
-        /// Lanewise `a·b`.
-        ///
-        /// # Safety
-        ///
-        /// The instruction set's features are present.
-        unsafe fn mul(a: Self, b: Self) -> Self;
-        /// `a·b + c`, one rounding.
-        ///
-        /// # Safety
-        ///
-        /// The instruction set's features are present.
-        unsafe fn fma(a: Self, b: Self, c: Self) -> Self;
-    }
+mod tiles {
+    use super::{Form, Shape, FIXED_DEPTH};
+    use crate::gemm::lanes::Lanes;
 
     /// The whole product: columns a pair of vectors at a time in tiles of 4 rows while two
     /// or more vectors are left, then one vector in tiles of 8 rows (eight fma chains in
@@ -319,7 +252,7 @@ mod lanes {
             let masks: [Option<V::Mask>; C] = std::array::from_fn(|c| if c + 1 == C { last } else { None });
             let mut acc = [[V::zero(); C]; RR];
             let mut kk = 0;
-            if s.k <= FIXED_DEPTH {
+            if s.k <= FIXED_DEPTH && s.form == Form::Nano {
                 let bv: [V; C] = std::array::from_fn(|c| V::load(b.add(c * V::L), masks[c]));
                 for (r, acc) in acc.iter_mut().enumerate() {
                     let av = V::splat(*a.add(r * s.ars));
@@ -344,7 +277,11 @@ mod lanes {
             for (r, acc) in acc.iter().enumerate() {
                 for c in 0..C {
                     let p = dst.add(r * s.ds + c * V::L);
-                    let v = if add { V::fma(al, acc[c], V::load(p, masks[c])) } else { V::mul(al, acc[c]) };
+                    let v = match (add, s.form) {
+                        (false, _) => V::mul(al, acc[c]),
+                        (true, Form::Nano) => V::fma(al, acc[c], V::load(p, masks[c])),
+                        (true, Form::Faer) => V::add(V::load(p, masks[c]), V::mul(al, acc[c])),
+                    };
                     V::store(p, v, masks[c]);
                 }
             }
@@ -357,73 +294,11 @@ mod lanes {
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::lanes::{self, Lanes};
-    use super::Shape;
+    use super::{tiles, Shape};
+    use crate::gemm::lanes::Lanes;
 
     /// Lanes of a vector.
     const L: usize = 8;
-
-    impl Lanes for __m256 {
-        const L: usize = L;
-        type Mask = __m256i;
-
-        #[inline(always)]
-        unsafe fn tail_mask(tail: usize) -> __m256i {
-            // SAFETY: the caller holds the instruction set's features (the trait's contract).
-            unsafe {
-                let idx = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-                _mm256_cmpgt_epi32(_mm256_set1_epi32(tail as i32), idx)
-            }
-        }
-
-        #[inline(always)]
-        unsafe fn zero() -> Self {
-            // SAFETY: the caller holds the instruction set's features (the trait's contract).
-            unsafe { _mm256_setzero_ps() }
-        }
-
-        #[inline(always)]
-        unsafe fn splat(x: f32) -> Self {
-            // SAFETY: the caller holds the instruction set's features (the trait's contract).
-            unsafe { _mm256_set1_ps(x) }
-        }
-
-        #[inline(always)]
-        unsafe fn load(p: *const f32, mask: Option<__m256i>) -> Self {
-            // SAFETY: the caller holds the instruction set's features and `p` is valid for the
-            // lanes the mask selects (the trait's contract).
-            unsafe {
-                match mask {
-                    Some(m) => _mm256_maskload_ps(p, m),
-                    None => _mm256_loadu_ps(p),
-                }
-            }
-        }
-
-        #[inline(always)]
-        unsafe fn store(p: *mut f32, v: Self, mask: Option<__m256i>) {
-            // SAFETY: the caller holds the instruction set's features and `p` is valid for the
-            // lanes the mask selects (the trait's contract).
-            unsafe {
-                match mask {
-                    Some(m) => _mm256_maskstore_ps(p, m, v),
-                    None => _mm256_storeu_ps(p, v),
-                }
-            }
-        }
-
-        #[inline(always)]
-        unsafe fn mul(a: Self, b: Self) -> Self {
-            // SAFETY: the caller holds the instruction set's features (the trait's contract).
-            unsafe { _mm256_mul_ps(a, b) }
-        }
-
-        #[inline(always)]
-        unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
-            // SAFETY: the caller holds the instruction set's features (the trait's contract).
-            unsafe { _mm256_fmadd_ps(a, b, c) }
-        }
-    }
 
     /// The whole product on 8 lanes ([`lanes::product`]).
     #[target_feature(enable = "avx2,fma")]
@@ -436,7 +311,7 @@ mod avx2 {
         add: bool,
     ) {
         // SAFETY: this function's features are `__m256`'s, and the views are the caller's contract.
-        unsafe { lanes::product::<__m256>(s, dst, a, b, alpha, add) }
+        unsafe { tiles::product::<__m256>(s, dst, a, b, alpha, add) }
     }
 
     /// `dst[kk·padded + j] = src[j·stride + kk]` for kk < k, j < n (a transposed copy, 8 × 8
@@ -520,66 +395,7 @@ mod avx2 {
 mod avx512 {
     use std::arch::x86_64::*;
 
-    use super::lanes::{self, Lanes};
-    use super::Shape;
-
-    impl Lanes for __m512 {
-        const L: usize = 16;
-        type Mask = __mmask16;
-
-        #[inline(always)]
-        unsafe fn tail_mask(tail: usize) -> __mmask16 {
-            (1u16 << tail) - 1
-        }
-
-        #[inline(always)]
-        unsafe fn zero() -> Self {
-            // SAFETY: the caller holds the instruction set's features (the trait's contract).
-            unsafe { _mm512_setzero_ps() }
-        }
-
-        #[inline(always)]
-        unsafe fn splat(x: f32) -> Self {
-            // SAFETY: the caller holds the instruction set's features (the trait's contract).
-            unsafe { _mm512_set1_ps(x) }
-        }
-
-        #[inline(always)]
-        unsafe fn load(p: *const f32, mask: Option<__mmask16>) -> Self {
-            // SAFETY: the caller holds the instruction set's features and `p` is valid for the
-            // lanes the mask selects (the trait's contract).
-            unsafe {
-                match mask {
-                    Some(m) => _mm512_maskz_loadu_ps(m, p),
-                    None => _mm512_loadu_ps(p),
-                }
-            }
-        }
-
-        #[inline(always)]
-        unsafe fn store(p: *mut f32, v: Self, mask: Option<__mmask16>) {
-            // SAFETY: the caller holds the instruction set's features and `p` is valid for the
-            // lanes the mask selects (the trait's contract).
-            unsafe {
-                match mask {
-                    Some(m) => _mm512_mask_storeu_ps(p, m, v),
-                    None => _mm512_storeu_ps(p, v),
-                }
-            }
-        }
-
-        #[inline(always)]
-        unsafe fn mul(a: Self, b: Self) -> Self {
-            // SAFETY: the caller holds the instruction set's features (the trait's contract).
-            unsafe { _mm512_mul_ps(a, b) }
-        }
-
-        #[inline(always)]
-        unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
-            // SAFETY: the caller holds the instruction set's features (the trait's contract).
-            unsafe { _mm512_fmadd_ps(a, b, c) }
-        }
-    }
+    use super::{tiles, Shape};
 
     /// The whole product on 16 lanes ([`lanes::product`]).
     #[target_feature(enable = "avx512f,avx2,fma")]
@@ -592,7 +408,7 @@ mod avx512 {
         add: bool,
     ) {
         // SAFETY: this function's features are `__m512`'s, and the views are the caller's contract.
-        unsafe { lanes::product::<__m512>(s, dst, a, b, alpha, add) }
+        unsafe { tiles::product::<__m512>(s, dst, a, b, alpha, add) }
     }
 }
 
@@ -674,10 +490,11 @@ mod tests {
         }
     }
 
-    /// Whether this machine takes an m×n×k product here: faer's nano-gemm sizes, on AVX2
-    /// with FMA.
+    /// Whether this machine takes an m×n×k product here: faer's nano-gemm sizes and the
+    /// products of up to 64 on every side, on AVX2 with FMA.
     fn taken_here(m: usize, n: usize, k: usize) -> bool {
-        let sizes = m >= 2 && n >= 2 && (2..=MAX_DEPTH).contains(&k) && m * n * k <= NANO_LIMIT;
+        let sides = m * n * k <= 4096 || (m <= 64 && n <= 64);
+        let sizes = m >= 2 && n >= 2 && (2..=64).contains(&k) && sides;
         #[cfg(target_arch = "x86_64")]
         let cpu = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
         #[cfg(not(target_arch = "x86_64"))]
@@ -709,11 +526,31 @@ mod tests {
     }
 
     #[test]
+    fn products_past_nano_gemms_sizes_have_faers_bits() {
+        // faer's own kernels: every tail width and tile height around the vectors' sizes, up
+        // to 64 on every side, and MAST's encoder attention (30 audio tokens, heads of 16).
+        let sides = [2, 3, 7, 8, 9, 15, 16, 17, 24, 30, 31, 33, 47, 62, 64];
+        for &m in &sides {
+            for &n in &sides {
+                for k in [2, 3, 15, 16, 17, 30, 32, 33, 63, 64] {
+                    if m * n * k > NANO_LIMIT {
+                        check(m, n, k, (m * 4096 + n * 64 + k) as u64);
+                    }
+                }
+            }
+        }
+        for (m, n, k) in [(30, 30, 16), (30, 16, 30), (16, 30, 30), (2, 92, 16), (92, 2, 16), (65, 64, 64)] {
+            check(m, n, k, 11);
+        }
+    }
+
+    #[test]
     fn products_faer_keeps_are_left_untouched() {
         let d = values(4096, 3);
         let mut out = vec![1.0f32; 4096];
-        // M·N·K past the bound, depth past 64, and a matrix-vector product.
-        for (m, n, k) in [(17, 16, 16), (2, 2, 65), (1, 16, 16), (16, 1, 16), (16, 16, 1)] {
+        // A side past 64 with M·N·K past nano-gemm's bound, depth past 64, and a
+        // matrix-vector product.
+        for (m, n, k) in [(65, 16, 16), (16, 65, 16), (2, 2, 65), (1, 16, 16), (16, 1, 16), (16, 16, 1)] {
             let (a, b) = (View::new(&d[..m * k], m, k), View::new(&d[..k * n], k, n));
             assert!(!try_gemm(&mut out, n, false, a, b, 1.0), "{m}x{n}x{k}");
             for &isa in Isa::available() {

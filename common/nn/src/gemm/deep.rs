@@ -1,0 +1,428 @@
+//! Weight gradients over many rows, `dW = α·Xᵀ G` (or `dW += α·Xᵀ G`) with X [rows, m]
+//! and G [rows, n] row-major, as a dense layer's backward forms them: row r of the batch
+//! adds the outer product of X's row r and G's row r to every element of dW.
+//!
+//! Backward reaches these operands long after the forward pass made them, out of cache;
+//! there faer ran MAST's at 53–130 GFLOP/s, the 7,680 × 338 audio patch embedding's the
+//! slowest, against 170–180 for the tall products of the same layers (Zen 5,
+//! `examples/gemm_peak.rs`, its "weight gradient" rows). The loop here reads them in
+//! place: a register tile of dW (6 rows of X's columns by up to 4 vectors of G's) sums its
+//! outer products over a block of rows, each row of G loaded once per tile and each value
+//! of X broadcast from where it lies, X's rows asked for [`PREFETCH_ROWS`] ahead; the
+//! block's rows of G ([`BLOCK_FLOATS`]) stay in L2 while every tile of dW takes its turn
+//! over them.
+//!
+//! Each element of dW is a sum over the rows, block by block: from +0 with an fma per row
+//! inside a block, then `dW = α·sum` for the first block (replace) and `dW = fma(α, sum,
+//! dW)` for the others (and for every block when accumulating). faer blocks its depth
+//! differently, so the two agree to rounding, not to the bit (`tests`: both against a sum
+//! in f64, within the same bound).
+
+use super::lanes::Isa;
+use super::View;
+
+/// Products at least this deep (rows of X and G) take the loop ...
+pub(crate) const MIN_DEPTH: usize = 64;
+
+/// ... when G is at most this wide: wider ones (AV-Nav's 1,536-wide GRU gates) ran faster
+/// on faer.
+pub(crate) const MAX_WIDTH: usize = 256;
+
+/// Floats of G one block of rows spans (its rows times n): 128 KB, in L2 beside the
+/// block's X; at least 128 rows, since n ≤ [`MAX_WIDTH`].
+const BLOCK_FLOATS: usize = 32 * 1024;
+
+/// Rows of dW per register tile.
+const TILE_ROWS: usize = 6;
+
+/// Rows ahead of the one being summed that a tile asks the cache for X's row: a wide X
+/// (the audio patch embedding's 338 values per row) is read down a column, one cache line
+/// per row, which the hardware prefetchers do not follow; 96 rows of a 6 × 4 tile are
+/// ~1,000 cycles of FMAs, about a trip to memory. On the 7,680 × 338 gradient it made the
+/// loop ~20% faster than no prefetch (16 and 40 rows gave less).
+const PREFETCH_ROWS: usize = 96;
+
+/// Computes `dst = alpha·a·b` or `dst += alpha·a·b` for `a` = Xᵀ (X read transposed) and
+/// `b` = G (read as stored) when the loop [`takes`] the product and this CPU runs it (its
+/// widest build); returns false, having touched nothing, otherwise.
+pub(super) fn try_gemm(
+    dst: &mut [f32],
+    dst_stride: usize,
+    accumulate: bool,
+    a: View<'_>,
+    b: View<'_>,
+    alpha: f32,
+) -> bool {
+    match Isa::best() {
+        Some(isa) => run(isa, dst, dst_stride, accumulate, a, b, alpha),
+        None => false,
+    }
+}
+
+/// [`try_gemm`] on the loop built for `isa`, which this CPU must run (one of
+/// [`Isa::available`]; panics otherwise): the tests hold every build to the same bounds.
+#[cfg(test)]
+fn try_gemm_on(
+    isa: Isa,
+    dst: &mut [f32],
+    dst_stride: usize,
+    accumulate: bool,
+    a: View<'_>,
+    b: View<'_>,
+    alpha: f32,
+) -> bool {
+    assert!(Isa::available().contains(&isa), "deep gemm: {isa:?} is not available on this CPU");
+    run(isa, dst, dst_stride, accumulate, a, b, alpha)
+}
+
+/// Whether an `a·b` product is one the loop takes: `a` read transposed, `b` as stored, at
+/// least [`MIN_DEPTH`] deep and at most [`MAX_WIDTH`] wide.
+pub(crate) fn takes(a: &View<'_>, b: &View<'_>) -> bool {
+    a.trans && !b.trans && a.rows >= MIN_DEPTH && b.cols <= MAX_WIDTH
+}
+
+/// [`try_gemm_on`] for an `isa` the caller has checked this CPU runs.
+fn run(
+    isa: Isa,
+    dst: &mut [f32],
+    dst_stride: usize,
+    accumulate: bool,
+    a: View<'_>,
+    b: View<'_>,
+    alpha: f32,
+) -> bool {
+    if !takes(&a, &b) {
+        return false;
+    }
+    // X is a's storage: [depth, m]; G is b's: [depth, n].
+    let (depth, m, n) = (a.rows, a.cols, b.cols);
+    assert_eq!(b.rows, depth, "gemm inner dimensions");
+    #[cfg(target_arch = "x86_64")]
+    {
+        assert!(a.fits() && b.fits(), "gemm operand view past its data");
+        assert!(dst_stride >= n && dst.len() >= (m - 1) * dst_stride + n, "gemm output past its data");
+        let s = Shape { depth, m, n, xs: a.stride, gs: b.stride, ds: dst_stride };
+        // SAFETY: the ISA's features are present (the callers' check: `Isa::best` or
+        // `Isa::available`); every index the loop reads or writes lies inside the views and
+        // the output just checked (the last vector of a row masked past n).
+        unsafe {
+            match isa {
+                Isa::Avx512 => {
+                    avx512::product(s, dst.as_mut_ptr(), a.data.as_ptr(), b.data.as_ptr(), alpha, accumulate)
+                }
+                Isa::Avx2 => {
+                    avx2::product(s, dst.as_mut_ptr(), a.data.as_ptr(), b.data.as_ptr(), alpha, accumulate)
+                }
+            }
+        };
+        true
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (isa, dst, dst_stride, accumulate, alpha, depth, m, n);
+        false
+    }
+}
+
+/// The product's sizes and row strides: X [depth, m] at `xs`, G [depth, n] at `gs`, dW
+/// [m, n] at `ds`.
+#[derive(Clone, Copy)]
+struct Shape {
+    depth: usize,
+    m: usize,
+    n: usize,
+    xs: usize,
+    gs: usize,
+    ds: usize,
+}
+
+/// The loop, generic over the vector it runs on and the widest tile (`CMAX` vectors of
+/// columns) its registers hold.
+#[cfg(target_arch = "x86_64")]
+mod tiles {
+    use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+
+    use super::{Shape, BLOCK_FLOATS, PREFETCH_ROWS, TILE_ROWS};
+    use crate::gemm::lanes::Lanes;
+
+    /// The whole product, a block of rows at a time; within a block, for each strip of
+    /// [`TILE_ROWS`] rows of dW, every tile of up to `CMAX` vectors across its columns.
+    #[inline(always)]
+    pub(super) unsafe fn product<V: Lanes, const CMAX: usize>(
+        s: Shape,
+        dst: *mut f32,
+        x: *const f32,
+        g: *const f32,
+        alpha: f32,
+        accumulate: bool,
+    ) {
+        // SAFETY: the caller holds `V`'s features, and `dst`, `x` and `g` are valid for the
+        // views `s` describes (the caller checked them); each tile reads and writes inside
+        // them, its last vector masked past n.
+        unsafe {
+            let vectors = s.n.div_ceil(V::L);
+            let tail = s.n % V::L;
+            let mask = (tail != 0).then(|| V::tail_mask(tail));
+            let block = BLOCK_FLOATS / s.n;
+            let mut r0 = 0;
+            while r0 < s.depth {
+                let rows = (s.depth - r0).min(block);
+                let add = accumulate || r0 > 0;
+                let (xb, gb) = (x.add(r0 * s.xs), g.add(r0 * s.gs));
+                let mut i = 0;
+                while i < s.m {
+                    let rr = (s.m - i).min(TILE_ROWS);
+                    let mut v = 0;
+                    while v < vectors {
+                        let c = (vectors - v).min(CMAX);
+                        let last = if v + c == vectors { mask } else { None };
+                        let t = Tile { rows, xs: s.xs, gs: s.gs, ds: s.ds, alpha, add, last };
+                        let (d, xp, gp) = (dst.add(i * s.ds + v * V::L), xb.add(i), gb.add(v * V::L));
+                        match (rr, c) {
+                            (6, 4) => tile::<V, 6, 4>(t, d, xp, gp),
+                            (6, 3) => tile::<V, 6, 3>(t, d, xp, gp),
+                            (6, 2) => tile::<V, 6, 2>(t, d, xp, gp),
+                            (6, _) => tile::<V, 6, 1>(t, d, xp, gp),
+                            (5, 4) => tile::<V, 5, 4>(t, d, xp, gp),
+                            (5, 3) => tile::<V, 5, 3>(t, d, xp, gp),
+                            (5, 2) => tile::<V, 5, 2>(t, d, xp, gp),
+                            (5, _) => tile::<V, 5, 1>(t, d, xp, gp),
+                            (4, 4) => tile::<V, 4, 4>(t, d, xp, gp),
+                            (4, 3) => tile::<V, 4, 3>(t, d, xp, gp),
+                            (4, 2) => tile::<V, 4, 2>(t, d, xp, gp),
+                            (4, _) => tile::<V, 4, 1>(t, d, xp, gp),
+                            (3, 4) => tile::<V, 3, 4>(t, d, xp, gp),
+                            (3, 3) => tile::<V, 3, 3>(t, d, xp, gp),
+                            (3, 2) => tile::<V, 3, 2>(t, d, xp, gp),
+                            (3, _) => tile::<V, 3, 1>(t, d, xp, gp),
+                            (2, 4) => tile::<V, 2, 4>(t, d, xp, gp),
+                            (2, 3) => tile::<V, 2, 3>(t, d, xp, gp),
+                            (2, 2) => tile::<V, 2, 2>(t, d, xp, gp),
+                            (2, _) => tile::<V, 2, 1>(t, d, xp, gp),
+                            (_, 4) => tile::<V, 1, 4>(t, d, xp, gp),
+                            (_, 3) => tile::<V, 1, 3>(t, d, xp, gp),
+                            (_, 2) => tile::<V, 1, 2>(t, d, xp, gp),
+                            (_, _) => tile::<V, 1, 1>(t, d, xp, gp),
+                        }
+                        v += c;
+                    }
+                    i += rr;
+                }
+                r0 += rows;
+            }
+        }
+    }
+
+    /// What one tile needs besides its pointers: the block's rows, the strides, α, whether
+    /// it adds to dW, and the mask of its last vector.
+    #[derive(Clone, Copy)]
+    struct Tile<M> {
+        rows: usize,
+        xs: usize,
+        gs: usize,
+        ds: usize,
+        alpha: f32,
+        add: bool,
+        last: Option<M>,
+    }
+
+    /// One tile: `RR` rows of dW at `dst` (X's columns from `x`), `C` vectors of its
+    /// columns (G's from `g`), summed over the block's rows.
+    #[inline(always)]
+    unsafe fn tile<V: Lanes, const RR: usize, const C: usize>(
+        t: Tile<V::Mask>,
+        dst: *mut f32,
+        x: *const f32,
+        g: *const f32,
+    ) {
+        // SAFETY: `product`'s contract: the block's rows of the RR columns at `x` and the C
+        // vectors at `g`, and the RR × C vectors at `dst`, lie inside the views, the last
+        // vector's lanes past n masked.
+        unsafe {
+            let masks: [Option<V::Mask>; C] = std::array::from_fn(|c| if c + 1 == C { t.last } else { None });
+            let mut acc = [[V::zero(); C]; RR];
+            for r in 0..t.rows {
+                let (xr, gr) = (x.add(r * t.xs), g.add(r * t.gs));
+                // A hint only: an address past X's data is not read and does not fault.
+                _mm_prefetch::<_MM_HINT_T0>(xr.wrapping_add(PREFETCH_ROWS * t.xs).cast());
+                let gv: [V; C] = std::array::from_fn(|c| V::load(gr.add(c * V::L), masks[c]));
+                for (ii, acc) in acc.iter_mut().enumerate() {
+                    let xv = V::splat(*xr.add(ii));
+                    for c in 0..C {
+                        acc[c] = V::fma(gv[c], xv, acc[c]);
+                    }
+                }
+            }
+            let al = V::splat(t.alpha);
+            for (ii, acc) in acc.iter().enumerate() {
+                for c in 0..C {
+                    let p = dst.add(ii * t.ds + c * V::L);
+                    let v = if t.add { V::fma(al, acc[c], V::load(p, masks[c])) } else { V::mul(al, acc[c]) };
+                    V::store(p, v, masks[c]);
+                }
+            }
+        }
+    }
+}
+
+/// The AVX2 build: 8 lanes, tiles of 6 rows by 2 vectors (12 accumulators of 16 registers).
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::__m256;
+
+    use super::{tiles, Shape};
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn product(
+        s: Shape,
+        dst: *mut f32,
+        x: *const f32,
+        g: *const f32,
+        alpha: f32,
+        accumulate: bool,
+    ) {
+        // SAFETY: this function's features are `__m256`'s, and the views are the caller's contract.
+        unsafe { tiles::product::<__m256, 2>(s, dst, x, g, alpha, accumulate) }
+    }
+}
+
+/// The AVX-512 build: 16 lanes, tiles of 6 rows by 4 vectors (24 accumulators of 32
+/// registers), so a 64-wide layer's gradient is one tile across.
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::__m512;
+
+    use super::{tiles, Shape};
+
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub(super) unsafe fn product(
+        s: Shape,
+        dst: *mut f32,
+        x: *const f32,
+        g: *const f32,
+        alpha: f32,
+        accumulate: bool,
+    ) {
+        // SAFETY: this function's features are `__m512`'s, and the views are the caller's contract.
+        unsafe { tiles::product::<__m512, 4>(s, dst, x, g, alpha, accumulate) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::faer_matmul;
+    use super::*;
+
+    fn values(len: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+        (0..len)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                ((s >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 3.0
+            })
+            .collect()
+    }
+
+    /// dW = start (when accumulating) + α·Xᵀ G on every build the CPU runs and on faer,
+    /// X and G inside wider rows and dW inside a wider block (whose spare columns must stay
+    /// untouched), each element within the bound of a sum of `depth` f32 terms of the f64
+    /// sum: |error| ≤ depth·ε·Σ|α·x·g| (+ 2|start|·ε), the bound of a sum computed term by
+    /// term; faer is held to it too.
+    fn check(depth: usize, m: usize, n: usize, seed: u64) {
+        let (xs, gs, ds) = (m + 3, n + 1, n + 2);
+        let (x, g) = (values(depth * xs, seed), values(depth * gs, seed + 1));
+        let a = View::strided(&x, depth, m, xs).t();
+        let b = View::strided(&g, depth, n, gs);
+        for (accumulate, alpha) in [(false, 1.0f32), (true, -0.7)] {
+            let start = values(m * ds, seed + 2);
+            let mut faer = start.clone();
+            faer_matmul(&mut faer, ds, accumulate, a, b, alpha);
+            let mut results = vec![("faer", faer)];
+            for &isa in Isa::available() {
+                let mut ours = start.clone();
+                assert!(try_gemm_on(isa, &mut ours, ds, accumulate, a, b, alpha), "{isa:?} taken");
+                results.push((isa.name(), ours));
+            }
+            for i in 0..m {
+                for j in 0..n {
+                    let (mut exact, mut size) = (0.0f64, 0.0f64);
+                    for r in 0..depth {
+                        let p = alpha as f64 * x[r * xs + i] as f64 * g[r * gs + j] as f64;
+                        exact += p;
+                        size += p.abs();
+                    }
+                    let s0 = if accumulate { start[i * ds + j] as f64 } else { 0.0 };
+                    let bound = (depth as f64 * size + 2.0 * s0.abs()) * f32::EPSILON as f64;
+                    for (name, out) in &results {
+                        let err = (out[i * ds + j] as f64 - (s0 + exact)).abs();
+                        assert!(
+                            err <= bound,
+                            "{name} {depth}x{m}x{n} acc {accumulate} ({i},{j}): error {err} > {bound}"
+                        );
+                    }
+                }
+                for (name, out) in &results {
+                    assert_eq!(
+                        &out[i * ds + n..(i + 1) * ds],
+                        &start[i * ds + n..(i + 1) * ds],
+                        "{name} row {i}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn deep_weight_gradients_agree_with_an_f64_sum_on_every_build() {
+        // Depths at the bound and across several blocks (a 64-wide G's block is 512 rows),
+        // every tile height and width with masked tails, and MAST's audio patch embedding.
+        for (depth, m, n) in
+            [(MIN_DEPTH, 2, 2), (300, 7, 9), (1100, 13, 64), (700, 64, 70), (600, 338, 64), (520, 6, 200)]
+        {
+            check(depth, m, n, (depth + m + n) as u64);
+        }
+    }
+
+    #[test]
+    fn deep_weight_gradients_are_exact_where_every_sum_is() {
+        // Small integers: every product and partial sum is an integer below 2²⁴, so any
+        // order of summation gives the exact result, and so must every build.
+        for (depth, m, n) in [(MIN_DEPTH, 3, 17), (1300, 11, 64), (900, 338, 64)] {
+            let int =
+                |len: usize, seed: u64| -> Vec<f32> { values(len, seed).iter().map(|v| v.round()).collect() };
+            let (x, g) = (int(depth * m, 1), int(depth * n, 2));
+            let (a, b) = (View::new(&x, depth, m).t(), View::new(&g, depth, n));
+            let start = int(m * n, 3);
+            for &isa in Isa::available() {
+                let mut out = start.clone();
+                assert!(try_gemm_on(isa, &mut out, n, true, a, b, 2.0));
+                for i in 0..m {
+                    for j in 0..n {
+                        let sum: f32 = (0..depth).map(|r| x[r * m + i] * g[r * n + j]).sum();
+                        assert_eq!(
+                            out[i * n + j],
+                            start[i * n + j] + 2.0 * sum,
+                            "{isa:?} {depth}x{m}x{n} ({i},{j})"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn only_deep_transposed_products_are_taken() {
+        let d = values(MIN_DEPTH * (MAX_WIDTH + 1), 5);
+        let mut out = vec![1.0f32; 64 * 64];
+        let shallow = View::new(&d[..(MIN_DEPTH - 1) * 8], MIN_DEPTH - 1, 8);
+        let deep = View::new(&d[..MIN_DEPTH * 8], MIN_DEPTH, 8);
+        let wide = View::new(&d[..MIN_DEPTH * (MAX_WIDTH + 1)], MIN_DEPTH, MAX_WIDTH + 1);
+        assert!(!try_gemm(&mut out, 8, false, shallow.t(), shallow, 1.0), "shallower than the bound");
+        assert!(!try_gemm(&mut out, MAX_WIDTH + 1, false, deep.t(), wide, 1.0), "G wider than the bound");
+        assert!(!try_gemm(&mut out, 8, false, deep, deep.t(), 1.0), "X not read transposed");
+        assert!(!try_gemm(&mut out, MIN_DEPTH, false, deep.t(), deep.t(), 1.0), "G read transposed");
+        assert!(out.iter().all(|&v| v == 1.0));
+    }
+}
