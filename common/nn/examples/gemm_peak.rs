@@ -3,7 +3,7 @@
 //! weight gradients Xᵀ G of MAST's patch embeddings (audio 598 wide in the smoke config,
 //! 338 in the default's, visual 256) and of a 64-wide layer on operands not in cache
 //! ([`mastavn_nn::bench::weight_gradient_gflops`]): faer on the product as written
-//! against the wrapper's choice.
+//! against the wrapper's choice, and each build of the deep loop that takes them.
 //!
 //! Run: `cargo run --release -p mastavn-nn --example gemm_peak [seconds]`.
 
@@ -15,7 +15,14 @@ fn main() {
     }
     for (rows, m, n) in [(960, 598, 64), (7680, 338, 64), (1024, 256, 64), (1024, 64, 64), (11776, 64, 64)] {
         let (faer, wrapper) = mastavn_nn::bench::weight_gradient_gflops(rows, m, n, seconds);
-        println!("weight gradient X^T G, X {rows}x{m}, G {rows}x{n}, cold: faer as written {faer:.1}, gemm {wrapper:.1} GFLOP/s");
+        let builds: Vec<String> = mastavn_nn::bench::weight_gradient_builds_gflops(rows, m, n, seconds)
+            .iter()
+            .map(|(build, g)| format!("{build} {g:.1}"))
+            .collect();
+        println!(
+            "weight gradient X^T G, X {rows}x{m}, G {rows}x{n}, cold: faer as written {faer:.1}, gemm {wrapper:.1} GFLOP/s (its loop's builds: {})",
+            builds.join(", ")
+        );
     }
     // Attention's per-head products at MAST's encoder sizes (16 visual tokens, 15 or 30
     // audio tokens, heads of 16) and its decoder's (2 agent queries, 62 keys): scores Q Kᵀ,

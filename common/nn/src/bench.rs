@@ -15,7 +15,7 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use crate::gemm::lanes::Isa;
-use crate::gemm::{faer_gemm, faer_matmul, gemm, small, View};
+use crate::gemm::{deep, faer_gemm, faer_matmul, gemm, small, View};
 
 /// Floating-point operations of one (m×k)·(k×n) product: 2·m·k·n.
 pub fn gemm_flops(m: usize, k: usize, n: usize) -> f64 {
@@ -53,6 +53,45 @@ pub fn weight_gradient_gflops(rows: usize, m: usize, n: usize, seconds: f64) -> 
     if rows == 0 || m == 0 || n == 0 {
         return (0.0, 0.0);
     }
+    let faer = weight_gradient_rate(rows, m, n, seconds, |dw, x, g| faer_gemm(dw, n, true, x, g, 1.0));
+    let ours = weight_gradient_rate(rows, m, n, seconds, |dw, x, g| gemm(dw, n, true, x, g, 1.0));
+    (faer, ours)
+}
+
+/// GFLOP/s of the product of [`weight_gradient_gflops`] on each build of the `gemm`
+/// module's deep loop this CPU runs, narrowest first, by name (`"avx2"`, `"avx512"`): the
+/// crate's path runs the last. Empty where the loop does not take the product or the CPU
+/// has no build of it.
+pub fn weight_gradient_builds_gflops(
+    rows: usize,
+    m: usize,
+    n: usize,
+    seconds: f64,
+) -> Vec<(&'static str, f64)> {
+    let isas = Isa::available();
+    let probe = vec![0.0f32; rows * m.max(n)];
+    let (x, g) = (View::new(&probe[..rows * m], rows, m).t(), View::new(&probe[..rows * n], rows, n));
+    if isas.is_empty() || m == 0 || n == 0 || !deep::takes(&x, &g) {
+        return Vec::new();
+    }
+    isas.iter()
+        .map(|&isa| {
+            let rate = weight_gradient_rate(rows, m, n, seconds, |dw, x, g| {
+                deep::try_gemm_on(isa, dw, n, true, x, g, 1.0);
+            });
+            (isa.name(), rate)
+        })
+        .collect()
+}
+
+/// GFLOP/s of `product(dw, x, g)` on the cold operands of [`weight_gradient_gflops`].
+fn weight_gradient_rate(
+    rows: usize,
+    m: usize,
+    n: usize,
+    seconds: f64,
+    mut product: impl FnMut(&mut [f32], View<'_>, View<'_>),
+) -> f64 {
     let fill = |len: usize, salt: usize| -> Vec<f32> {
         (0..len).map(|i| ((i * 7 + salt) % 13) as f32 / 13.0 - 0.5).collect()
     };
@@ -60,27 +99,19 @@ pub fn weight_gradient_gflops(rows: usize, m: usize, n: usize, seconds: f64) -> 
     let xs: Vec<Vec<f32>> = (0..copies).map(|c| fill(rows * m, c)).collect();
     let gs: Vec<Vec<f32>> = (0..copies).map(|c| fill(rows * n, c + 3)).collect();
     let mut dw = vec![0.0f32; m * n];
-    let mut rate = |wrapper: bool| {
-        let mut c = 0;
-        calls_per_second(seconds, || {
-            c = (c + 1) % copies;
-            let (x, g) = (View::new(&xs[c], rows, m).t(), View::new(&gs[c], rows, n));
-            if wrapper {
-                gemm(&mut dw, n, true, x, g, 1.0);
-            } else {
-                faer_gemm(&mut dw, n, true, x, g, 1.0);
-            }
-            black_box(&mut dw);
-        }) * gemm_flops(m, rows, n)
-            / 1e9
-    };
-    (rate(false), rate(true))
+    let mut c = 0;
+    calls_per_second(seconds, || {
+        c = (c + 1) % copies;
+        product(&mut dw, View::new(&xs[c], rows, m).t(), View::new(&gs[c], rows, n));
+        black_box(&mut dw);
+    }) * gemm_flops(m, rows, n)
+        / 1e9
 }
 
 /// GFLOP/s of one small product dst = a·b (m×k by k×n, row-major, each operand read as
 /// stored or, with `a_trans`/`b_trans`, as the transpose of its storage, as attention's
 /// per-head products read theirs), in cache, in two turns: faer itself, then the crate's
-/// path (for nano-gemm's sizes and up to 64 on every side the `gemm` module's own loop,
+/// path (for nano-gemm's sizes and up to 32 rows and columns the `gemm` module's own loop,
 /// the same bits). Returns (faer, crate). Zero-sized products return zeros.
 pub fn small_product_gflops(
     m: usize,
@@ -229,8 +260,8 @@ mod tests {
         for (name, rate) in &builds {
             assert!(rate.is_finite() && *rate > 0.0, "{name}: {rate}");
         }
-        // A side past the loop's 64 and a matrix-vector product: faer's, so no builds.
-        assert!(small_product_builds_gflops(65, 16, 16, false, false, 0.01).is_empty());
+        // A side past the loop's 32 and a matrix-vector product: faer's, so no builds.
+        assert!(small_product_builds_gflops(33, 16, 16, false, false, 0.01).is_empty());
         assert!(small_product_builds_gflops(1, 16, 16, false, false, 0.01).is_empty());
         assert!(small_product_builds_gflops(0, 16, 16, false, false, 0.01).is_empty());
     }
@@ -241,5 +272,17 @@ mod tests {
         let (faer, wrapper) = weight_gradient_gflops(64, 400, 4, 0.01);
         assert!(faer.is_finite() && faer > 0.0 && wrapper.is_finite() && wrapper > 0.0, "{faer} {wrapper}");
         assert_eq!(weight_gradient_gflops(0, 400, 4, 0.01), (0.0, 0.0));
+    }
+
+    #[test]
+    fn weight_gradient_builds_are_timed_where_the_deep_loop_takes_the_product() {
+        let builds = weight_gradient_builds_gflops(64, 40, 16, 0.01);
+        assert_eq!(builds.len(), Isa::available().len());
+        for (name, rate) in &builds {
+            assert!(rate.is_finite() && *rate > 0.0, "{name}: {rate}");
+        }
+        // Too shallow and too wide for the loop: no builds.
+        assert!(weight_gradient_builds_gflops(63, 40, 16, 0.01).is_empty());
+        assert!(weight_gradient_builds_gflops(64, 40, 257, 0.01).is_empty());
     }
 }

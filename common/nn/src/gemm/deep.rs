@@ -60,9 +60,8 @@ pub(super) fn try_gemm(
 }
 
 /// [`try_gemm`] on the loop built for `isa`, which this CPU must run (one of
-/// [`Isa::available`]; panics otherwise): the tests hold every build to the same bounds.
-#[cfg(test)]
-fn try_gemm_on(
+/// [`Isa::available`]; panics otherwise).
+pub(crate) fn try_gemm_on(
     isa: Isa,
     dst: &mut [f32],
     dst_stride: usize,

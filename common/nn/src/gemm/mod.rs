@@ -155,7 +155,7 @@ thread_local! {
 }
 
 /// [`gemm`]'s product exactly as faer computes it: the small ones (nano-gemm's sizes, and up to
-/// 64 on every side) through [`small`]'s loop (the same bits without the per-call cost), the rest
+/// 32 rows and columns) through [`small`]'s loop (the same bits without the per-call cost), the rest
 /// on faer.
 pub(crate) fn faer_gemm(
     dst: &mut [f32],

@@ -5,12 +5,12 @@
 //! that is not column-major; larger ones it plans, packs and blocks itself. At MAST's
 //! per-head attention sizes (16×16×16 and 30×30×16 scores, 2×16×62 decoder scores, …) the
 //! plan, dispatch and copies cost about as much as the arithmetic (`examples/gemm_peak.rs`,
-//! its "small" rows, times both paths in one process). This module runs the products of
-//! up to 64 on every side as one loop over register tiles instead, an operand read
-//! transposed packed 8 × 8 at a time through the registers, with each output element's
-//! arithmetic exactly as faer's path for its size does it, AVX2 and AVX-512 alike (faer
-//! transposes a row-major product so that its lanes run along our output's columns; the
-//! order of the lanes never changes an element):
+//! its "small" rows, times both paths in one process). This module runs those products,
+//! and the others of up to [`MAX_SIDE`] rows and columns, as one loop over register tiles
+//! instead, an operand read transposed packed 8 × 8 at a time through the registers, with
+//! each output element's arithmetic exactly as faer's path for its size does it, AVX2 and
+//! AVX-512 alike (faer transposes a row-major product so that its lanes run along our
+//! output's columns; the order of the lanes never changes an element):
 //!
 //! - nano-gemm (M·N·K ≤ 16³): acc = b[0,j]·a[i,0], then acc = fma(b[k,j], a[i,k], acc) for
 //!   k = 1..K when K ≤ 16 (its fixed-depth kernels); from +0 with an fma for every k when
@@ -38,15 +38,19 @@ const NANO_LIMIT: usize = 16 * 16 * 16;
 /// The deepest product taken here (nano-gemm's depth block when it copies an operand).
 const MAX_DEPTH: usize = 64;
 
-/// The longest side of a product past nano-gemm's sizes taken here.
-const MAX_SIDE: usize = 64;
+/// The most rows or columns of a product past nano-gemm's sizes taken here: MAST's
+/// per-head attention (30 audio tokens) fits. Past it some products with a transposed
+/// right operand (46 or 64 columns, whose packing is per call) ran slower than on faer.
+const MAX_SIDE: usize = 32;
 
 /// Depths up to this run nano-gemm's fixed-depth kernels (first product a multiply).
 const FIXED_DEPTH: usize = 16;
 
-/// Floats of the packed `b` (K rows of N padded to whole vectors): K ≤ MAX_DEPTH and
-/// N ≤ MAX_SIDE, a multiple of the widest padding.
-const PACK: usize = MAX_DEPTH * MAX_SIDE;
+/// Floats of the packed `b` (K rows of N padded to whole vectors): with M ≥ 2, K·N ≤
+/// NANO_LIMIT / 2 and the padding adds at most 7 per row; past nano-gemm's sizes K ≤
+/// MAX_DEPTH and N ≤ MAX_SIDE, a multiple of the padding, which is fewer.
+const PACK: usize = NANO_LIMIT / 2 + 7 * MAX_DEPTH;
+const _: () = assert!(MAX_DEPTH * MAX_SIDE <= PACK);
 
 /// Whose arithmetic a product's elements follow (see the module's header).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -130,9 +134,8 @@ fn run(
             // to whole vectors, so that the loop's lanes are contiguous.
             let padded = n.next_multiple_of(8);
             debug_assert!(k * padded <= PACK);
-            // SAFETY: AVX2 is present; the k × padded block fits `packed` (K ≤ MAX_DEPTH and
-            // N ≤ MAX_SIDE, or M ≥ 2 so K·N ≤ NANO_LIMIT/2 with at most 7 lanes of padding per
-            // row), and the source reads stay inside the view checked above.
+            // SAFETY: AVX2 is present; the k × padded block fits `packed` (see PACK), and the
+            // source reads stay inside the view checked above.
             unsafe {
                 avx2::pack_transposed(b.data.as_ptr(), b.stride, k, n, packed.as_mut_ptr().cast(), padded)
             };
@@ -491,9 +494,9 @@ mod tests {
     }
 
     /// Whether this machine takes an m×n×k product here: faer's nano-gemm sizes and the
-    /// products of up to 64 on every side, on AVX2 with FMA.
+    /// products of up to 32 rows and columns, depth up to 64, on AVX2 with FMA.
     fn taken_here(m: usize, n: usize, k: usize) -> bool {
-        let sides = m * n * k <= 4096 || (m <= 64 && n <= 64);
+        let sides = m * n * k <= 4096 || (m <= 32 && n <= 32);
         let sizes = m >= 2 && n >= 2 && (2..=64).contains(&k) && sides;
         #[cfg(target_arch = "x86_64")]
         let cpu = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
@@ -528,7 +531,8 @@ mod tests {
     #[test]
     fn products_past_nano_gemms_sizes_have_faers_bits() {
         // faer's own kernels: every tail width and tile height around the vectors' sizes, up
-        // to 64 on every side, and MAST's encoder attention (30 audio tokens, heads of 16).
+        // to the bound and past it (untouched), and MAST's encoder attention (30 audio
+        // tokens, heads of 16).
         let sides = [2, 3, 7, 8, 9, 15, 16, 17, 24, 30, 31, 33, 47, 62, 64];
         for &m in &sides {
             for &n in &sides {
@@ -548,9 +552,9 @@ mod tests {
     fn products_faer_keeps_are_left_untouched() {
         let d = values(4096, 3);
         let mut out = vec![1.0f32; 4096];
-        // A side past 64 with M·N·K past nano-gemm's bound, depth past 64, and a
+        // A side past 32 with M·N·K past nano-gemm's bound, depth past 64, and a
         // matrix-vector product.
-        for (m, n, k) in [(65, 16, 16), (16, 65, 16), (2, 2, 65), (1, 16, 16), (16, 1, 16), (16, 16, 1)] {
+        for (m, n, k) in [(33, 16, 16), (16, 33, 16), (2, 2, 65), (1, 16, 16), (16, 1, 16), (16, 16, 1)] {
             let (a, b) = (View::new(&d[..m * k], m, k), View::new(&d[..k * n], k, n));
             assert!(!try_gemm(&mut out, n, false, a, b, 1.0), "{m}x{n}x{k}");
             for &isa in Isa::available() {
