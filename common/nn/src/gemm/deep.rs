@@ -9,7 +9,7 @@
 //! place: a register tile of dW (6 rows of X's columns by up to 4 vectors of G's) sums its
 //! outer products over a block of rows, each row of G loaded once per tile and each value
 //! of X broadcast from where it lies, X's rows asked for [`PREFETCH_ROWS`] ahead; the
-//! block's rows of G ([`BLOCK_FLOATS`]) stay in L2 while every tile of dW takes its turn
+//! block's rows of G ([`BLOCK_FLOATS`]) stay in L1 while every tile of dW takes its turn
 //! over them.
 //!
 //! Each element of dW is a sum over the rows, block by block: from +0 with an fma per row
@@ -28,9 +28,14 @@ pub(crate) const MIN_DEPTH: usize = 64;
 /// on faer.
 pub(crate) const MAX_WIDTH: usize = 256;
 
-/// Floats of G one block of rows spans (its rows times n): 128 KB, in L2 beside the
-/// block's X; at least 128 rows, since n ≤ [`MAX_WIDTH`].
-const BLOCK_FLOATS: usize = 32 * 1024;
+/// Floats of G one block of rows spans (its rows times n): 16 KB, in L1 beside the strip of
+/// X the tiles of one row of dW read. 128 KB (in L2) ran the 7,680 × 338 gradient at half
+/// the rate, 32 KB at three quarters (`examples/gemm_peak.rs`'s weight gradient rows).
+const BLOCK_FLOATS: usize = 4 * 1024;
+
+/// ... but at least this many rows, so that a wide G's tiles of dW still sum a run of rows
+/// between their loads and stores.
+const BLOCK_ROWS: usize = 32;
 
 /// Rows of dW per register tile.
 const TILE_ROWS: usize = 6;
@@ -38,8 +43,9 @@ const TILE_ROWS: usize = 6;
 /// Rows ahead of the one being summed that a tile asks the cache for X's row: a wide X
 /// (the audio patch embedding's 338 values per row) is read down a column, one cache line
 /// per row, which the hardware prefetchers do not follow; 96 rows of a 6 × 4 tile are
-/// ~1,000 cycles of FMAs, about a trip to memory. On the 7,680 × 338 gradient it made the
-/// loop ~20% faster than no prefetch (16 and 40 rows gave less).
+/// ~1,000 cycles of FMAs, about a trip to memory. On the 7,680 × 338 gradient
+/// (`examples/gemm_peak.rs`, the constant changed) the loop ran twice as fast as with no
+/// prefetch, and 1.7× as fast as with 24 rows.
 const PREFETCH_ROWS: usize = 96;
 
 /// Computes `dst = alpha·a·b` or `dst += alpha·a·b` for `a` = Xᵀ (X read transposed) and
@@ -141,13 +147,13 @@ struct Shape {
 mod tiles {
     use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
 
-    use super::{Shape, BLOCK_FLOATS, PREFETCH_ROWS, TILE_ROWS};
+    use super::{Shape, BLOCK_FLOATS, BLOCK_ROWS, PREFETCH_ROWS};
     use crate::gemm::lanes::Lanes;
 
     /// The whole product, a block of rows at a time; within a block, for each strip of
-    /// [`TILE_ROWS`] rows of dW, every tile of up to `CMAX` vectors across its columns.
+    /// `RMAX` rows of dW, every tile of up to `CMAX` vectors across its columns.
     #[inline(always)]
-    pub(super) unsafe fn product<V: Lanes, const CMAX: usize>(
+    pub(super) unsafe fn product<V: Lanes, const RMAX: usize, const CMAX: usize>(
         s: Shape,
         dst: *mut f32,
         x: *const f32,
@@ -159,51 +165,35 @@ mod tiles {
         // views `s` describes (the caller checked them); each tile reads and writes inside
         // them, its last vector masked past n.
         unsafe {
-            let vectors = s.n.div_ceil(V::L);
+            let full = s.n / V::L;
             let tail = s.n % V::L;
-            let mask = (tail != 0).then(|| V::tail_mask(tail));
-            let block = BLOCK_FLOATS / s.n;
+            let block = (BLOCK_FLOATS / s.n).max(BLOCK_ROWS);
             let mut r0 = 0;
             while r0 < s.depth {
                 let rows = (s.depth - r0).min(block);
-                let add = accumulate || r0 > 0;
+                let t = Tile { rows, xs: s.xs, gs: s.gs, ds: s.ds, alpha, add: accumulate || r0 > 0 };
                 let (xb, gb) = (x.add(r0 * s.xs), g.add(r0 * s.gs));
                 let mut i = 0;
                 while i < s.m {
-                    let rr = (s.m - i).min(TILE_ROWS);
+                    let rr = (s.m - i).min(RMAX);
+                    let (d, xp) = (dst.add(i * s.ds), xb.add(i));
+                    // Whole vectors CMAX at a time (no masks: on AVX2 a mask takes a vector
+                    // register of the sixteen), then the last, partial one alone.
                     let mut v = 0;
-                    while v < vectors {
-                        let c = (vectors - v).min(CMAX);
-                        let last = if v + c == vectors { mask } else { None };
-                        let t = Tile { rows, xs: s.xs, gs: s.gs, ds: s.ds, alpha, add, last };
-                        let (d, xp, gp) = (dst.add(i * s.ds + v * V::L), xb.add(i), gb.add(v * V::L));
-                        match (rr, c) {
-                            (6, 4) => tile::<V, 6, 4>(t, d, xp, gp),
-                            (6, 3) => tile::<V, 6, 3>(t, d, xp, gp),
-                            (6, 2) => tile::<V, 6, 2>(t, d, xp, gp),
-                            (6, _) => tile::<V, 6, 1>(t, d, xp, gp),
-                            (5, 4) => tile::<V, 5, 4>(t, d, xp, gp),
-                            (5, 3) => tile::<V, 5, 3>(t, d, xp, gp),
-                            (5, 2) => tile::<V, 5, 2>(t, d, xp, gp),
-                            (5, _) => tile::<V, 5, 1>(t, d, xp, gp),
-                            (4, 4) => tile::<V, 4, 4>(t, d, xp, gp),
-                            (4, 3) => tile::<V, 4, 3>(t, d, xp, gp),
-                            (4, 2) => tile::<V, 4, 2>(t, d, xp, gp),
-                            (4, _) => tile::<V, 4, 1>(t, d, xp, gp),
-                            (3, 4) => tile::<V, 3, 4>(t, d, xp, gp),
-                            (3, 3) => tile::<V, 3, 3>(t, d, xp, gp),
-                            (3, 2) => tile::<V, 3, 2>(t, d, xp, gp),
-                            (3, _) => tile::<V, 3, 1>(t, d, xp, gp),
-                            (2, 4) => tile::<V, 2, 4>(t, d, xp, gp),
-                            (2, 3) => tile::<V, 2, 3>(t, d, xp, gp),
-                            (2, 2) => tile::<V, 2, 2>(t, d, xp, gp),
-                            (2, _) => tile::<V, 2, 1>(t, d, xp, gp),
-                            (_, 4) => tile::<V, 1, 4>(t, d, xp, gp),
-                            (_, 3) => tile::<V, 1, 3>(t, d, xp, gp),
-                            (_, 2) => tile::<V, 1, 2>(t, d, xp, gp),
-                            (_, _) => tile::<V, 1, 1>(t, d, xp, gp),
+                    while v < full {
+                        let c = (full - v).min(CMAX);
+                        let (d, gp) = (d.add(v * V::L), gb.add(v * V::L));
+                        match c {
+                            4 => rows_of::<V, 4>(rr, t, d, xp, gp, None),
+                            3 => rows_of::<V, 3>(rr, t, d, xp, gp, None),
+                            2 => rows_of::<V, 2>(rr, t, d, xp, gp, None),
+                            _ => rows_of::<V, 1>(rr, t, d, xp, gp, None),
                         }
                         v += c;
+                    }
+                    if tail != 0 {
+                        let mask = Some(V::tail_mask(tail));
+                        rows_of::<V, 1>(rr, t, d.add(full * V::L), xp, gb.add(full * V::L), mask);
                     }
                     i += rr;
                 }
@@ -212,33 +202,58 @@ mod tiles {
         }
     }
 
-    /// What one tile needs besides its pointers: the block's rows, the strides, α, whether
-    /// it adds to dW, and the mask of its last vector.
+    /// A tile of `rr` (1 to 8) rows by `C` vectors; `last` masks its last vector.
+    #[inline(always)]
+    unsafe fn rows_of<V: Lanes, const C: usize>(
+        rr: usize,
+        t: Tile,
+        dst: *mut f32,
+        x: *const f32,
+        g: *const f32,
+        last: Option<V::Mask>,
+    ) {
+        // SAFETY: `product`'s contract, passed on.
+        unsafe {
+            match rr {
+                8 => tile::<V, 8, C>(t, dst, x, g, last),
+                7 => tile::<V, 7, C>(t, dst, x, g, last),
+                6 => tile::<V, 6, C>(t, dst, x, g, last),
+                5 => tile::<V, 5, C>(t, dst, x, g, last),
+                4 => tile::<V, 4, C>(t, dst, x, g, last),
+                3 => tile::<V, 3, C>(t, dst, x, g, last),
+                2 => tile::<V, 2, C>(t, dst, x, g, last),
+                _ => tile::<V, 1, C>(t, dst, x, g, last),
+            }
+        }
+    }
+
+    /// What one tile needs besides its pointers: the block's rows, the strides, α, and
+    /// whether it adds to dW.
     #[derive(Clone, Copy)]
-    struct Tile<M> {
+    struct Tile {
         rows: usize,
         xs: usize,
         gs: usize,
         ds: usize,
         alpha: f32,
         add: bool,
-        last: Option<M>,
     }
 
     /// One tile: `RR` rows of dW at `dst` (X's columns from `x`), `C` vectors of its
     /// columns (G's from `g`), summed over the block's rows.
     #[inline(always)]
     unsafe fn tile<V: Lanes, const RR: usize, const C: usize>(
-        t: Tile<V::Mask>,
+        t: Tile,
         dst: *mut f32,
         x: *const f32,
         g: *const f32,
+        last: Option<V::Mask>,
     ) {
         // SAFETY: `product`'s contract: the block's rows of the RR columns at `x` and the C
         // vectors at `g`, and the RR × C vectors at `dst`, lie inside the views, the last
         // vector's lanes past n masked.
         unsafe {
-            let masks: [Option<V::Mask>; C] = std::array::from_fn(|c| if c + 1 == C { t.last } else { None });
+            let masks: [Option<V::Mask>; C] = std::array::from_fn(|c| if c + 1 == C { last } else { None });
             let mut acc = [[V::zero(); C]; RR];
             for r in 0..t.rows {
                 let (xr, gr) = (x.add(r * t.xs), g.add(r * t.gs));
@@ -269,7 +284,7 @@ mod tiles {
 mod avx2 {
     use std::arch::x86_64::__m256;
 
-    use super::{tiles, Shape};
+    use super::{tiles, Shape, TILE_ROWS};
 
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn product(
@@ -281,7 +296,7 @@ mod avx2 {
         accumulate: bool,
     ) {
         // SAFETY: this function's features are `__m256`'s, and the views are the caller's contract.
-        unsafe { tiles::product::<__m256, 2>(s, dst, x, g, alpha, accumulate) }
+        unsafe { tiles::product::<__m256, TILE_ROWS, 2>(s, dst, x, g, alpha, accumulate) }
     }
 }
 
@@ -291,7 +306,7 @@ mod avx2 {
 mod avx512 {
     use std::arch::x86_64::__m512;
 
-    use super::{tiles, Shape};
+    use super::{tiles, Shape, TILE_ROWS};
 
     #[target_feature(enable = "avx512f,avx2,fma")]
     pub(super) unsafe fn product(
@@ -303,7 +318,7 @@ mod avx512 {
         accumulate: bool,
     ) {
         // SAFETY: this function's features are `__m512`'s, and the views are the caller's contract.
-        unsafe { tiles::product::<__m512, 4>(s, dst, x, g, alpha, accumulate) }
+        unsafe { tiles::product::<__m512, TILE_ROWS, 4>(s, dst, x, g, alpha, accumulate) }
     }
 }
 
@@ -324,7 +339,8 @@ mod tests {
             .collect()
     }
 
-    /// dW = start (when accumulating) + α·Xᵀ G on every build the CPU runs and on faer,
+    /// dW = start (when accumulating) + α·Xᵀ G on every build the CPU runs (the same bits)
+    /// and on faer,
     /// X and G inside wider rows and dW inside a wider block (whose spare columns must stay
     /// untouched), each element within the bound of a sum of `depth` f32 terms of the f64
     /// sum: |error| ≤ depth·ε·Σ|α·x·g| (+ 2|start|·ε), the bound of a sum computed term by
@@ -343,6 +359,12 @@ mod tests {
                 let mut ours = start.clone();
                 assert!(try_gemm_on(isa, &mut ours, ds, accumulate, a, b, alpha), "{isa:?} taken");
                 results.push((isa.name(), ours));
+            }
+            // Each element's operations do not depend on the lanes: every build, the same bits
+            // (so a run's weights do not depend on the CPU's vector width).
+            for (name, out) in &results[1..] {
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(out), bits(&results[1].1), "{name} against {}", results[1].0);
             }
             for i in 0..m {
                 for j in 0..n {
@@ -375,7 +397,7 @@ mod tests {
 
     #[test]
     fn deep_weight_gradients_agree_with_an_f64_sum_on_every_build() {
-        // Depths at the bound and across several blocks (a 64-wide G's block is 512 rows),
+        // Depths at the bound and across several blocks (a 64-wide G's block is 64 rows),
         // every tile height and width with masked tails, and MAST's audio patch embedding.
         for (depth, m, n) in
             [(MIN_DEPTH, 2, 2), (300, 7, 9), (1100, 13, 64), (700, 64, 70), (600, 338, 64), (520, 6, 200)]
