@@ -31,17 +31,18 @@ pub fn gemm_peak_gflops(m: usize, k: usize, n: usize, seconds: f64) -> f64 {
     if m == 0 || k == 0 || n == 0 {
         return 0.0;
     }
-    // Deterministic, non-trivial operands (no denormals, no zeros).
-    let fill = |len: usize, salt: usize| -> Vec<f32> {
-        (0..len).map(|i| ((i * 7 + salt) % 13) as f32 / 13.0 - 0.5).collect()
-    };
-    let (a, b) = (fill(m * k, 1), fill(k * n, 5));
+    let (a, b) = (operand(m * k, 1), operand(k * n, 5));
     let mut c = vec![0.0f32; m * n];
     let mut product = || {
         gemm(&mut c, n, false, View::new(black_box(&a), m, k), View::new(black_box(&b), k, n), 1.0);
         black_box(&mut c);
     };
     calls_per_second(seconds, &mut product) * gemm_flops(m, k, n) / 1e9
+}
+
+/// Deterministic, non-trivial operand values (no denormals, no zeros), varied by `salt`.
+fn operand(len: usize, salt: usize) -> Vec<f32> {
+    (0..len).map(|i| ((i * 7 + salt) % 13) as f32 / 13.0 - 0.5).collect()
 }
 
 /// GFLOP/s of a weight gradient dW += Xᵀ G (X [rows, m], G [rows, n], row-major, as a
@@ -74,14 +75,17 @@ pub fn weight_gradient_builds_gflops(
     if isas.is_empty() || m == 0 || n == 0 || !deep::takes(&x, &g) {
         return Vec::new();
     }
-    isas.iter()
-        .map(|&isa| {
-            let rate = weight_gradient_rate(rows, m, n, seconds, |dw, x, g| {
-                deep::try_gemm_on(isa, dw, n, true, x, g, 1.0);
-            });
-            (isa.name(), rate)
+    per_build(|isa| {
+        weight_gradient_rate(rows, m, n, seconds, |dw, x, g| {
+            deep::try_gemm_on(isa, dw, n, true, x, g, 1.0);
         })
-        .collect()
+    })
+}
+
+/// `rate(build)` for each build of the `gemm` module's loops this CPU runs, narrowest first,
+/// by name.
+fn per_build(mut rate: impl FnMut(Isa) -> f64) -> Vec<(&'static str, f64)> {
+    Isa::available().iter().map(|&isa| (isa.name(), rate(isa))).collect()
 }
 
 /// GFLOP/s of `product(dw, x, g)` on the cold operands of [`weight_gradient_gflops`].
@@ -92,12 +96,9 @@ fn weight_gradient_rate(
     seconds: f64,
     mut product: impl FnMut(&mut [f32], View<'_>, View<'_>),
 ) -> f64 {
-    let fill = |len: usize, salt: usize| -> Vec<f32> {
-        (0..len).map(|i| ((i * 7 + salt) % 13) as f32 / 13.0 - 0.5).collect()
-    };
     let copies = ((64 << 20) / (4 * rows * (m + n))).clamp(2, 64);
-    let xs: Vec<Vec<f32>> = (0..copies).map(|c| fill(rows * m, c)).collect();
-    let gs: Vec<Vec<f32>> = (0..copies).map(|c| fill(rows * n, c + 3)).collect();
+    let xs: Vec<Vec<f32>> = (0..copies).map(|c| operand(rows * m, c)).collect();
+    let gs: Vec<Vec<f32>> = (0..copies).map(|c| operand(rows * n, c + 3)).collect();
     let mut dw = vec![0.0f32; m * n];
     let mut c = 0;
     calls_per_second(seconds, || {
@@ -152,14 +153,11 @@ pub fn small_product_builds_gflops(
     if isas.is_empty() || m == 0 || !small::try_gemm_on(isas[0], &mut out, n, false, a, b, 1.0) {
         return Vec::new();
     }
-    isas.iter()
-        .map(|&isa| {
-            let rate = small_product_rate(m, k, n, a_trans, b_trans, seconds, |c, av, bv| {
-                small::try_gemm_on(isa, c, n, false, av, bv, 1.0);
-            });
-            (isa.name(), rate)
+    per_build(|isa| {
+        small_product_rate(m, k, n, a_trans, b_trans, seconds, |c, av, bv| {
+            small::try_gemm_on(isa, c, n, false, av, bv, 1.0);
         })
-        .collect()
+    })
 }
 
 /// GFLOP/s of `product(dst, a, b)` on the operands of [`small_product_gflops`].
@@ -172,10 +170,7 @@ fn small_product_rate(
     seconds: f64,
     mut product: impl FnMut(&mut [f32], View<'_>, View<'_>),
 ) -> f64 {
-    let fill = |len: usize, salt: usize| -> Vec<f32> {
-        (0..len).map(|i| ((i * 7 + salt) % 13) as f32 / 13.0 - 0.5).collect()
-    };
-    let (a, b) = (fill(m * k, 1), fill(k * n, 5));
+    let (a, b) = (operand(m * k, 1), operand(k * n, 5));
     let mut c = vec![0.0f32; m * n];
     fn view(data: &[f32], rows: usize, cols: usize, trans: bool) -> View<'_> {
         let data = black_box(data);
