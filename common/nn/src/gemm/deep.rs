@@ -39,6 +39,7 @@ const BLOCK_ROWS: usize = 32;
 
 /// Rows of dW per register tile.
 const TILE_ROWS: usize = 6;
+const _: () = assert!(TILE_ROWS <= 6, "tiles::rows_of has arms for up to 6 rows");
 
 /// Rows ahead of the one being summed that a tile asks the cache for X's row: a wide X
 /// (the audio patch embedding's 338 values per row) is read down a column, one cache line
@@ -81,9 +82,9 @@ pub(crate) fn try_gemm_on(
 }
 
 /// Whether an `a·b` product is one the loop takes: `a` read transposed, `b` as stored, at
-/// least [`MIN_DEPTH`] deep and at most [`MAX_WIDTH`] wide.
+/// least [`MIN_DEPTH`] deep, at most [`MAX_WIDTH`] wide, and not empty.
 pub(crate) fn takes(a: &View<'_>, b: &View<'_>) -> bool {
-    a.trans && !b.trans && a.rows >= MIN_DEPTH && b.cols <= MAX_WIDTH
+    a.trans && !b.trans && a.rows >= MIN_DEPTH && (1..=MAX_WIDTH).contains(&b.cols) && a.cols > 0
 }
 
 /// [`try_gemm_on`] for an `isa` the caller has checked this CPU runs.
@@ -202,7 +203,8 @@ mod tiles {
         }
     }
 
-    /// A tile of `rr` (1 to 8) rows by `C` vectors; `last` masks its last vector.
+    /// A tile of `rr` (1 to [`super::TILE_ROWS`]) rows by `C` vectors; `last` masks its
+    /// last vector.
     #[inline(always)]
     unsafe fn rows_of<V: Lanes, const C: usize>(
         rr: usize,
@@ -215,8 +217,6 @@ mod tiles {
         // SAFETY: `product`'s contract, passed on.
         unsafe {
             match rr {
-                8 => tile::<V, 8, C>(t, dst, x, g, last),
-                7 => tile::<V, 7, C>(t, dst, x, g, last),
                 6 => tile::<V, 6, C>(t, dst, x, g, last),
                 5 => tile::<V, 5, C>(t, dst, x, g, last),
                 4 => tile::<V, 4, C>(t, dst, x, g, last),
@@ -442,6 +442,9 @@ mod tests {
         let wide = View::new(&d[..MIN_DEPTH * (MAX_WIDTH + 1)], MIN_DEPTH, MAX_WIDTH + 1);
         assert!(!try_gemm(&mut out, 8, false, shallow.t(), shallow, 1.0), "shallower than the bound");
         assert!(!try_gemm(&mut out, MAX_WIDTH + 1, false, deep.t(), wide, 1.0), "G wider than the bound");
+        let empty = View::new(&d[..0], MIN_DEPTH, 0);
+        assert!(!try_gemm(&mut out, 8, false, empty.t(), deep, 1.0), "X without columns");
+        assert!(!try_gemm(&mut out, 0, false, deep.t(), empty, 1.0), "G without columns");
         assert!(!try_gemm(&mut out, 8, false, deep, deep.t(), 1.0), "X not read transposed");
         assert!(!try_gemm(&mut out, MIN_DEPTH, false, deep.t(), deep.t(), 1.0), "G read transposed");
         assert!(out.iter().all(|&v| v == 1.0));

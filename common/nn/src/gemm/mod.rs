@@ -11,9 +11,11 @@
 //!   rows' outer products in place, without faer's copies of both operands;
 //! - wider, with m ≥ [`WIDE_TRANSPOSED`], the product is computed as `(Gᵀ X)ᵀ` into a
 //!   scratch block and added transposed: on an X that is not in cache (as in backward, long
-//!   after the forward pass made it) faer ran the first form of a 598-wide X at ~45–50
-//!   GFLOP/s and the second at ~90 (`cargo run --release -p mastavn-nn --example
-//!   gemm_peak`, the "weight gradient" rows).
+//!   after the forward pass made it) faer ran a 598 × 64 gradient at ~45–50 GFLOP/s in the
+//!   first form and ~90 in the second (`cargo run --release -p mastavn-nn --example
+//!   gemm_peak`, the "weight gradient" rows; such gradients now take the deep loop, and
+//!   for G wider than 256, which only AV-Nav has, the two are not measured against each
+//!   other).
 //!
 //! Neither over fewer rows: a product over a few rows (a GRU's weight gradient of one step,
 //! 8 rows of 1024 × 1536) is cheaper on faer than copying its output once more (AV-Nav's

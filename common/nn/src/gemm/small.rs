@@ -77,9 +77,9 @@ impl Form {
     }
 }
 
-/// Computes `dst = alpha·a·b` or `dst += alpha·a·b` (as [`super::faer_gemm`]) if faer would
-/// send the product to nano-gemm and this CPU runs the loop here (its widest build);
-/// returns false, having touched nothing, otherwise.
+/// Computes `dst = alpha·a·b` or `dst += alpha·a·b` (as [`super::faer_gemm`]) if the loop
+/// here takes the product (nano-gemm's sizes, or up to [`MAX_SIDE`] rows and columns) and
+/// this CPU runs it (its widest build); returns false, having touched nothing, otherwise.
 pub(super) fn try_gemm(
     dst: &mut [f32],
     dst_stride: usize,
