@@ -72,7 +72,7 @@ pub fn weight_gradient_builds_gflops(
     let isas = Isa::available();
     let probe = vec![0.0f32; rows * m.max(n)];
     let (x, g) = (View::new(&probe[..rows * m], rows, m).t(), View::new(&probe[..rows * n], rows, n));
-    if isas.is_empty() || m == 0 || n == 0 || !deep::takes(&x, &g) {
+    if isas.is_empty() || !deep::takes(&x, &g) {
         return Vec::new();
     }
     per_build(|isa| {

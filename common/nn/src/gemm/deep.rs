@@ -3,7 +3,7 @@
 //! adds the outer product of X's row r and G's row r to every element of dW.
 //!
 //! Backward reaches these operands long after the forward pass made them, out of cache;
-//! there faer ran MAST's at 53–130 GFLOP/s, the 7,680 × 338 audio patch embedding's the
+//! there faer ran MAST's at 55–130 GFLOP/s, the 7,680 × 338 audio patch embedding's the
 //! slowest, against 170–180 for the tall products of the same layers (Zen 5,
 //! `examples/gemm_peak.rs`, its "weight gradient" rows). The loop here reads them in
 //! place: a register tile of dW (6 rows of X's columns by up to 4 vectors of G's) sums its
@@ -60,10 +60,8 @@ pub(super) fn try_gemm(
     b: View<'_>,
     alpha: f32,
 ) -> bool {
-    match Isa::best() {
-        Some(isa) => run(isa, dst, dst_stride, accumulate, a, b, alpha),
-        None => false,
-    }
+    // Most products are not this loop's: tell them before asking for the CPU's builds.
+    takes(&a, &b) && Isa::best().is_some_and(|isa| run(isa, dst, dst_stride, accumulate, a, b, alpha))
 }
 
 /// [`try_gemm`] on the loop built for `isa`, which this CPU must run (one of
