@@ -181,9 +181,19 @@ struct TailDecay {
     offset: usize,
     /// Per band, the amplitude at `start` (0 for bands the rate lacks).
     amp: [f32; MAX_BANDS],
-    /// Per band, the amplitude's factor per sample.
-    step: [f32; MAX_BANDS],
+    /// Per band, the amplitude's factors over 0..GROUP samples (`r^j`).
+    powers: [[f32; GROUP]; MAX_BANDS],
+    /// Per band, the factor over one group of samples (`r^GROUP`), in `f64`: the chain
+    /// over a response's groups drifts by ~1e-12, not by its length times an `f32`'s
+    /// rounding of the factor.
+    leap: [f64; MAX_BANDS],
 }
+
+/// Samples of a tail whose amplitudes come from one amplitude per band: `a₀·r^(GROUP·q)`
+/// at sample GROUP·q by a multiply chain over the groups (in `f64`, rounded to `f32`),
+/// times `r^j` at sample GROUP·q + j; one vector of products per group instead of one
+/// serial product per sample.
+const GROUP: usize = 8;
 
 impl TailDecay {
     /// `None` when the tail starts after the response ends.
@@ -196,21 +206,27 @@ impl TailDecay {
         // Energy E decaying as exp(−13.8 (t − origin)/T) has per-sample variance
         // E·13.8/(T·fs)·exp(−13.8 (t − origin)/T): amplitude a₀·rⁿ per band.
         let mut amp = [0.0f32; MAX_BANDS];
-        let mut step = [0.0f32; MAX_BANDS];
+        let mut powers = [[0.0f32; GROUP]; MAX_BANDS];
+        let mut leap = [0.0f64; MAX_BANDS];
         let elapsed = start as f32 / fs - t.origin;
         for b in 0..tables.kernels.bands() {
             let rate = 13.815_51 / t.rt60[b].max(1e-3);
             amp[b] = (t.energy[b] * rate / fs).sqrt() * (-0.5 * rate * elapsed).exp();
-            step[b] = (-0.5 * rate / fs).exp();
+            // r^j = e^(−rate·j/(2·fs)), each rounded once from f64.
+            let r = |j: usize| (-0.5 * rate as f64 * j as f64 / fs as f64).exp();
+            powers[b] = std::array::from_fn(|j| r(j) as f32);
+            leap[b] = r(GROUP);
         }
         let offset = (t.seed % tables.noise.len as u64) as usize;
-        Some(TailDecay { start, offset, amp, step })
+        Some(TailDecay { start, offset, amp, powers, leap })
     }
 }
 
 /// Samples of the tail's per-band amplitudes computed at once (and the run
-/// length after which [`add_tail`] tests whether every band has decayed).
+/// length after which [`add_tail`] tests whether every band has decayed); a
+/// whole number of groups.
 const TAIL_BLOCK: usize = 256;
+const _: () = assert!(TAIL_BLOCK.is_multiple_of(GROUP));
 
 /// A band's amplitude below which the tail ends (tested at run ends).
 const TAIL_FLOOR: f32 = 1e-9;
@@ -219,16 +235,18 @@ const TAIL_FLOOR: f32 = 1e-9;
 /// bands. Each channel reads its own noise offset, in runs of up to
 /// [`TAIL_BLOCK`] samples that also end where the noise bank wraps, and stops
 /// after the first run at whose end every band's amplitude is below
-/// [`TAIL_FLOOR`]. The amplitudes are those of one multiply chain per band
-/// (`a[n + 1] = a[n] · step`), computed a block at a time for both channels;
-/// the sum over bands runs per sample in band order and is added to the
-/// output after, so every sample is the same sum of the same products as a
-/// sample-by-sample loop gives (the test below keeps that loop).
+/// [`TAIL_FLOOR`]. The amplitudes are [`GROUP`]'s (one multiply chain per
+/// band over the groups, a vector of powers within each), computed a block
+/// at a time for both channels; the sum over bands runs per sample in band
+/// order and is added to the output after, so every sample is the same sum
+/// of the same products as a sample-by-sample loop gives (the test below
+/// keeps that loop).
 fn add_tail(t: &Tail, tables: &Tables, out: &mut Rir) {
     let bands = tables.kernels.bands();
-    let Some(TailDecay { start, offset, mut amp, step }) = TailDecay::of(t, tables, out) else {
+    let Some(TailDecay { start, offset, amp, powers, leap }) = TailDecay::of(t, tables, out) else {
         return;
     };
+    let mut amp = amp.map(f64::from);
     let bank = &tables.noise;
     let len = out.len - start;
     let channels = out.channels;
@@ -245,15 +263,20 @@ fn add_tail(t: &Tail, tables: &Tables, out: &mut Rir) {
     let writes = |stop: Option<usize>, n: usize| stop.is_none_or(|e| n < e);
     while n < len && (0..channels).any(|c| writes(stop[c], n)) {
         let blk = TAIL_BLOCK.min(len - n);
-        // All bands per sample (the unused ones stay 0): the chains advance side by side.
-        for i in 0..blk {
-            for ((row, a), s) in table.iter_mut().zip(&mut amp).zip(&step) {
-                row[i] = *a;
-                *a *= s;
+        // Every band (the unused ones stay 0) a group at a time, the chains side by side;
+        // a last partial block fills its last group whole and leaves `amp` past its end,
+        // where nothing reads it (the run there ends the tail).
+        for q in (0..blk).step_by(GROUP) {
+            for (((row, a), p), l) in table.iter_mut().zip(&mut amp).zip(&powers).zip(&leap) {
+                let a32 = *a as f32;
+                for (v, &pj) in row[q..q + GROUP].iter_mut().zip(p) {
+                    *v = a32 * pj;
+                }
+                *a *= l;
             }
         }
         // The amplitude of band b at sample p of this block, or just after it.
-        let at = |b: usize, p: usize| if p < n + blk { table[b][p - n] } else { amp[b] };
+        let at = |b: usize, p: usize| if p < n + blk { table[b][p - n] } else { amp[b] as f32 };
         for c in 0..channels {
             if !writes(stop[c], n) {
                 continue;
@@ -306,36 +329,70 @@ fn tail_piece_body(dst: &mut [f32], acc: &mut [f32], amp: &[&[f32]], noise: &[&[
 mod tests {
     use super::*;
 
-    /// The tail as a sample-by-sample loop: bands innermost, the amplitudes
-    /// updated after each sample, runs of up to 256 samples ending also where
-    /// the noise wraps, stopping after the first run at whose end every band
-    /// is below 1e-9.
+    /// The tail as a sample-by-sample loop: bands innermost, each band's amplitude at
+    /// sample m its group's amplitude times `r^(m mod GROUP)`, the group's amplitude
+    /// advanced by `r^GROUP` after the group's last sample, runs of up to 256 samples
+    /// ending also where the noise wraps, stopping after the first run at whose end every
+    /// band is below 1e-9.
     fn add_tail_by_sample(t: &Tail, tables: &Tables, out: &mut Rir) {
         let bands = tables.kernels.bands();
-        let Some(TailDecay { start, offset, amp: amp0, step }) = TailDecay::of(t, tables, out) else {
+        let Some(TailDecay { start, offset, amp: amp0, powers, leap }) = TailDecay::of(t, tables, out) else {
             return;
         };
         let bank = &tables.noise;
         for c in 0..out.channels {
             let dst = &mut out.data[c * out.len + start..(c + 1) * out.len];
             let noise = &bank.noise[c];
-            let mut amp = amp0;
+            let mut base = amp0.map(f64::from);
             let mut k = (offset + start + c * 7919) % bank.len;
             let mut n = 0;
             while n < dst.len() {
                 let run = (bank.len - k).min(dst.len() - n).min(256);
                 for (i, o) in dst[n..n + run].iter_mut().enumerate() {
+                    let m = n + i;
                     let mut acc = 0.0;
                     for b in 0..bands {
-                        acc += amp[b] * noise[b][k + i];
-                        amp[b] *= step[b];
+                        acc += base[b] as f32 * powers[b][m % GROUP] * noise[b][k + i];
+                        if (m + 1) % GROUP == 0 {
+                            base[b] *= leap[b];
+                        }
                     }
                     *o += acc;
                 }
                 n += run;
                 k = (k + run) % bank.len;
-                if amp[..bands].iter().all(|&a| a < 1e-9) {
+                if (0..bands).all(|b| base[b] as f32 * powers[b][n % GROUP] < 1e-9) {
                     break;
+                }
+            }
+        }
+    }
+
+    /// The group chain keeps each band's amplitude on its exponential: over a 1.5 s
+    /// response at 44.1 kHz, within 3e-7 (relative: two roundings to `f32` and a product)
+    /// of a₀·e^(−rate·m/(2·fs)) in f64.
+    #[test]
+    fn tail_amplitudes_follow_their_exponentials() {
+        let fs = 44_100u32;
+        let tables = tables(fs);
+        let tail = Tail {
+            origin: 0.004,
+            start: 0.02,
+            energy: [0.3; MAX_BANDS],
+            rt60: [1.9, 1.5, 1.1, 0.9, 0.8, 0.7, 0.5, 0.3],
+            seed: 5,
+        };
+        let out = Rir::zeros(fs, 2, 3 * fs as usize / 2);
+        let d = TailDecay::of(&tail, &tables, &out).expect("a tail inside the response");
+        for b in 0..tables.kernels.bands() {
+            let rate = 13.815_51f32 / tail.rt60[b];
+            let mut base = d.amp[b] as f64;
+            for m in 0..out.len - d.start {
+                let got = (base as f32 * d.powers[b][m % GROUP]) as f64;
+                let want = d.amp[b] as f64 * (-0.5 * rate as f64 * m as f64 / fs as f64).exp();
+                assert!((got - want).abs() <= 3e-7 * want, "band {b} sample {m}: {got} vs {want}");
+                if (m + 1) % GROUP == 0 {
+                    base *= d.leap[b];
                 }
             }
         }

@@ -3,7 +3,8 @@
 //! centred frames (the signal reflect-padded by 256 on each side, librosa's
 //! `center=True`); then 4×4 mean pooling over (frequency, time) with
 //! zero-padded partial blocks (so the last frequency row is the Nyquist
-//! bin / 4); then `log1p`. Output layout `[freq][frame][channel]`:
+//! bin / 4); then `log1p` ([`log1p`]: the crate's own, the same bits on
+//! every machine whatever its libm). Output layout `[freq][frame][channel]`:
 //! 65 × 26 × 2 for one second at 16 kHz, 65 × 69 × 2 at 44.1 kHz.
 
 use std::sync::Arc;
@@ -149,10 +150,71 @@ impl Spectrogram {
             }
             for row in 0..rows {
                 for (ch, sums) in self.sums[..c].iter().enumerate() {
-                    out[(row * cols + col) * c + ch] = (sums[row] * inv).ln_1p();
+                    out[(row * cols + col) * c + ch] = sums[row] * inv;
                 }
             }
         }
+        log1p_in_place(out);
+    }
+}
+
+/// `ln(1 + x)` of an `f32`, evaluated in `f64` and rounded once, so it is the correctly
+/// rounded value but for inputs within ~1e-16 (relative) of a midpoint between two
+/// floats (a test sweeps millions of inputs against `f64::ln_1p`). Written out instead of
+/// `f32::ln_1p`, whose bits are the system libm's (glibc's `log1pf` is off by up to an ulp
+/// and changes between versions), and vectorised over a slice by [`log1p_in_place`].
+/// NaN, negative and infinite inputs, which no spectrogram holds, go to `f64::ln_1p`.
+#[inline(always)]
+pub fn log1p(x: f32) -> f32 {
+    let v = x as f64;
+    if !(0.0..f64::INFINITY).contains(&v) {
+        return v.ln_1p() as f32;
+    }
+    log1p_nonnegative(v) as f32
+}
+
+/// `ln(1 + v)` for finite `v ≥ 0` that is an `f32` (so that `1 + v` loses no more than
+/// the correction term restores), branch-free so that it vectorises: `1 + v = 2^k·m` with
+/// `m` in [√½, √2), `ln m = 2·atanh(s)` with `s = (m − 1)/(m + 1)` (|s| ≤ 0.172) by its
+/// series to s¹⁹ (the next term is below 1e-16 of the sum), and `(v − (u − 1))/u` for what
+/// rounding `u = 1 + v` dropped. Plain products and sums, never fused, so every build
+/// gives the same bits.
+#[inline(always)]
+fn log1p_nonnegative(v: f64) -> f64 {
+    const SQRT_HALF: u64 = 0x3fe6_a09e_667f_3bcd;
+    const MANTISSA: u64 = (1 << 52) - 1;
+    // 2^52 + k as a double, less 2^52: k as a double without an integer conversion
+    // (which AVX2 lacks for 64-bit lanes).
+    const TWO_52: u64 = 0x4330_0000_0000_0000;
+    let u = 1.0 + v;
+    let t = u.to_bits() - SQRT_HALF;
+    let k = f64::from_bits((t >> 52) | TWO_52) - f64::from_bits(TWO_52);
+    let m = f64::from_bits((t & MANTISSA) + SQRT_HALF);
+    let f = m - 1.0;
+    let s = f / (2.0 + f);
+    let z = s * s;
+    let mut p = 1.0 / 19.0;
+    for d in [17.0, 15.0, 13.0, 11.0, 9.0, 7.0, 5.0, 3.0] {
+        p = p * z + 1.0 / d;
+    }
+    let ln_m = s * (2.0 + 2.0 * z * p);
+    let dropped = (v - (u - 1.0)) / u;
+    k * std::f64::consts::LN_2 + (ln_m + dropped)
+}
+
+simd_dispatch! {
+    /// `x = log1p(x)` elementwise ([`log1p`]), in an AVX2 build when the CPU has it (the same
+    /// operations per element, so bit-identical).
+    fn log1p_in_place(x: &mut [f32]) => log1p_in_place_body
+}
+
+#[inline(always)]
+fn log1p_in_place_body(x: &mut [f32]) {
+    // A fold without early exit, so that the test vectorises too.
+    if x.iter().fold(true, |ok, &v| ok & (0.0..f32::INFINITY).contains(&v)) {
+        x.iter_mut().for_each(|v| *v = log1p_nonnegative(*v as f64) as f32);
+    } else {
+        x.iter_mut().for_each(|v| *v = log1p(*v));
     }
 }
 
@@ -395,7 +457,7 @@ mod tests {
                 }
             }
         }
-        out.iter().map(|v| (v / 16.0).ln_1p()).collect()
+        out.iter().map(|&v| log1p(v / 16.0)).collect()
     }
 
     #[test]
@@ -458,6 +520,40 @@ mod tests {
                 assert_eq!(reflect(q as i64 - half as i64, n), want, "n {n}, padded index {q}");
             }
         }
+    }
+
+    /// `log1p` is `f64::ln_1p` rounded to `f32` on every input of a sweep of 2.4 million
+    /// floats from 1e-30 to 1e5 (every 400th bit pattern, and every float from 0 up to a few
+    /// hundred subnormals), and within an ulp of the libm's `f32::ln_1p`; the vector build
+    /// gives the bits of the baseline one, non-finite and negative inputs included.
+    #[test]
+    fn log1p_is_the_correctly_rounded_value_on_every_build() {
+        let (lo, hi) = (1e-30f32.to_bits(), 1e5f32.to_bits());
+        let sweep: Vec<f32> = (0..300).chain((lo..hi).step_by(400)).map(f32::from_bits).collect();
+        assert!(sweep.len() > 2_400_000);
+        let mut libm_off = 0;
+        for &x in &sweep {
+            let got = log1p(x);
+            assert_eq!(got.to_bits(), ((x as f64).ln_1p() as f32).to_bits(), "log1p({x:e})");
+            let libm = x.ln_1p();
+            assert!(got.to_bits().abs_diff(libm.to_bits()) <= 1, "log1p({x:e}): {got} vs libm {libm}");
+            libm_off += (got != libm) as usize;
+        }
+        // How far the old observations were from these: reported, not a bound.
+        eprintln!("libm's log1pf is off by one ulp on {libm_off} of {} inputs", sweep.len());
+        let mut odd = sweep[..4096].to_vec();
+        odd.extend([-0.0, -1.0, -0.5, -2.0, f32::INFINITY, f32::NAN, f32::MAX, 3.0]);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for x in [&sweep[..100_000], &odd[..]] {
+            let (mut fast, mut base) = (x.to_vec(), x.to_vec());
+            log1p_in_place(&mut fast);
+            log1p_in_place_body(&mut base);
+            assert_eq!(bits(&fast), bits(&base));
+            assert_eq!(bits(&base), bits(&x.iter().map(|&v| log1p(v)).collect::<Vec<_>>()));
+        }
+        assert_eq!(log1p(-1.0), f32::NEG_INFINITY);
+        assert!(log1p(-2.0).is_nan() && log1p(f32::NAN).is_nan());
+        assert_eq!((log1p(0.0), log1p(f32::INFINITY)), (0.0, f32::INFINITY));
     }
 
     #[test]
