@@ -12,7 +12,7 @@ use std::sync::Arc;
 use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
 
-use mastavn_simd::simd_dispatch;
+use mastavn_simd::{simd_dispatch, widest_dispatch};
 
 /// FFT size.
 pub const N_FFT: usize = 512;
@@ -202,10 +202,10 @@ fn log1p_nonnegative(v: f64) -> f64 {
     k * std::f64::consts::LN_2 + (ln_m + dropped)
 }
 
-simd_dispatch! {
-    /// `x = log1p(x)` elementwise ([`log1p`]), in an AVX2 build when the CPU has it (the same
-    /// operations per element, so bit-identical).
-    fn log1p_in_place(x: &mut [f32]) => log1p_in_place_body
+widest_dispatch! {
+    /// `x = log1p(x)` elementwise ([`log1p`]), in an AVX-512 or AVX2 build when the CPU has
+    /// it (the same operations per element, so bit-identical).
+    fn log1p_in_place / log1p_in_place_avx2(x: &mut [f32]) => log1p_in_place_body
 }
 
 #[inline(always)]
@@ -282,10 +282,11 @@ fn pool_add_body(sums: &mut [f32; ROWS], mags: &[f32; BINS]) {
     }
 }
 
-simd_dispatch! {
+widest_dispatch! {
     /// `buf = window ⊙ (scale·re(z) + j·scale·im(z))`: [`windowed`] of two scaled channels
-    /// read from their packed form (the same products in the same order, so the same bits).
-    fn windowed_packed(buf: &mut [Complex<f32>], window: &[f32], z: &[Complex<f32>], scale: f32) => windowed_packed_body
+    /// read from their packed form (the same products in the same order, so the same bits),
+    /// in an AVX-512 or AVX2 build when the CPU has it.
+    fn windowed_packed / windowed_packed_avx2(buf: &mut [Complex<f32>], window: &[f32], z: &[Complex<f32>], scale: f32) => windowed_packed_body
 }
 
 #[inline(always)]
@@ -323,14 +324,14 @@ fn windowed_body(buf: &mut [Complex<f32>], window: &[f32], left: &[f32], right: 
     }
 }
 
-simd_dispatch! {
+widest_dispatch! {
     /// The magnitudes of one frame's bins 0..=N/2 from `z`, the FFT of
     /// `left + j·right` (or of `left` alone when `right` is `None`): two real
     /// signals packed as re + j·im give X[k] = (Z[k] + Z*[N−k])/2 and
-    /// Y[k] = (Z[k] − Z*[N−k])/(2j). Runs an AVX2 build when the CPU has it;
-    /// the same operations in the same order as the baseline build (sqrt is
-    /// correctly rounded in both), so the results are bit-identical.
-    fn magnitudes(
+    /// Y[k] = (Z[k] − Z*[N−k])/(2j). Runs an AVX-512 or AVX2 build when the CPU
+    /// has it; the same operations in the same order as the baseline build
+    /// (sqrt is correctly rounded in all), so the results are bit-identical.
+    fn magnitudes / magnitudes_avx2(
         z: &[Complex<f32>],
         planes: &mut [[f32; BINS]; 4],
         left: &mut [f32],
@@ -391,7 +392,8 @@ mod tests {
     }
 
     /// The planar magnitude loop computes exactly what the packed complex
-    /// formula does, bin for bin and bit for bit, in both channel layouts.
+    /// formula does, bin for bin and bit for bit, in both channel layouts and
+    /// in the widest and the AVX2 builds.
     #[test]
     fn magnitudes_match_the_packed_complex_formula_bit_for_bit() {
         let mut next = uniform(0x9e37_79b9_7f4a_7c15);
@@ -400,6 +402,10 @@ mod tests {
         let (mut l, mut r, mut mono) = (vec![0.0; BINS], vec![0.0; BINS], vec![0.0; BINS]);
         magnitudes(&z, &mut planes, &mut l, Some(&mut r));
         magnitudes(&z, &mut planes, &mut mono, None);
+        let (mut l2, mut r2, mut mono2) = (vec![0.0; BINS], vec![0.0; BINS], vec![0.0; BINS]);
+        magnitudes_avx2(&z, &mut planes, &mut l2, Some(&mut r2));
+        magnitudes_avx2(&z, &mut planes, &mut mono2, None);
+        assert!((l == l2) && (r == r2) && (mono == mono2), "the widest build against the AVX2 one");
         for k in 0..BINS {
             let (a, b) = (z[k], z[(N_FFT - k) % N_FFT].conj());
             assert_eq!(l[k].to_bits(), ((a + b) * 0.5).norm_sqr().sqrt().to_bits(), "left bin {k}");
@@ -545,10 +551,12 @@ mod tests {
         odd.extend([-0.0, -1.0, -0.5, -2.0, f32::INFINITY, f32::NAN, f32::MAX, 3.0]);
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for x in [&sweep[..100_000], &odd[..]] {
-            let (mut fast, mut base) = (x.to_vec(), x.to_vec());
-            log1p_in_place(&mut fast);
+            let (mut widest, mut avx2, mut base) = (x.to_vec(), x.to_vec(), x.to_vec());
+            log1p_in_place(&mut widest);
+            log1p_in_place_avx2(&mut avx2);
             log1p_in_place_body(&mut base);
-            assert_eq!(bits(&fast), bits(&base));
+            assert_eq!(bits(&widest), bits(&base));
+            assert_eq!(bits(&avx2), bits(&base));
             assert_eq!(bits(&base), bits(&x.iter().map(|&v| log1p(v)).collect::<Vec<_>>()));
         }
         assert_eq!(log1p(-1.0), f32::NEG_INFINITY);

@@ -11,7 +11,7 @@
 //! (`cargo run --release -p mastavn-nn --example bench_ops`, the GELU row); elsewhere the
 //! AVX2 builds stay.
 
-use mastavn_simd::simd_dispatch;
+use mastavn_simd::widest_dispatch;
 
 const LOG2E: f32 = std::f32::consts::LOG2_E;
 const LN2_HI: f32 = 0.693_145_75;
@@ -142,36 +142,6 @@ pub(crate) fn max8(row: &[f32]) -> f32 {
     }
     let four: [f32; 4] = std::array::from_fn(|i| acc[i].max(acc[i + 4]));
     four[0].max(four[2]).max(four[1].max(four[3]))
-}
-
-/// `widest_dispatch!(fn name / name_avx2<F: Bound>(args) -> ret => body)` defines `name`,
-/// which runs `body(args)` (an `#[inline(always)]` function) in an AVX-512 build when the CPU
-/// has it, else through `name_avx2`, [`simd_dispatch!`]'s AVX2 build: the same bits in every
-/// build (see [`mastavn_simd`]).
-macro_rules! widest_dispatch {
-    (
-        $(#[$meta:meta])*
-        $vis:vis fn $name:ident / $avx2:ident <F: $bound:path> ($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? => $body:ident
-    ) => {
-        $(#[$meta])*
-        #[inline]
-        $vis fn $name<F: $bound>($($arg: $ty),*) $(-> $ret)? {
-            #[cfg(target_arch = "x86_64")]
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                #[target_feature(enable = "avx512f")]
-                unsafe fn avx512<F: $bound>($($arg: $ty),*) $(-> $ret)? {
-                    $body($($arg),*)
-                }
-                // SAFETY: the CPU supports AVX-512F, checked just above.
-                return unsafe { avx512($($arg),*) };
-            }
-            $avx2($($arg),*)
-        }
-
-        simd_dispatch! {
-            fn $avx2<F: $bound>($($arg: $ty),*) $(-> $ret)? => $body
-        }
-    };
 }
 
 widest_dispatch! {

@@ -12,11 +12,20 @@
 //! not change, so both builds give bit-identical results: results do not depend on the
 //! machine.
 //!
-//! An AVX-512 build (sixteen lanes) of every kernel was measured and not kept: on rows of 31
-//! to 64 elements it was no faster overall (`mastavn bench model`, three interleaved pairs:
-//! the GELU map and the softmax rows gained, the GRU gates and LayerNorm backward lost). The
+//! `widest_dispatch!(fn name / name_avx2(args) => body)` adds an AVX-512 build (sixteen
+//! lanes) in front of those two, run when the CPU has AVX-512F, with `name_avx2` the
+//! [`simd_dispatch!`] function behind it (kept callable, so that tests can hold the builds
+//! to each other's bits). It serves the kernels where it was measured faster: the
 //! elementwise maps of `mastavn-nn`'s fastmath (GELU and its gradient over whole tensors)
-//! do take an AVX-512 build of their own, where they gained.
+//! and the spectrogram's windowing, magnitudes and log1p (the sample counts `perf` gave
+//! them on `mastavn bench sim --case stream --config replica`, against the FFT rows'
+//! counts in the same run: 27–42% fewer). An AVX-512 build of every kernel at once was
+//! measured and not kept: on rows of 31 to 64 elements it was no faster overall (`mastavn
+//! bench model`, three interleaved pairs: the GELU map and the softmax rows gained, the GRU
+//! gates and LayerNorm backward lost); nor was one of the attention's softmax rows alone
+//! (`bench model --config replica`, four interleaved pairs, training 0.88–0.94× in three),
+//! nor of the spectrum product and the late tail's band sum, which memory bounds (within
+//! 7% of the AVX2 builds' counts).
 
 #[macro_export]
 macro_rules! simd_dispatch {
@@ -37,6 +46,33 @@ macro_rules! simd_dispatch {
                 return unsafe { avx2($($arg),*) };
             }
             $body($($arg),*)
+        }
+    };
+}
+
+#[macro_export]
+macro_rules! widest_dispatch {
+    (
+        $(#[$meta:meta])*
+        $vis:vis fn $name:ident / $avx2:ident $(<$g:ident: $bound:path>)? ($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? => $body:ident
+    ) => {
+        $(#[$meta])*
+        #[inline]
+        $vis fn $name $(<$g: $bound>)? ($($arg: $ty),*) $(-> $ret)? {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                #[target_feature(enable = "avx512f")]
+                unsafe fn avx512 $(<$g: $bound>)? ($($arg: $ty),*) $(-> $ret)? {
+                    $body($($arg),*)
+                }
+                // SAFETY: the CPU supports AVX-512F, checked just above.
+                return unsafe { avx512($($arg),*) };
+            }
+            $avx2($($arg),*)
+        }
+
+        $crate::simd_dispatch! {
+            $vis fn $avx2 $(<$g: $bound>)? ($($arg: $ty),*) $(-> $ret)? => $body
         }
     };
 }
