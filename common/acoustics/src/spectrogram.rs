@@ -3,8 +3,8 @@
 //! centred frames (the signal reflect-padded by 256 on each side, librosa's
 //! `center=True`); then 4×4 mean pooling over (frequency, time) with
 //! zero-padded partial blocks (so the last frequency row is the Nyquist
-//! bin / 4); then `log1p` ([`log1p`]: the crate's own, the same bits on
-//! every machine whatever its libm). Output layout `[freq][frame][channel]`:
+//! bin / 4); then `log1p` ([`log1p`]: the crate's own, whose bits do not
+//! depend on the system's libm). Output layout `[freq][frame][channel]`:
 //! 65 × 26 × 2 for one second at 16 kHz, 65 × 69 × 2 at 44.1 kHz.
 
 use std::sync::Arc;
