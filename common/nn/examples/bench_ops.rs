@@ -51,11 +51,13 @@ fn main() {
 
     // Attention: b = 64 sequences of 64 tokens, d = 128, 4 heads, causal mask; then MAST's
     // encoder self-attention as the learner runs it (a minibatch part of 32 steps × 2 agents,
-    // 15 audio or 16 visual tokens, d = 64, 4 heads of 16, no mask), fused only.
+    // 15 audio tokens (smoke), 16 visual or 30 audio (replica), d = 64, 4 heads of 16, no
+    // mask), fused only.
     for (bt, tk, d, heads, mask, naive_too) in [
         (64, 64, 128, 4, Mask::causal(64), true),
         (64, 15, 64, 4, Mask::None, false),
         (64, 16, 64, 4, Mask::None, false),
+        (64, 30, 64, 4, Mask::None, false),
     ] {
         attention_rows(bt, tk, d, heads, &mask, naive_too);
     }

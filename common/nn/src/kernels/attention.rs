@@ -185,11 +185,13 @@ simd_dispatch! {
 
 /// Blocks of at most this many scores run each stage of the row loops as one pass over the
 /// whole block, the per-row maxima, sums or dot products spread over their rows in a
-/// scratch block: rows as short as MAST's (15 or 16 tokens per head, 62 keys) otherwise
-/// spend most of their time in the scalar tails past the last full vector. Larger blocks go
-/// row by row. Either way every element gets the same operations, so the results are the
-/// same bit for bit.
-const FLAT: usize = 512;
+/// scratch block: rows as short as MAST's (16 visual or 15 to 30 audio tokens per head,
+/// 62 or 92 keys) otherwise spend most of their time in the scalar tails past the last full
+/// vector. 1024 takes the replica preset's 30 × 30 audio blocks: with 512 they went row by
+/// row, and the op's forward and backward on them ran 1.07–1.21× slower (BENCHMARKS.md,
+/// Model, "Measurements behind the design"). Larger blocks go row by row. Either way every
+/// element gets the same operations, so the results are the same bit for bit.
+const FLAT: usize = 1024;
 
 /// [`masked_softmax_rows`] row by row (blocks over [`FLAT`]; the reference for the flat
 /// passes in tests).
@@ -310,7 +312,21 @@ mod tests {
         // Widths with and without vector tails, blocks from one row to past FLAT (which
         // take the row-by-row path themselves), hidden rows and keys, and finite biases.
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        for (tq, tk) in [(1, 1), (2, 2), (1, 62), (2, 62), (15, 15), (16, 16), (3, 8), (7, 9), (33, 16)] {
+        for (tq, tk) in [
+            (1, 1),
+            (2, 2),
+            (1, 62),
+            (2, 62),
+            (2, 92),
+            (15, 15),
+            (16, 16),
+            (3, 8),
+            (7, 9),
+            (30, 30),
+            (32, 32),
+            (33, 31),
+            (33, 32),
+        ] {
             let scores: Vec<f32> = randn(&[tq, tk], tk as u64).into_vec().iter().map(|x| 6.0 * x).collect();
             let mut mask = randn(&[tq, tk], 2).into_vec();
             mask[(tq / 2) * tk..(tq / 2 + 1) * tk].fill(f32::NEG_INFINITY);
