@@ -14,6 +14,7 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use mastavn_acoustics::npy::read_npy;
 use mastavn_audio::wav::read_wav;
 
 fn main() -> ExitCode {
@@ -43,23 +44,6 @@ fn files(dir: &Path, ext: &str) -> Result<Vec<PathBuf>, String> {
         .collect();
     out.sort();
     Ok(out)
-}
-
-/// The float32 values of a `.npy` file and its header (which holds the shape).
-fn read_npy(path: &Path) -> Result<(String, Vec<f32>), String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
-        return Err(format!("{}: not a .npy file", path.display()));
-    }
-    let end = 10 + u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
-    let header = bytes.get(10..end).ok_or_else(|| format!("{}: truncated header", path.display()))?;
-    let header =
-        std::str::from_utf8(header).map_err(|_| format!("{}: header is not text", path.display()))?;
-    if !header.contains("'<f4'") || !(bytes.len() - end).is_multiple_of(4) {
-        return Err(format!("{}: not little-endian float32 data", path.display()));
-    }
-    let values = bytes[end..].chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
-    Ok((header.trim().to_string(), values))
 }
 
 /// The file of `b` with `a`'s name.
@@ -96,8 +80,9 @@ fn diff(a: &Path, b: &Path) -> Result<Vec<String>, String> {
     let (mut values, mut differ, mut largest, mut relative) = (0usize, 0usize, 0.0f64, 0.0f64);
     for p in &npys {
         let q = twin(p, b);
-        let ((hx, x), (hy, y)) = (read_npy(p)?, read_npy(&q)?);
-        if hx != hy || x.len() != y.len() {
+        let npy = |p: &Path| read_npy(p).map_err(|e| e.to_string());
+        let ((sx, x), (sy, y)) = (npy(p)?, npy(&q)?);
+        if sx != sy {
             return Err(format!("{} and {}: different shapes", p.display(), q.display()));
         }
         values += x.len();

@@ -38,4 +38,20 @@ pub enum AcousticsError {
         /// Cause.
         cause: std::io::Error,
     },
+    /// A file that could not be read.
+    #[error("cannot read {path}: {cause}")]
+    Read {
+        /// File.
+        path: PathBuf,
+        /// Cause.
+        cause: std::io::Error,
+    },
+    /// A file that is not a little-endian float32 `.npy` array in C order.
+    #[error("{path}: {what}")]
+    Npy {
+        /// File.
+        path: PathBuf,
+        /// What is wrong with it.
+        what: String,
+    },
 }

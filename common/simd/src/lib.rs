@@ -19,10 +19,11 @@
 //! elementwise maps of `mastavn-nn`'s fastmath (GELU and its gradient over whole tensors)
 //! and the spectrogram's windowing, magnitudes and log1p (the sample counts `perf` gave
 //! them on `mastavn bench sim --set replica-like --case miss` and `--case stream --config
-//! replica`, against the FFT rows' counts in the same run: 27–42% fewer). An AVX-512 build of every kernel at once was
-//! measured and not kept: on rows of 31 to 64 elements it was no faster overall (`mastavn
-//! bench model`, three interleaved pairs: the GELU map and the softmax rows gained, the GRU
-//! gates and LayerNorm backward lost); nor was one of the attention's softmax rows alone
+//! replica`, against the FFT rows' counts in the same run: 27–42% fewer). An AVX-512 build
+//! of every kernel at once was measured and not kept: on rows of 31 to 64 elements it was no
+//! faster overall (`mastavn bench model`, three interleaved pairs: the GELU map and the
+//! softmax rows gained, the GRU gates and LayerNorm backward lost); nor was one of the
+//! attention's softmax rows alone
 //! (`bench model --config replica`, four interleaved pairs, training 0.88–0.94× in three),
 //! nor of the spectrum product and the late tail's band sum, which memory bounds (within
 //! 7% of the AVX2 builds' counts).
