@@ -14,6 +14,8 @@
 
 use std::f64::consts::PI;
 
+use mastavn_simd::simd_dispatch;
+
 /// Octave-band centres in Hz, from 125 Hz upward.
 pub const BAND_CENTRES: [f32; 8] = [125.0, 250.0, 500.0, 1000.0, 2000.0, 4000.0, 8000.0, 16000.0];
 
@@ -168,16 +170,50 @@ impl KernelBank {
             return;
         }
         let dst = &mut out[(start + lo as i64) as usize..(start + hi as i64) as usize];
-        for (o, &d) in dst.iter_mut().zip(&self.delta[frac][lo..hi]) {
-            *o += top * d;
-        }
+        // The delta's term, then each low-pass step whose coefficient is not 0 (a term
+        // of 0 is skipped, not added: −0 + 0 would be +0), in band order.
+        let mut terms: [(f32, &[f32]); MAX_BANDS] = [(0.0, &[]); MAX_BANDS];
+        terms[0] = (top, &self.delta[frac][lo..hi]);
+        let mut count = 1;
         for e in 0..b - 1 {
             let c = gains[e] - gains[e + 1];
             if c != 0.0 {
-                for (o, &k) in dst.iter_mut().zip(&self.lowpass[e][frac][lo..hi]) {
-                    *o += c * k;
-                }
+                terms[count] = (c, &self.lowpass[e][frac][lo..hi]);
+                count += 1;
             }
+        }
+        add_terms(dst, &terms[..count]);
+    }
+}
+
+/// Samples of `dst` [`add_terms`] keeps in registers while it adds every term to them.
+const TERM_BLOCK: usize = 32;
+
+simd_dispatch! {
+    /// `dst[i] += c·k[i]` for each term `(c, k)` in turn: per sample, the products added
+    /// in term order, as one loop per term adds them, with `dst` read and written once
+    /// per block of [`TERM_BLOCK`] samples instead of once per term; in an AVX2 build
+    /// when the CPU has it (a multiply and an add per term, never fused: the same bits).
+    fn add_terms(dst: &mut [f32], terms: &[(f32, &[f32])]) => add_terms_body
+}
+
+#[inline(always)]
+fn add_terms_body(dst: &mut [f32], terms: &[(f32, &[f32])]) {
+    let n = dst.len();
+    let mut i = 0;
+    while i + TERM_BLOCK <= n {
+        let mut acc: [f32; TERM_BLOCK] = dst[i..i + TERM_BLOCK].try_into().expect("a block");
+        for &(c, k) in terms {
+            for (a, &v) in acc.iter_mut().zip(&k[i..i + TERM_BLOCK]) {
+                *a += c * v;
+            }
+        }
+        dst[i..i + TERM_BLOCK].copy_from_slice(&acc);
+        i += TERM_BLOCK;
+    }
+    for (j, o) in dst.iter_mut().enumerate().skip(i) {
+        for &(c, k) in terms {
+            *o += c * k[j];
         }
     }
 }
@@ -200,6 +236,68 @@ mod tests {
         let centroid: f64 =
             out.iter().enumerate().map(|(i, &v)| i as f64 * v as f64).sum::<f64>() / sum as f64;
         assert!((centroid - 100.25).abs() < 0.05, "centroid {centroid}");
+    }
+
+    /// `add_path` as one loop per term: the delta's, then each non-zero low-pass step's.
+    fn add_path_by_term(bank: &KernelBank, out: &mut [f32], time: f64, gains: &BandGains) {
+        let whole = time.floor();
+        let frac = ((time - whole) * FRACTIONS as f64).round() as usize;
+        let (whole, frac) = if frac == FRACTIONS { (whole as i64 + 1, 0) } else { (whole as i64, frac) };
+        let start = whole - (SINC_TAPS / 2) as i64;
+        let lo = (-start).max(0) as usize;
+        let hi = ((out.len() as i64 - start).min(bank.len as i64)).max(0) as usize;
+        if lo >= hi {
+            return;
+        }
+        let dst = &mut out[(start + lo as i64) as usize..(start + hi as i64) as usize];
+        let b = bank.bands;
+        for (o, &d) in dst.iter_mut().zip(&bank.delta[frac][lo..hi]) {
+            *o += gains[b - 1] * d;
+        }
+        for e in 0..b - 1 {
+            let c = gains[e] - gains[e + 1];
+            if c != 0.0 {
+                for (o, &k) in dst.iter_mut().zip(&bank.lowpass[e][frac][lo..hi]) {
+                    *o += c * k;
+                }
+            }
+        }
+    }
+
+    /// Every term added to a block held in registers gives the bits of one loop per term:
+    /// paths inside, across either end of and outside the response, gains with equal
+    /// neighbours (skipped steps) and all equal, on top of samples that include −0.
+    #[test]
+    fn add_path_has_the_bits_of_one_loop_per_term() {
+        let mut state = 0x5EED_u64;
+        let mut uniform = || (mastavn_mix::splitmix64(&mut state) >> 40) as f32 / (1u64 << 24) as f32;
+        for fs in [16_000u32, 44_100] {
+            let bank = KernelBank::new(fs);
+            let n = 3 * bank.kernel_len() / 2;
+            for case in 0..60 {
+                let time = match case % 5 {
+                    0 => -(bank.kernel_len() as f64) * 0.5,
+                    1 => n as f64 - 20.0 + uniform() as f64,
+                    2 => 2.0 * n as f64,
+                    _ => uniform() as f64 * n as f64,
+                };
+                let mut gains: BandGains = std::array::from_fn(|_| uniform());
+                if case % 3 == 0 {
+                    gains[2] = gains[3];
+                    gains[5] = gains[6];
+                }
+                if case % 7 == 0 {
+                    gains = [0.25; MAX_BANDS];
+                }
+                let mut a: Vec<f32> =
+                    (0..n).map(|i| if i % 5 == 0 { -0.0 } else { uniform() - 0.5 }).collect();
+                let mut b = a.clone();
+                bank.add_path(&mut a, time, &gains);
+                add_path_by_term(&bank, &mut b, time, &gains);
+                let diff = a.iter().zip(&b).position(|(x, y)| x.to_bits() != y.to_bits());
+                assert_eq!(diff, None, "fs {fs} case {case} time {time}");
+            }
+        }
     }
 
     #[test]
