@@ -211,10 +211,17 @@ fn add_terms_body(dst: &mut [f32], terms: &[(f32, &[f32])]) {
         dst[i..i + TERM_BLOCK].copy_from_slice(&acc);
         i += TERM_BLOCK;
     }
-    for (j, o) in dst.iter_mut().enumerate().skip(i) {
+    // The last, shorter block the same way: every term over its samples in turn.
+    let rest = n - i;
+    if rest > 0 {
+        let mut acc = [0.0f32; TERM_BLOCK];
+        acc[..rest].copy_from_slice(&dst[i..]);
         for &(c, k) in terms {
-            *o += c * k[j];
+            for (a, &v) in acc[..rest].iter_mut().zip(&k[i..n]) {
+                *a += c * v;
+            }
         }
+        dst[i..].copy_from_slice(&acc[..rest]);
     }
 }
 

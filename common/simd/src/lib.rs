@@ -1,5 +1,6 @@
 //! The one SIMD dispatch of the workspace's elementwise loops: the acoustics crate's
-//! (FFT-input packing, spectrum products, spectrogram windowing and magnitudes) and the
+//! (FFT-input packing, spectrum products, the impulse response's path kernels and tail
+//! band sums, spectrogram windowing and magnitudes) and the
 //! nn crate's (fast transcendental maps, softmax rows, LayerNorm, GRU gates, the Adam
 //! update and the gradient norm).
 //!
