@@ -187,9 +187,9 @@ simd_dispatch! {
 /// whole block, the per-row maxima, sums or dot products spread over their rows in a
 /// scratch block: rows as short as MAST's (16 visual or 15 to 30 audio tokens per head,
 /// 62 or 92 keys) otherwise spend most of their time in the scalar tails past the last full
-/// vector. 1024 takes the replica preset's 30 × 30 audio blocks: with 512 they went row by
-/// row, and the op's forward and backward on them ran 1.07–1.21× slower (BENCHMARKS.md,
-/// Model, "Measurements behind the design"). Larger blocks go row by row. Either way every
+/// vector. 1024 takes the replica preset's 30 × 30 audio blocks, which row by row run the
+/// op's forward and backward 1.07–1.21× slower (BENCHMARKS.md, Model, "Measurements behind
+/// the design"). Larger blocks go row by row. Either way every
 /// element gets the same operations, so the results are the same bit for bit.
 const FLAT: usize = 1024;
 
