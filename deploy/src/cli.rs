@@ -346,6 +346,14 @@ pub struct BenchModelArgs {
     /// Environments per `act` batch (2 agents each).
     #[arg(long, default_value_t = 64)]
     pub envs: usize,
+    /// Steps of the training case's BPTT sequence (the tables' 8 by default; a
+    /// config's `rollout_steps` times it as its learner does).
+    #[arg(long, default_value_t = 8)]
+    pub train_steps: usize,
+    /// Environments of the training case (16 by default; a config's learner
+    /// gives each of its threads `envs / minibatches / threads`: 8 for replica).
+    #[arg(long, default_value_t = 16)]
+    pub train_envs: usize,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,

@@ -1,9 +1,9 @@
 //! Single-core throughput of a policy (`mastavn bench model` prints it):
 //!
 //! - **act**: one batched step of `envs` × 2 agents, timed in a loop;
-//! - **train**: forward over a BPTT sequence (8 steps × 16 envs × 2 agents), backward,
-//!   gradient clipping and an Adam step; samples are agent-steps. FLOPs count the forward
-//!   pass ×3 (backward ≈ 2 forward).
+//! - **train**: forward over a BPTT sequence ([`TrainShape`]: 8 steps × 16 envs × 2 agents
+//!   unless the caller names another), backward, gradient clipping and an Adam step;
+//!   samples are agent-steps. FLOPs count the forward pass ×3 (backward ≈ 2 forward).
 //!
 //! Rates are reported against the GEMM peak the caller measured
 //! ([`mastavn_nn::bench::gemm_peak_gflops`]) in the same run.
@@ -40,20 +40,42 @@ pub struct ModelBench {
     pub flops_per_agent_step: f64,
 }
 
+/// The training case's BPTT sequence: `steps` steps of `envs` environments of 2 agents.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TrainShape {
+    pub steps: usize,
+    pub envs: usize,
+}
+
+impl Default for TrainShape {
+    /// The shape of BENCHMARKS.md's Model tables: 256 agent-steps.
+    fn default() -> Self {
+        TrainShape { steps: 8, envs: 16 }
+    }
+}
+
 fn random(n: usize, rng: &mut Rng) -> Vec<f32> {
     (0..n).map(|_| rng.unit() as f32).collect()
 }
 
 /// Times `policy`'s batched `act` over `envs` environments of 2 agents and one training
-/// step, each for `seconds` (after one untimed call), `flops(policy, envs)` being the FLOPs
-/// of one forward step of `envs` environments, `peak` the GEMM peak in GFLOP/s.
+/// step over `train`, each for `seconds` (after one untimed call), `flops(policy, envs)`
+/// being the FLOPs of one forward step of `envs` environments, `peak` the GEMM peak in
+/// GFLOP/s.
 pub fn measure<P: Policy>(
     mut policy: P,
     envs: usize,
+    train: TrainShape,
     seconds: f64,
     peak: f64,
     flops: impl Fn(&P, usize) -> f64,
 ) -> Result<ModelBench, ModelError> {
+    if train.steps == 0 || train.envs == 0 {
+        return Err(ModelError::Config(format!(
+            "the training case needs at least one step and one environment, not {} x {}",
+            train.steps, train.envs
+        )));
+    }
     let spec = policy.obs_spec();
     let mut rng = Rng::new(0);
 
@@ -74,7 +96,7 @@ pub fn measure<P: Policy>(
     let act_rate = calls as f64 * bn as f64 / act_s;
     let act_gflops = calls as f64 * flops(&policy, envs) / act_s / 1e9;
 
-    let (steps, train_envs) = (8usize, 16usize);
+    let TrainShape { steps, envs: train_envs } = train;
     let tbn = steps * train_envs * 2;
     let sdepth = random(tbn * spec.depth_len(), &mut rng);
     let saudio = random(tbn * spec.audio_len(), &mut rng);
@@ -142,7 +164,7 @@ mod tests {
         let spec = ObsSpec { depth_rows: 16, depth_cols: 16, audio: [13, 23, 2] };
         let policy = Mast::new(cfg, spec, 2).unwrap();
         let per_agent = Mast::flops_per_step(&policy, 1) / 2.0;
-        let b = measure(policy, 2, 0.01, 10.0, Mast::flops_per_step).unwrap();
+        let b = measure(policy, 2, TrainShape::default(), 0.01, 10.0, Mast::flops_per_step).unwrap();
         for rate in
             [b.act_agent_steps_per_s_per_core, b.train_samples_per_s_per_core, b.act_gflops, b.train_gflops]
         {
@@ -150,5 +172,21 @@ mod tests {
         }
         assert_eq!(b.flops_per_agent_step, per_agent);
         assert_eq!(b.train_batch, "8 steps x 16 envs x 2 agents");
+    }
+
+    /// Another training shape is the one timed and reported; an empty one is refused.
+    #[test]
+    fn times_the_training_shape_it_is_given() {
+        let cfg =
+            MastConfig { d_model: 16, heads: 2, mlp_hidden: 16, depth_patch: 8, ..MastConfig::default() };
+        let spec = ObsSpec { depth_rows: 16, depth_cols: 16, audio: [13, 23, 2] };
+        let shape = TrainShape { steps: 3, envs: 1 };
+        let b =
+            measure(Mast::new(cfg, spec, 2).unwrap(), 2, shape, 0.01, 10.0, Mast::flops_per_step).unwrap();
+        assert_eq!(b.train_batch, "3 steps x 1 envs x 2 agents");
+        assert!(b.train_samples_per_s_per_core > 0.0, "{b:?}");
+        let empty = TrainShape { steps: 0, envs: 4 };
+        let err = measure(Mast::new(cfg, spec, 2).unwrap(), 2, empty, 0.01, 10.0, Mast::flops_per_step);
+        assert!(matches!(err, Err(ModelError::Config(m)) if m.contains("0 x 4")));
     }
 }

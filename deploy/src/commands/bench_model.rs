@@ -7,9 +7,11 @@
 //!   64×64 depth in 16×16 patches, the replica-like set's 44.1 kHz
 //!   spectrogram 65×69×2 in 13×13 patches), one batched step for `envs` × 2
 //!   agents.
-//! - **train**: forward over a BPTT sequence (8 steps × 16 envs × 2 agents),
-//!   backward, gradient clipping and an Adam step; samples are agent-steps.
-//!   FLOPs count forward ×3 (backward ≈ 2 forward).
+//! - **train**: forward over a BPTT sequence (`--train-steps` × `--train-envs`
+//!   × 2 agents, 8 × 16 by default), backward, gradient clipping and an Adam
+//!   step; samples are agent-steps. FLOPs count forward ×3 (backward ≈ 2
+//!   forward). The replica learner's share of one minibatch per thread is
+//!   `--train-steps 64 --train-envs 8`.
 //!
 //! The measuring is `mastavn_model::bench::measure`; this command builds the
 //! policy from the config and prints.
@@ -18,7 +20,7 @@ use anyhow::Result;
 use serde_json::json;
 
 use mastavn_model::avnav::AvNav;
-use mastavn_model::bench::{measure, ModelBench};
+use mastavn_model::bench::{measure, ModelBench, TrainShape};
 use mastavn_model::mast::Mast;
 use mastavn_model::ObsSpec;
 use mastavn_nn::bench::gemm_peak_gflops;
@@ -29,6 +31,7 @@ use crate::cli::BenchModelArgs;
 pub fn run(a: BenchModelArgs) -> Result<()> {
     let peak = gemm_peak_gflops(1024, 256, 256, a.seconds);
     let cfg = TrainConfig::load(&a.config)?;
+    let train = TrainShape { steps: a.train_steps, envs: a.train_envs };
     let side = cfg.env.image_size as usize;
     let audio_shape = mastavn_acoustics::spectrogram::shape(cfg.sample_rate() as usize, 2);
     let spec = ObsSpec { depth_rows: side, depth_cols: side, audio: audio_shape };
@@ -37,7 +40,7 @@ pub fn run(a: BenchModelArgs) -> Result<()> {
         ModelKind::AvNav => {
             let policy = AvNav::new(cfg.model.avnav, spec, 2)?;
             let model = format!("av-nav hidden {}, {sizes}", cfg.model.avnav.hidden);
-            (model, measure(policy, a.envs, a.seconds, peak, AvNav::flops_per_step)?)
+            (model, measure(policy, a.envs, train, a.seconds, peak, AvNav::flops_per_step)?)
         }
         _ => {
             let policy = Mast::new(cfg.model.mast_config(), spec, 2)?;
@@ -50,7 +53,7 @@ pub fn run(a: BenchModelArgs) -> Result<()> {
                 m.decoder_layers,
                 policy.tokens_per_agent(),
             );
-            (model, measure(policy, a.envs, a.seconds, peak, Mast::flops_per_step)?)
+            (model, measure(policy, a.envs, train, a.seconds, peak, Mast::flops_per_step)?)
         }
     };
     let mut report = serde_json::to_value(&bench)?;
