@@ -1,8 +1,8 @@
 //! The one SIMD dispatch of the workspace's elementwise loops: the acoustics crate's
 //! (FFT-input packing, spectrum products, the impulse response's path kernels and tail
-//! band sums, spectrogram windowing and magnitudes) and the
-//! nn crate's (fast transcendental maps, softmax rows, LayerNorm, GRU gates, the Adam
-//! update and the gradient norm).
+//! band sums, spectrogram windowing and magnitudes) and the nn crate's (fast
+//! transcendental maps, softmax rows, LayerNorm, GRU gates, the Adam update and the
+//! gradient norm).
 //!
 //! `simd_dispatch!(fn name(args) => body)` defines `fn name(args)` that runs `body(args)`
 //! (an `#[inline(always)]` function, so that its loops are compiled for the chosen build)
@@ -24,10 +24,9 @@
 //! of every kernel at once was measured and not kept: on rows of 31 to 64 elements it was no
 //! faster overall (`mastavn bench model`, three interleaved pairs: the GELU map and the
 //! softmax rows gained, the GRU gates and LayerNorm backward lost); nor was one of the
-//! attention's softmax rows alone
-//! (`bench model --config replica`, four interleaved pairs, training 0.88–0.94× in three),
-//! nor of the spectrum product and the late tail's band sum, which memory bounds (within
-//! 7% of the AVX2 builds' counts).
+//! attention's softmax rows alone (`bench model --config replica`, four interleaved pairs,
+//! training 0.88–0.94× in three), nor of the spectrum product and the late tail's band
+//! sum, which memory bounds (within 7% of the AVX2 builds' counts).
 
 #[macro_export]
 macro_rules! simd_dispatch {

@@ -189,8 +189,8 @@ simd_dispatch! {
 /// 62 or 92 keys) otherwise spend most of their time in the scalar tails past the last full
 /// vector. 1024 takes the replica preset's 30 × 30 audio blocks, which row by row run the
 /// op's forward and backward 1.07–1.21× slower (BENCHMARKS.md, Model, "Measurements behind
-/// the design"). Larger blocks go row by row. Either way every
-/// element gets the same operations, so the results are the same bit for bit.
+/// the design"). Larger blocks go row by row. Either way every element gets the same
+/// operations, so the results are the same bit for bit.
 const FLAT: usize = 1024;
 
 /// [`masked_softmax_rows`] row by row (blocks over [`FLAT`]; the reference for the flat
