@@ -258,7 +258,6 @@ fn add_tail(t: &Tail, tables: &Tables, out: &mut Rir) {
     let mut next_end: [usize; 2] = std::array::from_fn(|c| run_end(c, 0));
     let mut stop: [Option<usize>; 2] = [None; 2];
     let mut table = [[0.0f32; TAIL_BLOCK]; MAX_BANDS];
-    let mut acc = [0.0f32; TAIL_BLOCK];
     let mut n = 0;
     let writes = |stop: Option<usize>, n: usize| stop.is_none_or(|e| n < e);
     while n < len && (0..channels).any(|c| writes(stop[c], n)) {
@@ -299,7 +298,7 @@ fn add_tail(t: &Tail, tables: &Tables, out: &mut Rir) {
                 let noise: [&[f32]; MAX_BANDS] =
                     std::array::from_fn(|b| if b < bands { &bank.noise[c][b][k..k + piece] } else { &[] });
                 let rows: [&[f32]; MAX_BANDS] = std::array::from_fn(|b| &table[b][p - n..p - n + piece]);
-                tail_piece(&mut dst[p..p + piece], &mut acc[..piece], &rows[..bands], &noise[..bands]);
+                tail_piece(&mut dst[p..p + piece], &rows[..bands], &noise[..bands]);
                 p += piece;
             }
         }
@@ -307,22 +306,47 @@ fn add_tail(t: &Tail, tables: &Tables, out: &mut Rir) {
     }
 }
 
+/// Samples of a tail piece whose band sum [`tail_piece`] keeps in registers at once.
+const PIECE_BLOCK: usize = 32;
+
 simd_dispatch! {
     /// `dst[i] += Σ_b amp[b][i] · noise[b][i]`, the sum from 0 in band order, in an AVX2
     /// build when the CPU has it (a multiply and an add per term, never fused: the same
-    /// bits as the scalar loop).
-    fn tail_piece(dst: &mut [f32], acc: &mut [f32], amp: &[&[f32]], noise: &[&[f32]]) => tail_piece_body
+    /// bits as the scalar loop). A block of [`PIECE_BLOCK`] samples at a time sums every
+    /// band in registers before it is added to `dst`, so the partial sums never go
+    /// through memory.
+    fn tail_piece(dst: &mut [f32], amp: &[&[f32]], noise: &[&[f32]]) => tail_piece_body
 }
 
 #[inline(always)]
-fn tail_piece_body(dst: &mut [f32], acc: &mut [f32], amp: &[&[f32]], noise: &[&[f32]]) {
-    acc.fill(0.0);
-    for (a, x) in amp.iter().zip(noise) {
-        for ((s, &a), &x) in acc.iter_mut().zip(&a[..dst.len()]).zip(&x[..dst.len()]) {
-            *s += a * x;
+fn tail_piece_body(dst: &mut [f32], amp: &[&[f32]], noise: &[&[f32]]) {
+    let n = dst.len();
+    let mut i = 0;
+    while i + PIECE_BLOCK <= n {
+        let mut acc = [0.0f32; PIECE_BLOCK];
+        for (a, x) in amp.iter().zip(noise) {
+            for ((s, &a), &x) in acc.iter_mut().zip(&a[i..i + PIECE_BLOCK]).zip(&x[i..i + PIECE_BLOCK]) {
+                *s += a * x;
+            }
+        }
+        for (d, &s) in dst[i..i + PIECE_BLOCK].iter_mut().zip(&acc) {
+            *d += s;
+        }
+        i += PIECE_BLOCK;
+    }
+    // The last, shorter block the same way.
+    let rest = n - i;
+    if rest > 0 {
+        let mut acc = [0.0f32; PIECE_BLOCK];
+        for (a, x) in amp.iter().zip(noise) {
+            for ((s, &a), &x) in acc[..rest].iter_mut().zip(&a[i..n]).zip(&x[i..n]) {
+                *s += a * x;
+            }
+        }
+        for (d, &s) in dst[i..].iter_mut().zip(&acc[..rest]) {
+            *d += s;
         }
     }
-    dst.iter_mut().zip(&*acc).for_each(|(d, &s)| *d += s);
 }
 
 #[cfg(test)]
