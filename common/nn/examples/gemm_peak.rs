@@ -24,6 +24,13 @@ fn main() {
             builds.join(", ")
         );
     }
+    // The encoders' dense layers over one replica learner thread's minibatch part (1,024
+    // agent-steps: 30,720 audio and 16,384 visual tokens), the MLP's first layer and a
+    // projection: bias rows faer accumulates onto against the crate's path.
+    for (rows, k, n) in [(30_720, 64, 256), (30_720, 64, 64), (16_384, 64, 64)] {
+        let (faer, ours) = mastavn_nn::bench::dense_forward_gflops(rows, k, n, seconds);
+        println!("dense forward bias + X W, X {rows}x{k}, W {k}x{n}, cold: faer onto bias rows {faer:.1}, gemm {ours:.1} GFLOP/s");
+    }
     // Attention's per-head products at MAST's encoder sizes (16 visual tokens, 15 or 30
     // audio tokens, heads of 16) and its decoder's (2 agent queries, 62 keys): scores Q Kᵀ,
     // P V, and backward's Pᵀ dO, dO Vᵀ, dS K, dSᵀ Q, each as attention reads its operands.

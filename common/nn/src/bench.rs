@@ -16,6 +16,8 @@ use std::time::{Duration, Instant};
 
 use crate::gemm::lanes::Isa;
 use crate::gemm::{deep, faer_gemm, faer_matmul, gemm, small, View};
+use crate::kernels::matmul::linear_into;
+use crate::tensor::Tensor;
 
 /// Floating-point operations of one (m×k)·(k×n) product: 2·m·k·n.
 pub fn gemm_flops(m: usize, k: usize, n: usize) -> f64 {
@@ -106,6 +108,47 @@ fn weight_gradient_rate(
         product(&mut dw, View::new(&xs[c], rows, m).t(), View::new(&gs[c], rows, n));
         black_box(&mut dw);
     }) * gemm_flops(m, rows, n)
+        / 1e9
+}
+
+/// GFLOP/s of a dense layer's forward product Y = bias + X·W (X [rows, k], W [k, n]) into
+/// an output of rows × n that is not in cache, X not in cache either (each call takes the
+/// next of as many copies of both as fit in 128 MB, at least 2): (bias rows that faer
+/// accumulates the product onto, the crate's path: `kernels::matmul::linear_into`, which
+/// runs the `gemm` module's dense-layer loop where it takes the product, the same bits).
+pub fn dense_forward_gflops(rows: usize, k: usize, n: usize, seconds: f64) -> (f64, f64) {
+    if rows == 0 || k == 0 || n == 0 {
+        return (0.0, 0.0);
+    }
+    let faer = dense_forward_rate(rows, k, n, seconds, |y, x, w, b| {
+        for row in y.chunks_exact_mut(n) {
+            row.copy_from_slice(b);
+        }
+        gemm(y, n, true, View::new(x, rows, k), View::new(w.data(), k, n), 1.0);
+    });
+    let ours = dense_forward_rate(rows, k, n, seconds, |y, x, w, b| linear_into(x, rows, w, b, y));
+    (faer, ours)
+}
+
+/// GFLOP/s of `product(y, x, w, bias)` on the cold operands of [`dense_forward_gflops`].
+fn dense_forward_rate(
+    rows: usize,
+    k: usize,
+    n: usize,
+    seconds: f64,
+    mut product: impl FnMut(&mut [f32], &[f32], &Tensor, &[f32]),
+) -> f64 {
+    let copies = ((128 << 20) / (4 * rows * (k + n))).max(2);
+    let xs: Vec<Vec<f32>> = (0..copies).map(|c| operand(rows * k, c)).collect();
+    let mut ys: Vec<Vec<f32>> = (0..copies).map(|_| vec![0.0f32; rows * n]).collect();
+    let w = Tensor::from_vec(&[k, n], operand(k * n, 5)).expect("a k × n weight");
+    let bias = operand(n, 7);
+    let mut c = 0;
+    calls_per_second(seconds, || {
+        c = (c + 1) % copies;
+        product(&mut ys[c], black_box(&xs[c]), &w, &bias);
+        black_box(&mut ys[c]);
+    }) * gemm_flops(rows, k, n)
         / 1e9
 }
 

@@ -14,7 +14,7 @@ use crate::gemm::{gemm, View};
 use crate::kernels::attention::{self, Dims, Mask};
 use crate::kernels::conv::{conv2d_forward, Conv2dConfig, Geometry};
 use crate::kernels::gru::{add_rows, gru_gates};
-use crate::kernels::matmul::linear_accumulate;
+use crate::kernels::matmul::linear_into;
 use crate::kernels::norm::layer_norm_rows;
 use crate::tensor::Tensor;
 
@@ -56,15 +56,11 @@ pub fn matmul(x: &[f32], w: &Tensor, out: &mut [f32]) {
     gemm(out, n, false, View::new(x, m, k), View::new(w.data(), k, n), 1.0);
 }
 
-/// `out = x · w + b`: [`crate::Tape::linear`] (bias rows first, the product accumulated
-/// onto them).
+/// `out = x · w + b`: [`crate::Tape::linear`], the same bits.
 pub fn linear(x: &[f32], w: &Tensor, b: &Tensor, out: &mut [f32]) {
     let (m, _, n) = product_dims(x, w, out);
     assert_eq!(b.dims(), [n], "bias");
-    for row in out.chunks_exact_mut(n) {
-        row.copy_from_slice(b.data());
-    }
-    linear_accumulate(x, m, w, out);
+    linear_into(x, m, w, b.data(), out);
 }
 
 /// `x += y` with `y` suffix-broadcast over `x` (a bias or embedding table added to every

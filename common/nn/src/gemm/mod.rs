@@ -17,6 +17,11 @@
 //!   for G wider than 256, which only AV-Nav has, the two are not measured against each
 //!   other).
 //!
+//! Accumulated products `dst += α·A·B` with A as stored and a depth of at most
+//! [`tall::MAX_DEPTH`] past the small sizes (a dense layer's input gradient `dX += G Wᵀ`,
+//! Wᵀ packed as stored first) run on [`tall`]'s loop, faer's bits without faer's copies;
+//! the dense layer's forward product takes it too, through `kernels::matmul`.
+//!
 //! Neither over fewer rows: a product over a few rows (a GRU's weight gradient of one step,
 //! 8 rows of 1024 × 1536) is cheaper on faer than copying its output once more (AV-Nav's
 //! step-by-step GRU backward spent 38% of its learner's time in that copy; `perf` on
@@ -25,6 +30,7 @@
 pub(crate) mod deep;
 pub(crate) mod lanes;
 pub(crate) mod small;
+pub(crate) mod tall;
 
 use std::cell::RefCell;
 
@@ -114,6 +120,9 @@ pub(crate) fn gemm(
     if deep::try_gemm(dst, dst_stride, accumulate, a, b, alpha) {
         return;
     }
+    if accumulate && PACK.with_borrow_mut(|pack| tall::try_accumulate(dst, dst_stride, a, b, alpha, pack)) {
+        return;
+    }
     if a.trans && !b.trans && m >= WIDE_TRANSPOSED && a.out_cols() >= WIDE_MIN_ROWS {
         SCRATCH.with_borrow_mut(|t| {
             t.clear();
@@ -154,6 +163,8 @@ fn add_transposed(dst: &mut [f32], dst_stride: usize, accumulate: bool, t: &[f32
 thread_local! {
     /// The transposed block of a wide weight gradient, reused across calls.
     static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    /// A transposed right operand of [`tall`]'s loop (a layer's weights) packed as stored.
+    static PACK: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
 
 /// [`gemm`]'s product exactly as faer computes it: the small ones (nano-gemm's sizes, and up to

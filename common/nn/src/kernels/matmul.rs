@@ -1,6 +1,6 @@
-//! The product half of the dense layer and the shape helper of batched products.
+//! The dense layer's product and the shape helper of batched products.
 
-use crate::gemm::{gemm, View};
+use crate::gemm::{gemm, tall, View};
 use crate::shape::Shape;
 use crate::tensor::Tensor;
 
@@ -11,9 +11,37 @@ pub(crate) fn batch_dims(s: Shape) -> (usize, usize, usize) {
     (d[..r - 2].iter().product(), d[r - 2], d[r - 1])
 }
 
-/// The product half of [`Tape::linear`] and of its inference twin: adds x [m, k] · w [k, n]
-/// onto `out` [m, n], which holds m copies of the bias.
-pub(crate) fn linear_accumulate(x: &[f32], m: usize, w: &Tensor, out: &mut [f32]) {
+/// [`Tape::linear`]'s value, x [m, k] · w [k, n] + b [n], in a new buffer: written once by
+/// the dense layer's own loop ([`tall`]) where it takes the product, else as m copies of the
+/// bias that faer accumulates the product onto (the same bits either way).
+pub(crate) fn linear_rows(x: &[f32], m: usize, w: &Tensor, b: &[f32]) -> Vec<f32> {
     let (k, n) = (w.dims()[0], w.dims()[1]);
-    gemm(out, n, true, View::new(x, m, k), View::new(w.data(), k, n), 1.0);
+    let (xv, wv) = (View::new(x, m, k), View::new(w.data(), k, n));
+    let mut out = Vec::with_capacity(m * n);
+    // SAFETY: `out` has room for the m × n output, which the loop writes whole when it
+    // takes the product.
+    if unsafe { tall::try_bias_product(out.as_mut_ptr(), b, xv, wv) } {
+        // SAFETY: every one of the m × n floats was just written.
+        unsafe { out.set_len(m * n) };
+        return out;
+    }
+    // `repeat` copies without zeroing first.
+    let mut out = b.repeat(m);
+    gemm(&mut out, n, true, xv, wv, 1.0);
+    out
+}
+
+/// [`linear_rows`] into `out` [m, n]: the dense layer of inference.
+pub(crate) fn linear_into(x: &[f32], m: usize, w: &Tensor, b: &[f32], out: &mut [f32]) {
+    let (k, n) = (w.dims()[0], w.dims()[1]);
+    assert_eq!(out.len(), m * n, "output size");
+    let (xv, wv) = (View::new(x, m, k), View::new(w.data(), k, n));
+    // SAFETY: `out` holds the m × n output.
+    if unsafe { tall::try_bias_product(out.as_mut_ptr(), b, xv, wv) } {
+        return;
+    }
+    for row in out.chunks_exact_mut(n) {
+        row.copy_from_slice(b);
+    }
+    gemm(out, n, true, xv, wv, 1.0);
 }

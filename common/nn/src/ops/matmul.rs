@@ -1,7 +1,7 @@
 //! Matrix products on faer: `matmul` (a [.., k] times a shared weight b [k, n], one GEMM
-//! over all leading rows), `linear` (the same plus a bias, fused: the output starts as the
-//! bias rows and the product accumulates onto them, one pass and one tensor fewer than
-//! matmul + bias_add) and `bmm` (batched: one GEMM per leading index of [.., m, k]).
+//! over all leading rows), `linear` (the same plus a bias, fused: the bias is added as the
+//! product is stored, by the dense layer's own loop or by faer onto bias rows, one tensor
+//! fewer than matmul + bias_add; `kernels::matmul::linear_rows`) and `bmm` (batched: one GEMM per leading index of [.., m, k]).
 
 use crate::error::{NnError, Result};
 use crate::gemm::{gemm, View};
@@ -45,9 +45,7 @@ impl Tape<'_> {
         }
         let mut dims = sx.to_vec();
         *dims.last_mut().expect("rank >= 1") = sw.dims()[1];
-        // `repeat` copies without zeroing first.
-        let mut out = self.value(b).data().repeat(sx.rows());
-        linear_accumulate(self.value(x).data(), sx.rows(), self.value(w), &mut out);
+        let out = linear_rows(self.value(x).data(), sx.rows(), self.value(w), self.value(b).data());
         let y = Tensor::from_parts(Shape::new(&dims)?, out);
         Ok(self.push(y, &[x, w, b], || Op::Linear { x, w, b }))
     }
