@@ -26,8 +26,11 @@ fn main() {
     }
     // The encoders' dense layers over one replica learner thread's minibatch part (1,024
     // agent-steps: 30,720 audio and 16,384 visual tokens), the MLP's first layer and a
-    // projection: bias rows faer accumulates onto against the crate's path.
-    for (rows, k, n) in [(30_720, 64, 256), (30_720, 64, 64), (16_384, 64, 64)] {
+    // projection, the MLP's second layer and the audio patch embedding: bias rows faer
+    // accumulates onto against the crate's path.
+    for (rows, k, n) in
+        [(30_720, 64, 256), (30_720, 64, 64), (16_384, 64, 64), (30_720, 256, 64), (30_720, 338, 64)]
+    {
         let (faer, ours) = mastavn_nn::bench::dense_forward_gflops(rows, k, n, seconds);
         println!("dense forward bias + X W, X {rows}x{k}, W {k}x{n}, cold: faer onto bias rows {faer:.1}, gemm {ours:.1} GFLOP/s");
     }

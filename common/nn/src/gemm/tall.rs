@@ -3,8 +3,9 @@
 //! and, on the same loop, accumulated products `Y += α·X·W` (backward's `dX += G Wᵀ`, the
 //! weights packed as stored first), faer's bits too.
 //!
-//! A dense layer's output over a training minibatch is tens of MB (MAST's 64 → 256 MLP layer:
-//! 47,104 token rows of 256 values, 48 MB), far past the caches. Written as m copies of the
+//! A dense layer's output over a training minibatch is tens of MB (the audio encoder's 64 →
+//! 256 MLP layer over one replica learner thread's part: 30,720 token rows of 256 values,
+//! 31 MB), past the caches. Written as m copies of the
 //! bias that faer then reads back and adds its product to, it crosses memory three times;
 //! here each register tile of Y (6 rows by up to 4 vectors of columns) sums its products
 //! over the whole depth in registers, adds the bias from L1 and is stored once, into memory
@@ -14,15 +15,19 @@
 //! Each element's arithmetic is that of faer's own kernels (`small`'s header): from +0
 //! with an fma for every k in order, then `y = bias + acc`, one rounding, which is faer's
 //! `dst + α·acc` with α = 1 on a destination holding the bias. faer splits no depth of up
-//! to [`MAX_DEPTH`] (its depth blocks are sized to L1, and hold more), so the loop takes
-//! only those; it leaves to faer (and [`super::small`]) the products faer runs through
-//! nano-gemm or its matrix-vector code, and those of [`super::small`]'s loop. `tests` hold
-//! every build to faer's bits over a grid of shapes, MAST's among them.
+//! to [`MAX_DEPTH`], so the loop takes only those; it leaves to faer (and
+//! [`super::small`]) the products faer runs through nano-gemm or its matrix-vector code,
+//! and those of [`super::small`]'s loop. `tests` hold every build to faer's bits over a
+//! grid of shapes, MAST's among them.
 
 use super::lanes::Isa;
 use super::View;
 
-/// The deepest product taken here (see the module's header).
+/// The deepest product taken here. faer's (private-gemm-x86 0.1's) depth blocks are
+/// `min(depth, 512)` on every CPU, so it sums each element in one chain up to 512, and the
+/// loop gives its bits there too; but past 64 the product's arithmetic, not the bias rows'
+/// traffic, bounds it, and the loop was no faster than faer on MAST's 256- and 338-deep
+/// layers (0.9–1.04×, `examples/gemm_peak.rs`'s dense rows with the bound raised).
 pub(crate) const MAX_DEPTH: usize = 64;
 
 /// Rows of Y per register tile.
