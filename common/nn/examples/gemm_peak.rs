@@ -3,7 +3,8 @@
 //! weight gradients Xᵀ G of MAST's patch embeddings (audio 598 wide in the smoke config,
 //! 338 in the default's, visual 256) and of a 64-wide layer on operands not in cache
 //! ([`mastavn_nn::bench::weight_gradient_gflops`]): faer on the product as written
-//! against the wrapper's choice, and each build of the deep loop that takes them.
+//! against the wrapper's choice, and each build of the deep loop that takes them; then
+//! the dense layers' forward products ([`mastavn_nn::bench::dense_forward_gflops`]).
 //!
 //! Run: `cargo run --release -p mastavn-nn --example gemm_peak [seconds]`.
 
@@ -26,11 +27,8 @@ fn main() {
     }
     // The encoders' dense layers over one replica learner thread's minibatch part (1,024
     // agent-steps: 30,720 audio and 16,384 visual tokens), the MLP's first layer and a
-    // projection, the MLP's second layer and the audio patch embedding: bias rows faer
-    // accumulates onto against the crate's path.
-    for (rows, k, n) in
-        [(30_720, 64, 256), (30_720, 64, 64), (16_384, 64, 64), (30_720, 256, 64), (30_720, 338, 64)]
-    {
+    // projection: bias rows faer accumulates onto against the crate's path.
+    for (rows, k, n) in [(30_720, 64, 256), (30_720, 64, 64), (16_384, 64, 64)] {
         let (faer, ours) = mastavn_nn::bench::dense_forward_gflops(rows, k, n, seconds);
         println!("dense forward bias + X W, X {rows}x{k}, W {k}x{n}, cold: faer onto bias rows {faer:.1}, gemm {ours:.1} GFLOP/s");
     }
