@@ -323,19 +323,8 @@ mod avx512 {
 #[cfg(test)]
 mod tests {
     use super::super::faer_matmul;
+    use super::super::testing::values;
     use super::*;
-
-    fn values(len: usize, seed: u64) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
-        (0..len)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                ((s >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 3.0
-            })
-            .collect()
-    }
 
     /// dW = start (when accumulating) + α·Xᵀ G on every build the CPU runs (the same bits)
     /// and on faer,

@@ -30,6 +30,14 @@ use super::View;
 /// layers (0.9–1.04×, `examples/gemm_peak.rs`'s dense rows with the bound raised).
 pub(crate) const MAX_DEPTH: usize = 64;
 
+/// The fewest rows of Y a product taken here has: on fewer (the smoke preset's minibatch,
+/// the decoder's and GRU's per-step products) faer ran the learner faster
+/// (`learner/examples/learn_fixed.rs 12 smoke`, three interleaved rounds: 2,228–2,606
+/// agent-steps/s with every product taken, 2,343–3,278 from 1,024 rows, 2,967–3,372 with
+/// none), where the replica preset's encoders (16,384 rows and more per learner thread)
+/// gained (`learn_fixed 4 replica`: 1,825–2,033 from 1,024 rows, 1,530–1,696 with none).
+pub(crate) const MIN_ROWS: usize = 1024;
+
 /// Rows of Y per register tile.
 const TILE_ROWS: usize = 6;
 
@@ -41,22 +49,19 @@ const PREFETCH_STRIPS: usize = 2;
 /// faer's bound on M·N·K for nano-gemm (`NANO_GEMM_THRESHOLD`, 16³).
 const NANO_LIMIT: usize = 16 * 16 * 16;
 
-/// [`super::small`]'s bound on the rows and columns of the products it takes.
-const SMALL_SIDE: usize = 32;
-
 /// Whether `bias + a·b` is a product the loop takes: both operands as stored, a depth of 2
-/// to [`MAX_DEPTH`], at least 2 rows and columns, past nano-gemm's sizes and the small
-/// loop's.
+/// to [`MAX_DEPTH`], at least [`MIN_ROWS`] rows (so past the small loop's sizes) and 2
+/// columns, past nano-gemm's sizes.
 pub(crate) fn takes(a: &View<'_>, b: &View<'_>) -> bool {
     let (m, k, n) = (a.rows, a.cols, b.cols);
-    !a.trans
+    m >= MIN_ROWS
+        && !a.trans
         && !b.trans
         && b.rows == k
         && (2..=MAX_DEPTH).contains(&k)
         && m >= 2
         && n >= 2
         && m * n * k > NANO_LIMIT
-        && !(m <= SMALL_SIDE && n <= SMALL_SIDE)
 }
 
 /// Writes `dst[i·n + j] = bias[j] + Σ_k a[i, k]·b[k, j]` for the `m × n` output (row stride
@@ -340,19 +345,8 @@ mod avx512 {
 #[cfg(test)]
 mod tests {
     use super::super::faer_matmul;
+    use super::super::testing::values;
     use super::*;
-
-    fn values(len: usize, seed: u64) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
-        (0..len)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                ((s >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 3.0
-            })
-            .collect()
-    }
 
     /// Bias rows accumulated onto by faer, and the loop on every build the CPU runs, give
     /// the same bits; X and W inside wider rows.
@@ -379,13 +373,13 @@ mod tests {
             (4_700, 64, 192),
             (4_700, 64, 64),
             (4_701, 64, 256),
-            (33, 64, 4),
-            (2, 64, 64),
-            (7, 2, 1_000),
-            (40, 63, 33),
-            (301, 17, 70),
-            (5, 64, 40),
-            (1_000, 5, 2),
+            (1_027, 64, 4),
+            (1_024, 64, 64),
+            (1_025, 2, 1_000),
+            (1_028, 63, 33),
+            (1_029, 17, 70),
+            (1_031, 64, 40),
+            (1_030, 5, 2),
         ] {
             check(m, k, n, (m * 7 + k * 3 + n) as u64);
         }
@@ -396,7 +390,9 @@ mod tests {
     /// spare columns stay untouched.
     #[test]
     fn accumulated_products_are_faers_bits() {
-        for (m, k, n) in [(4_700, 64, 64), (3_001, 64, 256), (40, 63, 33), (7, 2, 1_000), (301, 17, 70)] {
+        for (m, k, n) in
+            [(4_700, 64, 64), (3_001, 64, 256), (1_028, 63, 33), (1_025, 2, 1_000), (1_029, 17, 70)]
+        {
             let (xs, ds) = (k + 3, n + 2);
             let x = values(m * xs, (m + k) as u64);
             let w = values(k * n, (k + n) as u64);
@@ -418,17 +414,16 @@ mod tests {
 
     #[test]
     fn only_shallow_products_as_stored_past_the_small_sizes_are_taken() {
-        let d = values(64 * 300, 5);
+        let d = values(65 * MIN_ROWS, 5);
         let v = |rows: usize, cols: usize| View::new(&d[..rows * cols], rows, cols);
-        assert!(takes(&v(100, 64), &v(64, 64)));
-        assert!(!takes(&v(100, 65), &v(65, 64)), "deeper than the bound");
-        assert!(!takes(&v(100, 1), &v(1, 64)), "a rank-one update");
-        assert!(!takes(&v(100, 64), &v(64, 1)), "a matrix-vector product");
-        assert!(!takes(&v(1, 64), &v(64, 100)), "a vector-matrix product");
+        assert!(takes(&v(MIN_ROWS, 64), &v(64, 64)));
+        assert!(!takes(&v(MIN_ROWS - 1, 64), &v(64, 64)), "fewer rows than the bound");
+        assert!(!takes(&v(MIN_ROWS, 65), &v(65, 64)), "deeper than the bound");
+        assert!(!takes(&v(MIN_ROWS, 1), &v(1, 64)), "a rank-one update");
+        assert!(!takes(&v(MIN_ROWS, 64), &v(64, 1)), "a matrix-vector product");
         assert!(!takes(&v(16, 16), &v(16, 16)), "nano-gemm's");
-        assert!(!takes(&v(32, 64), &v(64, 32)), "the small loop's");
-        assert!(!takes(&v(64, 100).t(), &v(64, 64)), "X read transposed");
-        assert!(!takes(&v(100, 64), &v(64, 64).t()), "W read transposed");
+        assert!(!takes(&v(64, MIN_ROWS).t(), &v(64, 64)), "X read transposed");
+        assert!(!takes(&v(MIN_ROWS, 64), &v(64, 64).t()), "W read transposed");
         let mut out = vec![1.0f32; 64 * 64];
         // SAFETY: `out` holds the 16 × 16 output.
         assert!(!unsafe { try_bias_product(out.as_mut_ptr(), &[0.0; 16], v(16, 16), v(16, 16)) });
