@@ -17,10 +17,11 @@
 //!   for G wider than 256, which only AV-Nav has, the two are not measured against each
 //!   other).
 //!
-//! Accumulated products `dst += α·A·B` with A as stored and a depth of at most
-//! [`tall::MAX_DEPTH`] past the small sizes (a dense layer's input gradient `dX += G Wᵀ`,
-//! Wᵀ packed as stored first) run on [`tall`]'s loop, faer's bits without faer's copies;
-//! the dense layer's forward product takes it too, through `kernels::matmul`.
+//! Accumulated products `dst += α·A·B` with A as stored, a depth of at most
+//! [`tall::MAX_DEPTH`] and at least [`tall::MIN_ROWS`] rows (a dense layer's input gradient
+//! `dX += G Wᵀ`, Wᵀ packed as stored first) run on [`tall`]'s loop, faer's bits without
+//! faer's copies; the dense layer's forward product takes it too, through
+//! `kernels::matmul`.
 //!
 //! Neither over fewer rows: a product over a few rows (a GRU's weight gradient of one step,
 //! 8 rows of 1024 × 1536) is cheaper on faer than copying its output once more (AV-Nav's

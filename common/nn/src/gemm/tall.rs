@@ -15,10 +15,10 @@
 //! Each element's arithmetic is that of faer's own kernels (`small`'s header): from +0
 //! with an fma for every k in order, then `y = bias + acc`, one rounding, which is faer's
 //! `dst + α·acc` with α = 1 on a destination holding the bias. faer splits no depth of up
-//! to [`MAX_DEPTH`], so the loop takes only those; it leaves to faer (and
-//! [`super::small`]) the products faer runs through nano-gemm or its matrix-vector code,
-//! and those of [`super::small`]'s loop. `tests` hold every build to faer's bits over a
-//! grid of shapes, MAST's among them.
+//! to [`MAX_DEPTH`], so the loop takes only those, and only those of [`MIN_ROWS`] rows or
+//! more; it leaves to faer (and [`super::small`]) the rest, and the products faer runs
+//! through nano-gemm or its matrix-vector code. `tests` hold every build to faer's bits
+//! over a grid of shapes, MAST's among them.
 
 use super::lanes::Isa;
 use super::View;
