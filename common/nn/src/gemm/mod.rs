@@ -229,15 +229,21 @@ unsafe fn vzeroupper() {
 /// Operand values for the loops' tests against faer.
 #[cfg(test)]
 pub(crate) mod testing {
-    /// Deterministic values in (−1.5, 1.5), varied by `seed`.
+    /// Deterministic values in [−1.5, 1.5), varied by `seed`.
     pub(crate) fn values(len: usize, seed: u64) -> Vec<f32> {
+        values_with(len, seed, |_| None)
+    }
+
+    /// [`values`], but `special(state)` replaces a value where it returns one (the state is
+    /// the generator's 64 bits for that value).
+    pub(crate) fn values_with(len: usize, seed: u64, special: impl Fn(u64) -> Option<f32>) -> Vec<f32> {
         let mut s = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
         (0..len)
             .map(|_| {
                 s ^= s << 13;
                 s ^= s >> 7;
                 s ^= s << 17;
-                ((s >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 3.0
+                special(s).unwrap_or(((s >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 3.0)
             })
             .collect()
     }

@@ -418,24 +418,17 @@ mod avx512 {
 #[cfg(test)]
 mod tests {
     use super::super::faer_matmul;
+    use super::super::testing::values_with;
     use super::*;
 
     /// Deterministic values with exact zeros of both signs among them (the sign of an
     /// all-zero sum is where nano-gemm's two kernel kinds differ).
     fn values(len: usize, seed: u64) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
-        (0..len)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                match s % 11 {
-                    0 => 0.0,
-                    1 => -0.0,
-                    _ => ((s >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 3.0,
-                }
-            })
-            .collect()
+        values_with(len, seed, |s| match s % 11 {
+            0 => Some(0.0),
+            1 => Some(-0.0),
+            _ => None,
+        })
     }
 
     /// One product both ways, every layout of a and b (dense or inside wider rows, read as
