@@ -59,7 +59,6 @@ pub(crate) fn takes(a: &View<'_>, b: &View<'_>) -> bool {
         && !b.trans
         && b.rows == k
         && (2..=MAX_DEPTH).contains(&k)
-        && m >= 2
         && n >= 2
         && m * n * k > NANO_LIMIT
 }
