@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use crate::gemm::lanes::Isa;
 use crate::gemm::{deep, faer_gemm, faer_matmul, gemm, small, View};
-use crate::kernels::matmul::linear_into;
+use crate::kernels::matmul::{linear_into, linear_on_faer};
 use crate::tensor::Tensor;
 
 /// Floating-point operations of one (m×k)·(k×n) product: 2·m·k·n.
@@ -120,12 +120,7 @@ pub fn dense_forward_gflops(rows: usize, k: usize, n: usize, seconds: f64) -> (f
     if rows == 0 || k == 0 || n == 0 {
         return (0.0, 0.0);
     }
-    let faer = dense_forward_rate(rows, k, n, seconds, |y, x, w, b| {
-        for row in y.chunks_exact_mut(n) {
-            row.copy_from_slice(b);
-        }
-        gemm(y, n, true, View::new(x, rows, k), View::new(w.data(), k, n), 1.0);
-    });
+    let faer = dense_forward_rate(rows, k, n, seconds, |y, x, w, b| linear_on_faer(x, rows, w, b, y));
     let ours = dense_forward_rate(rows, k, n, seconds, |y, x, w, b| linear_into(x, rows, w, b, y));
     (faer, ours)
 }

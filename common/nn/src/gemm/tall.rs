@@ -5,12 +5,12 @@
 //!
 //! A dense layer's output over a training minibatch is tens of MB (the audio encoder's 64 →
 //! 256 MLP layer over one replica learner thread's part: 30,720 token rows of 256 values,
-//! 31 MB), past the caches. Written as m copies of the
-//! bias that faer then reads back and adds its product to, it crosses memory three times;
-//! here each register tile of Y (6 rows by up to 4 vectors of columns) sums its products
-//! over the whole depth in registers, adds the bias from L1 and is stored once, into memory
-//! that need not be initialised. X's rows are read in place (a strip of 6 stays in L1 while
-//! every tile across Y's columns takes its turn), W's rows as vectors.
+//! 31 MB), past the caches. Written as m copies of the bias that faer then reads back and
+//! adds its product to, it crosses memory three times; here each register tile of Y (6 rows
+//! by up to 4 vectors of columns) sums its products over the whole depth in registers, adds
+//! the bias from L1 and is stored once, into memory that need not be initialised. X's rows
+//! are read in place (a strip of 6 stays in L1 while every tile across Y's columns takes
+//! its turn), W's rows as vectors.
 //!
 //! Each element's arithmetic is that of faer's own kernels (`small`'s header): from +0
 //! with an fma for every k in order, then `y = bias + acc`, one rounding, which is faer's

@@ -40,8 +40,15 @@ pub(crate) fn linear_into(x: &[f32], m: usize, w: &Tensor, b: &[f32], out: &mut 
     if unsafe { tall::try_bias_product(out.as_mut_ptr(), b, xv, wv) } {
         return;
     }
+    linear_on_faer(x, m, w, b, out);
+}
+
+/// [`linear_into`] as faer computes it whatever the shape: `out` [m, n] set to m copies of
+/// the bias, the product accumulated onto them (the same bits as the dense layer's loop).
+pub(crate) fn linear_on_faer(x: &[f32], m: usize, w: &Tensor, b: &[f32], out: &mut [f32]) {
+    let (k, n) = (w.dims()[0], w.dims()[1]);
     for row in out.chunks_exact_mut(n) {
         row.copy_from_slice(b);
     }
-    gemm(out, n, true, xv, wv, 1.0);
+    gemm(out, n, true, View::new(x, m, k), View::new(w.data(), k, n), 1.0);
 }
